@@ -1,0 +1,57 @@
+"""The ``safeopt`` command line.
+
+Each subcommand lives in its own module of this package, which exposes ``register(subparsers)``:
+it adds its parser (with ``--help``) and sets ``func`` to a callable taking the parsed arguments and
+returning an exit code. Modules import their heavy dependencies inside ``func`` so that ``--help``
+stays fast. I/O (printing, files, figures) happens here and nowhere else in safeopt.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+from safeopt.errors import SafeoptError
+
+__all__ = ["main", "build_parser"]
+
+#: Subcommand modules, in the order ``safeopt --help`` lists them.
+COMMAND_MODULES = (
+    "safeopt.cli.reproduce",
+    "safeopt.cli.plan",
+)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The top-level parser with every registered subcommand."""
+    from safeopt import __version__
+
+    parser = argparse.ArgumentParser(
+        prog="safeopt",
+        description="Certified safe imitation learning: occupancy-measure LPs, safety certificates, "
+        "and safety filters for highway merging.",
+    )
+    parser.add_argument("--version", action="version", version=f"safeopt {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    for name in COMMAND_MODULES:
+        importlib.import_module(name).register(sub)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of the ``safeopt`` console script; returns the exit code."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if getattr(args, "func", None) is None:
+        parser.print_help()
+        return 2
+    try:
+        return int(args.func(args) or 0)
+    except SafeoptError as exc:
+        print(f"safeopt {args.command}: error: {exc}", file=sys.stderr)
+        return 1
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

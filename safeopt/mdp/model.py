@@ -1,0 +1,332 @@
+"""The tabular MDP model: a frozen, self-validating dataclass with sparse transitions.
+
+Notation (used throughout safeopt, the docs and the proofs):
+
+* ``S`` states, ``A`` actions, state-action pairs flattened as ``s * A + a``.
+* ``P`` : scipy.sparse CSR, shape ``(S*A, S)``; row ``s*A + a`` holds ``P(. | s, a)``.
+* ``R`` : ndarray ``(S, A)``, the reward ``R(s, a)`` (safeopt maximises reward; a cost is ``-R``).
+* ``d0`` : ndarray ``(S,)``, the initial-state distribution.
+* ``gamma`` in ``(0, 1]``; ``gamma == 1`` is the episodic / stochastic-shortest-path (SSP) setting of
+  thesis chapter 4, which needs at least one terminal state.
+* ``terminal`` : bool ndarray ``(S,)``; terminal states are absorbing and reward-free (thesis eq. 4.2).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from functools import cached_property
+
+import numpy as np
+import scipy.sparse as sp
+
+from safeopt.errors import ModelError
+
+__all__ = ["MDP", "ROW_SUM_TOL"]
+
+#: Largest allowed deviation of a transition row sum from 1.
+ROW_SUM_TOL = 1e-9
+
+
+def _as_float_array(x, name: str) -> np.ndarray:
+    try:
+        arr = np.asarray(x, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise ModelError(f"{name} must be numeric; could not convert it to floats ({exc}).") from exc
+    return arr
+
+
+@dataclass(frozen=True, eq=False)
+class MDP:
+    """A finite MDP with sparse transitions, validated at construction.
+
+    Parameters
+    ----------
+    P:
+        Transition matrix, anything scipy.sparse accepts (or a dense 2-D array), shape ``(S*A, S)``;
+        row ``s*A + a`` is ``P(. | s, a)``. Stored as CSR with explicit zeros removed.
+    R:
+        Rewards, shape ``(S, A)``.
+    d0:
+        Initial distribution, shape ``(S,)``; nonnegative, sums to 1.
+    gamma:
+        Discount factor in ``(0, 1]``. ``1`` means episodic (SSP): at least one terminal state is then
+        required, and values count expected total reward until termination.
+    terminal:
+        Boolean mask ``(S,)`` of terminal states, or ``None`` for none. Terminal states must be
+        absorbing (``P(s | s, a) = 1``) and reward-free (``R(s, a) = 0``), thesis eq. 4.2.
+
+    Raises
+    ------
+    ModelError
+        On wrong shapes, NaN or infinite entries, negative probabilities, rows not summing to 1
+        (the message names the first offending ``(s, a)`` and its sum), non-absorbing or rewarded
+        terminal states, ``d0`` not a distribution or supported only on terminal states, and
+        ``gamma`` outside ``(0, 1]`` or ``gamma == 1`` without a terminal state.
+    """
+
+    P: sp.csr_matrix
+    R: np.ndarray
+    d0: np.ndarray
+    gamma: float
+    terminal: np.ndarray = field(default=None)  # type: ignore[assignment]
+
+    def __post_init__(self) -> None:
+        R = _as_float_array(self.R, "R")
+        if R.ndim != 2:
+            raise ModelError(f"R must have shape (S, A); got an array of shape {R.shape}.")
+        S, A = R.shape
+        if S == 0 or A == 0:
+            raise ModelError(f"R must have at least one state and one action; got shape {R.shape}.")
+        if not np.all(np.isfinite(R)):
+            s, a = np.argwhere(~np.isfinite(R))[0]
+            raise ModelError(f"R has a non-finite entry R[{s}, {a}] = {R[s, a]}; rewards must be finite.")
+
+        if sp.issparse(self.P):
+            P = sp.csr_matrix(self.P, dtype=float)
+        else:
+            dense = _as_float_array(self.P, "P")
+            if dense.ndim != 2:
+                raise ModelError(
+                    f"P must be a 2-D (S*A, S) matrix; got shape {dense.shape}. "
+                    "Use MDP.from_dense for an (S, A, S) array."
+                )
+            P = sp.csr_matrix(dense)
+        if P.shape != (S * A, S):
+            raise ModelError(
+                f"P must have shape (S*A, S) = ({S * A}, {S}) to match R of shape {R.shape}; "
+                f"got {P.shape}. Row s*A + a holds P(.|s, a)."
+            )
+        P.sum_duplicates()
+        if not np.all(np.isfinite(P.data)):
+            k = int(np.flatnonzero(~np.isfinite(P.data))[0])
+            row = int(np.searchsorted(P.indptr, k, side="right") - 1)
+            raise ModelError(
+                f"P has a non-finite entry in row (s={row // A}, a={row % A}), "
+                f"next state {P.indices[k]}: {P.data[k]}."
+            )
+        if np.any(P.data < 0):
+            k = int(np.flatnonzero(P.data < 0)[0])
+            row = int(np.searchsorted(P.indptr, k, side="right") - 1)
+            raise ModelError(
+                f"P has a negative probability P({P.indices[k]} | s={row // A}, a={row % A}) "
+                f"= {P.data[k]:.6g}; probabilities must be >= 0."
+            )
+        P.eliminate_zeros()
+        row_sums = np.asarray(P.sum(axis=1)).ravel()
+        bad = np.flatnonzero(np.abs(row_sums - 1.0) > ROW_SUM_TOL)
+        if bad.size:
+            row = int(bad[0])
+            raise ModelError(
+                f"P(.|s={row // A}, a={row % A}) sums to {row_sums[row]:.12g}, not 1 "
+                f"({bad.size} row(s) off by more than {ROW_SUM_TOL:g}); each row s*A + a of P must be "
+                "a probability distribution over next states."
+            )
+
+        d0 = _as_float_array(self.d0, "d0")
+        if d0.shape != (S,):
+            raise ModelError(f"d0 must have shape (S,) = ({S},); got {d0.shape}.")
+        if not np.all(np.isfinite(d0)):
+            raise ModelError("d0 has a non-finite entry; it must be a probability distribution.")
+        if np.any(d0 < 0):
+            s = int(np.flatnonzero(d0 < 0)[0])
+            raise ModelError(f"d0[{s}] = {d0[s]:.6g} is negative; d0 must be a probability distribution.")
+        if abs(d0.sum() - 1.0) > ROW_SUM_TOL:
+            raise ModelError(f"d0 sums to {d0.sum():.12g}, not 1; normalise it (d0 / d0.sum()).")
+
+        try:
+            gamma = float(self.gamma)
+        except (TypeError, ValueError) as exc:
+            raise ModelError(f"gamma must be a number in (0, 1]; got {self.gamma!r}.") from exc
+        if not (0.0 < gamma <= 1.0):
+            raise ModelError(f"gamma must lie in (0, 1]; got {gamma}.")
+
+        if self.terminal is None:
+            terminal = np.zeros(S, dtype=bool)
+        else:
+            terminal = np.asarray(self.terminal)
+            if terminal.shape != (S,):
+                raise ModelError(f"terminal must be a boolean mask of shape ({S},); got {terminal.shape}.")
+            if terminal.dtype != bool:
+                if not np.all(np.isin(terminal, (0, 1))):
+                    raise ModelError("terminal must be a boolean mask (True for terminal states).")
+                terminal = terminal.astype(bool)
+        if gamma == 1.0 and not terminal.any():
+            raise ModelError(
+                "gamma == 1 (episodic / SSP) needs at least one terminal state: pass terminal=mask, "
+                "or use gamma < 1 for a discounted MDP."
+            )
+        term_idx = np.flatnonzero(terminal)
+        if term_idx.size:
+            rows = (term_idx[:, None] * A + np.arange(A)[None, :]).ravel()
+            self_prob = np.asarray(P[rows, np.repeat(term_idx, A)]).ravel()
+            bad = np.flatnonzero(np.abs(self_prob - 1.0) > ROW_SUM_TOL)
+            if bad.size:
+                r = int(rows[bad[0]])
+                raise ModelError(
+                    f"terminal state {r // A} is not absorbing: P({r // A} | {r // A}, a={r % A}) = "
+                    f"{self_prob[bad[0]]:.6g}; terminal states must have P(s|s, a) = 1 for every a "
+                    "(thesis eq. 4.2)."
+                )
+            Rt = R[term_idx]
+            if np.any(Rt != 0):
+                i, a = np.argwhere(Rt != 0)[0]
+                raise ModelError(
+                    f"terminal state {term_idx[i]} has reward R[{term_idx[i]}, {a}] = {Rt[i, a]:.6g}; "
+                    "terminal states must be reward-free (thesis eq. 4.2)."
+                )
+            if d0[~terminal].sum() <= 0:
+                raise ModelError(
+                    "d0 puts all its mass on terminal states; give some mass to a non-terminal state."
+                )
+
+        for arr in (R, d0, terminal, P.data, P.indices, P.indptr):
+            arr.setflags(write=False)
+        object.__setattr__(self, "P", P)
+        object.__setattr__(self, "R", R)
+        object.__setattr__(self, "d0", d0)
+        object.__setattr__(self, "gamma", gamma)
+        object.__setattr__(self, "terminal", terminal)
+
+    # ------------------------------------------------------------------ sizes and views
+    @property
+    def n_states(self) -> int:
+        """Number of states ``S``."""
+        return self.R.shape[0]
+
+    @property
+    def n_actions(self) -> int:
+        """Number of actions ``A``."""
+        return self.R.shape[1]
+
+    @property
+    def is_episodic(self) -> bool:
+        """True for the SSP setting (``gamma == 1``)."""
+        return self.gamma == 1.0
+
+    @cached_property
+    def transient(self) -> np.ndarray:
+        """Indices of the non-terminal states, shape ``(S_T,)``."""
+        return np.flatnonzero(~self.terminal)
+
+    @cached_property
+    def transient_pairs(self) -> np.ndarray:
+        """Flat indices ``s*A + a`` of the state-action pairs of transient states, shape ``(S_T*A,)``."""
+        A = self.n_actions
+        return (self.transient[:, None] * A + np.arange(A)[None, :]).ravel()
+
+    def policy_matrix(self, policy) -> sp.csr_matrix:
+        """The sparse ``(S, S*A)`` matrix ``Pi`` with ``Pi[s, s*A + a] = pi(a|s)``.
+
+        ``policy`` is a deterministic ``(S,)`` integer array or a stochastic ``(S, A)`` array.
+        ``Pi @ P`` is the state-to-state transition matrix under the policy.
+        """
+        pi = self.as_stochastic_policy(policy)
+        S, A = pi.shape
+        rows = np.repeat(np.arange(S), A)
+        cols = np.arange(S * A)
+        return sp.csr_matrix((pi.ravel(), (rows, cols)), shape=(S, S * A))
+
+    def as_stochastic_policy(self, policy) -> np.ndarray:
+        """Validate ``policy`` and return it as an ``(S, A)`` row-stochastic array.
+
+        Accepts a deterministic policy (integer array of shape ``(S,)`` with entries in ``[0, A)``) or a
+        stochastic one (``(S, A)``, nonnegative rows summing to 1 within 1e-9).
+        """
+        S, A = self.n_states, self.n_actions
+        arr = np.asarray(policy)
+        if arr.ndim == 1:
+            if arr.shape != (S,):
+                raise ModelError(f"a deterministic policy must have shape ({S},); got {arr.shape}.")
+            if not np.issubdtype(arr.dtype, np.integer):
+                if not np.all(np.isfinite(arr)) or np.any(arr != np.round(arr)):
+                    raise ModelError("a deterministic policy must hold integer action indices.")
+                arr = arr.astype(int)
+            if np.any((arr < 0) | (arr >= A)):
+                s = int(np.flatnonzero((arr < 0) | (arr >= A))[0])
+                raise ModelError(f"policy[{s}] = {arr[s]} is not an action index in [0, {A}).")
+            out = np.zeros((S, A))
+            out[np.arange(S), arr] = 1.0
+            return out
+        if arr.shape != (S, A):
+            raise ModelError(
+                f"a policy must be deterministic with shape ({S},) or stochastic with shape ({S}, {A}); "
+                f"got {arr.shape}."
+            )
+        arr = arr.astype(float)
+        if not np.all(np.isfinite(arr)):
+            raise ModelError("the policy has NaN or infinite entries.")
+        if np.any(arr < 0):
+            s, a = np.argwhere(arr < 0)[0]
+            raise ModelError(f"policy[{s}, {a}] = {arr[s, a]:.6g} is negative; pi(a|s) must be >= 0.")
+        sums = arr.sum(axis=1)
+        bad = np.flatnonzero(np.abs(sums - 1.0) > ROW_SUM_TOL)
+        if bad.size:
+            s = int(bad[0])
+            raise ModelError(f"policy row {s} sums to {sums[s]:.12g}, not 1; pi(.|s) must be a distribution.")
+        return arr
+
+    def transition_under(self, policy) -> sp.csr_matrix:
+        """State-to-state transition matrix ``P_pi``, sparse ``(S, S)``."""
+        return (self.policy_matrix(policy) @ self.P).tocsr()
+
+    def reward_under(self, policy) -> np.ndarray:
+        """Expected one-step reward ``r_pi(s) = sum_a pi(a|s) R(s, a)``, shape ``(S,)``."""
+        return (self.as_stochastic_policy(policy) * self.R).sum(axis=1)
+
+    # ------------------------------------------------------------------ builders and conversions
+    @classmethod
+    def from_dense(cls, P, R, d0, gamma: float, terminal=None) -> MDP:
+        """Build from a dense transition array ``P[s, a, s']`` of shape ``(S, A, S)``.
+
+        Meant for small models and tests; large models should build the sparse ``(S*A, S)`` matrix.
+        """
+        P = _as_float_array(P, "P")
+        if P.ndim != 3 or P.shape[0] != P.shape[2]:
+            raise ModelError(f"P must have shape (S, A, S); got {P.shape}.")
+        S, A, _ = P.shape
+        return cls(sp.csr_matrix(P.reshape(S * A, S)), R, d0, gamma, terminal)
+
+    @classmethod
+    def from_action_matrices(cls, Ps: Sequence, R, d0, gamma: float, terminal=None) -> MDP:
+        """Build from per-action matrices ``Ps[a]`` of shape ``(S, S)`` (dense or sparse).
+
+        ``Ps[a][s, s'] = P(s' | s, a)``, the layout of pymdptoolbox and most textbooks.
+        """
+        if len(Ps) == 0:
+            raise ModelError("from_action_matrices needs at least one action matrix.")
+        mats = [sp.csr_matrix(M, dtype=float) for M in Ps]
+        S = mats[0].shape[0]
+        for a, M in enumerate(mats):
+            if M.shape != (S, S):
+                raise ModelError(f"action matrix {a} has shape {M.shape}; every one must be ({S}, {S}).")
+        A = len(mats)
+        # Interleave rows: stacked row a*S + s must land at s*A + a.
+        stacked = sp.vstack(mats, format="csr")
+        order = (np.arange(S)[:, None] + S * np.arange(A)[None, :]).ravel()
+        return cls(stacked[order], R, d0, gamma, terminal)
+
+    def to_dense(self) -> np.ndarray:
+        """Dense transition array ``P[s, a, s']`` of shape ``(S, A, S)`` (small models only)."""
+        S, A = self.n_states, self.n_actions
+        return self.P.toarray().reshape(S, A, S)
+
+    def to_action_matrices(self) -> list[sp.csr_matrix]:
+        """Per-action sparse matrices ``[P_a]`` with ``P_a[s, s'] = P(s'|s, a)``."""
+        S, A = self.n_states, self.n_actions
+        return [self.P[np.arange(S) * A + a] for a in range(A)]
+
+    def with_rewards(self, R) -> MDP:
+        """The same dynamics with another reward array ``R`` of shape ``(S, A)``."""
+        return MDP(self.P, R, self.d0, self.gamma, self.terminal)
+
+    def with_initial(self, d0) -> MDP:
+        """The same MDP with another initial distribution ``d0`` of shape ``(S,)``."""
+        return MDP(self.P, self.R, d0, self.gamma, self.terminal)
+
+    def __repr__(self) -> str:
+        kind = "episodic (SSP)" if self.is_episodic else f"discounted, gamma={self.gamma:g}"
+        return (
+            f"MDP(S={self.n_states}, A={self.n_actions}, {kind}, terminal={int(self.terminal.sum())}, "
+            f"nnz(P)={self.P.nnz})"
+        )
