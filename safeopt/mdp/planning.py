@@ -1,0 +1,259 @@
+"""Planning: value iteration, policy iteration, exact policy evaluation (thesis sections 2.3, 4.1).
+
+Values are expected total rewards: discounted ``V(s) = E[sum_t gamma^t R(s_t, a_t) | s_0 = s]``, or for
+an SSP the expected total reward until termination (``V = 0`` on terminal states). Rewards are
+maximised. Every result carries a *certified* bound on ``||V - V*||_inf``, not a heuristic residual.
+"""
+
+from __future__ import annotations
+
+import warnings
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+
+from safeopt.errors import ModelError
+from safeopt.mdp.model import MDP
+from safeopt.mdp.properness import _list, improper_states, proper_policy
+
+__all__ = [
+    "PlanningResult",
+    "bellman_residual",
+    "greedy_policy",
+    "policy_evaluation",
+    "policy_iteration",
+    "q_values",
+    "value_iteration",
+]
+
+
+@dataclass(frozen=True)
+class PlanningResult:
+    """The outcome of a planning method.
+
+    Attributes
+    ----------
+    V:
+        Value function, shape ``(S,)`` (0 on terminal states of an SSP).
+    policy:
+        Deterministic greedy policy, shape ``(S,)``, action indices.
+    iterations:
+        Number of Bellman backups (value iteration) or policy improvements (policy iteration).
+    residual:
+        ``||T V - V||_inf``, the Bellman residual of the returned ``V``.
+    bound:
+        Certified upper bound on ``||V - V*||_inf`` (see the method's docstring for how it is derived);
+        ``inf`` when no bound could be certified.
+    method:
+        ``"value_iteration"`` or ``"policy_iteration"``.
+    """
+
+    V: np.ndarray
+    policy: np.ndarray
+    iterations: int
+    residual: float
+    bound: float
+    method: str
+
+
+def q_values(mdp: MDP, V) -> np.ndarray:
+    """``Q(s, a) = R(s, a) + gamma * sum_s' P(s'|s, a) V(s')``, shape ``(S, A)``. ``V`` has shape ``(S,)``."""
+    V = np.asarray(V, dtype=float)
+    if V.shape != (mdp.n_states,):
+        raise ModelError(f"V must have shape ({mdp.n_states},); got {V.shape}.")
+    return mdp.R + mdp.gamma * (mdp.P @ V).reshape(mdp.n_states, mdp.n_actions)
+
+
+def _bellman(mdp: MDP, V: np.ndarray) -> np.ndarray:
+    TV = q_values(mdp, V).max(axis=1)
+    TV[mdp.terminal] = 0.0
+    return TV
+
+
+def bellman_residual(mdp: MDP, V) -> float:
+    """``||T V - V||_inf`` with ``T`` the Bellman optimality operator."""
+    V = np.asarray(V, dtype=float)
+    return float(np.max(np.abs(_bellman(mdp, V) - V)))
+
+
+def greedy_policy(mdp: MDP, V, *, current=None) -> np.ndarray:
+    """A deterministic policy greedy for ``V``, shape ``(S,)``.
+
+    Ties are broken towards ``current`` (if given: an action within a relative 1e-12 of the maximum is
+    kept), otherwise towards the lowest action index, so the result is reproducible.
+    """
+    Q = q_values(mdp, V)
+    best = np.argmax(Q, axis=1)
+    if current is not None:
+        current = np.asarray(current, dtype=int)
+        qmax = Q[np.arange(mdp.n_states), best]
+        qcur = Q[np.arange(mdp.n_states), current]
+        keep = qcur >= qmax - 1e-12 * (1.0 + np.abs(qmax))
+        best = np.where(keep, current, best)
+    return best
+
+
+def policy_evaluation(mdp: MDP, policy) -> np.ndarray:
+    """Exact value of ``policy`` by one sparse linear solve, shape ``(S,)``.
+
+    Discounted: ``(I - gamma P_pi) V = r_pi``. SSP: ``(I - Q_pi) V_T = r_pi`` on the transient states,
+    ``V = 0`` on terminal ones; raises :class:`ModelError` naming the states from which an SSP policy is
+    improper (its value is then undefined). ``policy``: deterministic ``(S,)`` or stochastic ``(S, A)``.
+    """
+    pi = mdp.as_stochastic_policy(policy)
+    r = (pi * mdp.R).sum(axis=1)
+    Ppi = mdp.transition_under(pi)
+    if mdp.is_episodic:
+        bad = improper_states(mdp, pi)
+        if bad.size:
+            raise ModelError(
+                f"the policy is improper from state(s) {_list(bad)}: it does not terminate with "
+                "probability 1, so its SSP value is undefined. Use a proper policy "
+                "(safeopt.mdp.properness.proper_policy gives one)."
+            )
+        T = mdp.transient
+        M = sp.identity(T.size, format="csc") - Ppi[T][:, T].tocsc()
+        V = np.zeros(mdp.n_states)
+        V[T] = spla.spsolve(M, r[T])
+        return V
+    M = (sp.identity(mdp.n_states, format="csc") - mdp.gamma * Ppi).tocsc()
+    return np.asarray(spla.spsolve(M, r), dtype=float)
+
+
+def _ssp_bound(mdp: MDP, V_pi: np.ndarray) -> tuple[float, float]:
+    """Certified ``||V_pi - V*||_inf`` bound for the exact value ``V_pi`` of a proper policy.
+
+    With ``e = T V_pi - V_pi >= 0`` and ``pi*`` an optimal proper policy,
+    ``0 <= V* - V_pi = N_{pi*} (T_{pi*} V_pi - V_pi) <= ||e||_inf L_{pi*}``, where ``N_{pi*}`` is the
+    fundamental matrix and ``L_{pi*}`` the expected episode length of ``pi*``. If every transient reward
+    is at most ``-c < 0`` then ``L_{pi*} <= -V*/c <= -V_pi / c``, which makes the bound computable.
+    Returns ``(bound, residual)``; the bound is ``inf`` (with a warning) when rewards are not strictly
+    negative on transient states.
+    """
+    e = np.maximum(_bellman(mdp, V_pi) - V_pi, 0.0)
+    e[mdp.terminal] = 0.0
+    residual = float(np.max(np.abs(_bellman(mdp, V_pi) - V_pi)))
+    emax = float(e.max())
+    c = -float(mdp.R[mdp.transient].max())
+    if emax == 0.0:
+        return 0.0, residual
+    if c <= 0:
+        warnings.warn(
+            "SSP rewards are not strictly negative on transient states, so the episode length of an "
+            "optimal policy is not bounded a priori and no certified bound on ||V - V*|| is available "
+            "(bound = inf). Make every transient reward < 0 to get one.",
+            stacklevel=3,
+        )
+        return float("inf"), residual
+    L_bar = -V_pi[mdp.transient] / c
+    return emax * float(L_bar.max()), residual
+
+
+def value_iteration(mdp: MDP, *, tol: float = 1e-8, max_iter: int = 100_000, V0=None) -> PlanningResult:
+    """Value iteration with a stopping rule that certifies ``||V - V*||_inf <= tol``.
+
+    Discounted MDPs: iterate ``V_{k+1} = T V_k`` and stop as soon as
+    ``gamma / (1 - gamma) * ||V_{k+1} - V_k||_inf <= tol``; since ``T`` is a ``gamma``-contraction this
+    bounds ``||V_{k+1} - V*||_inf`` (the returned ``bound``). ``V = V_{k+1}`` is returned as is: it is the
+    true value estimate, not one "converged in span" up to a constant.
+
+    SSPs (``gamma == 1``, where ``T`` need not contract in the sup norm): at checkpoints (iterations
+    16, 32, 64, ... and whenever ``||V_{k+1} - V_k|| <= tol``) the greedy policy ``pi`` of ``V_k`` is
+    evaluated exactly; if it is proper, ``V = V^pi`` is a lower bound on ``V*`` and ``V* - V^pi <=
+    ||T V^pi - V^pi||_inf * L`` with ``L`` a bound on the optimal episode length (``-V^pi / c`` when every
+    transient reward is ``<= -c < 0``). Iteration stops when that certified bound is ``<= tol`` and
+    returns ``V = V^pi``.
+
+    Raises :class:`ModelError` if ``max_iter`` is reached without the certificate (the message states
+    the residual and bound reached).
+    """
+    if tol <= 0:
+        raise ModelError(f"tol must be > 0; got {tol}.")
+    V = np.zeros(mdp.n_states) if V0 is None else np.array(V0, dtype=float)
+    if V.shape != (mdp.n_states,):
+        raise ModelError(f"V0 must have shape ({mdp.n_states},); got {V.shape}.")
+    V[mdp.terminal] = 0.0
+    gamma = mdp.gamma
+    next_check = 16
+    bound = float("inf")
+    residual = float("inf")
+    for k in range(1, max_iter + 1):
+        V_new = _bellman(mdp, V)
+        residual = float(np.max(np.abs(V_new - V)))
+        V = V_new
+        if not mdp.is_episodic:
+            bound = gamma / (1.0 - gamma) * residual
+            if bound <= tol:
+                return PlanningResult(V, greedy_policy(mdp, V), k, bellman_residual(mdp, V), bound,
+                                      "value_iteration")
+            continue
+        if k >= next_check or residual <= tol:
+            next_check = 2 * k
+            pi = greedy_policy(mdp, V)
+            if improper_states(mdp, pi).size:
+                continue
+            V_pi = policy_evaluation(mdp, pi)
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                bound, res_pi = _ssp_bound(mdp, V_pi)
+            if bound <= tol:
+                return PlanningResult(V_pi, greedy_policy(mdp, V_pi, current=pi), k, res_pi, bound,
+                                      "value_iteration")
+            if not np.isfinite(bound) and residual <= tol:
+                _ssp_bound(mdp, V_pi)  # re-issue the warning for the caller
+                return PlanningResult(V_pi, pi, k, res_pi, bound, "value_iteration")
+    raise ModelError(
+        f"value iteration did not certify ||V - V*|| <= {tol:g} within max_iter={max_iter} iterations "
+        f"(last residual {residual:.3g}, bound {bound:.3g}); raise max_iter or use policy_iteration."
+    )
+
+
+def policy_iteration(mdp: MDP, *, initial_policy=None, max_iter: int = 10_000) -> PlanningResult:
+    """Howard's policy iteration with exact evaluation by sparse solves.
+
+    Each step evaluates the current deterministic policy exactly (:func:`policy_evaluation`) and improves
+    it greedily, keeping the current action on ties, until no state changes. For an SSP it must start
+    from a proper policy: ``initial_policy`` if given (:class:`ModelError` if it is improper), otherwise
+    one built by :func:`~safeopt.mdp.properness.proper_policy` (which raises if none exists). If an
+    improvement step produced an improper policy the SSP violates the standard assumption that improper
+    policies have value ``-inf``; this is reported as a :class:`ModelError`.
+
+    The returned ``bound`` on ``||V - V*||_inf``: discounted ``||T V - V||_inf / (1 - gamma)``; SSP as in
+    :func:`value_iteration`.
+    """
+    if initial_policy is None:
+        policy = proper_policy(mdp) if mdp.is_episodic else np.argmax(mdp.R, axis=1)
+    else:
+        policy = np.asarray(initial_policy)
+        if policy.ndim != 1:
+            raise ModelError("policy_iteration needs a deterministic initial policy of shape (S,).")
+        mdp.as_stochastic_policy(policy)  # validates
+        policy = policy.astype(int)
+        if mdp.is_episodic and improper_states(mdp, policy).size:
+            raise ModelError(
+                f"the initial policy is improper from state(s) {_list(improper_states(mdp, policy))}; "
+                "policy iteration for an SSP must start from a proper policy (omit initial_policy to "
+                "have one built)."
+            )
+    for k in range(1, max_iter + 1):
+        V = policy_evaluation(mdp, policy)
+        new = greedy_policy(mdp, V, current=policy)
+        if np.array_equal(new, policy):
+            if mdp.is_episodic:
+                bound, residual = _ssp_bound(mdp, V)
+            else:
+                residual = bellman_residual(mdp, V)
+                bound = residual / (1.0 - mdp.gamma)
+            return PlanningResult(V, policy, k, residual, bound, "policy_iteration")
+        if mdp.is_episodic and improper_states(mdp, new).size:
+            raise ModelError(
+                "policy improvement produced a policy that is improper from state(s) "
+                f"{_list(improper_states(mdp, new))}: some improper policy has a finite (non -inf) value, "
+                "which violates the SSP assumptions (every cycle avoiding termination must have negative "
+                "total reward). Make transient rewards strictly negative."
+            )
+        policy = new
+    raise ModelError(f"policy iteration did not converge within max_iter={max_iter} improvements.")
+

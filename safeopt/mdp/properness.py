@@ -1,0 +1,174 @@
+"""Termination in the episodic (SSP) setting: proper policies and Assumption 4.1.1.
+
+A policy is *proper* if, from every state, it reaches a terminal state with probability 1 (thesis
+eq. 4.1). Properness depends only on which transitions have positive probability, so it is decided on
+the transition graph, not by floating-point solves.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+
+from safeopt.errors import ModelError
+from safeopt.mdp.model import MDP
+
+__all__ = [
+    "backward_reachable",
+    "check_termination_reachable",
+    "check_every_policy_proper",
+    "expected_episode_length",
+    "improper_states",
+    "is_proper",
+    "proper_policy",
+]
+
+
+def backward_reachable(G: sp.csr_matrix, target: np.ndarray) -> np.ndarray:
+    """States that can reach ``target`` in the directed graph ``G`` (``G[s, t] > 0``: an edge s -> t).
+
+    ``G`` is a sparse ``(S, S)`` matrix, ``target`` a boolean mask ``(S,)``. Breadth-first, one sparse
+    product per layer (no loop over states). Returns a boolean mask ``(S,)`` that includes ``target``.
+    """
+    reach = np.asarray(target, dtype=bool).copy()
+    frontier = reach.copy()
+    E = (G != 0).tocsr().astype(np.float64)
+    while frontier.any():
+        new = (E @ frontier.astype(np.float64)) > 0  # s with an edge into the frontier
+        new &= ~reach
+        reach |= new
+        frontier = new
+    return reach
+
+
+def improper_states(mdp: MDP, policy) -> np.ndarray:
+    """States from which ``policy`` does not terminate with probability 1, as sorted indices.
+
+    In a finite Markov chain, termination from ``s`` is certain iff every state reachable from ``s`` can
+    itself reach the terminal set; so ``s`` is improper iff it can reach a state that cannot reach the
+    terminal set. Decided on the graph of positive transitions under ``policy``. For a discounted MDP
+    there is nothing to check and the result is empty.
+    """
+    if not mdp.is_episodic:
+        return np.zeros(0, dtype=int)
+    Ppi = mdp.transition_under(policy)
+    can_terminate = backward_reachable(Ppi, mdp.terminal)
+    doomed = ~can_terminate  # never terminate from here
+    bad = backward_reachable(Ppi, doomed)
+    return np.flatnonzero(bad)
+
+
+def is_proper(mdp: MDP, policy) -> bool:
+    """True if ``policy`` terminates with probability 1 from every state (thesis eq. 4.1).
+
+    ``policy``: deterministic ``(S,)`` or stochastic ``(S, A)``. Always True for a discounted MDP.
+    """
+    return improper_states(mdp, policy).size == 0
+
+
+def check_termination_reachable(mdp: MDP) -> None:
+    """Check Assumption 4.1.1 in its weak form: from every state some policy reaches termination.
+
+    Equivalently a proper policy exists. Raises :class:`ModelError` naming the states from which no
+    policy can terminate. A no-op for discounted MDPs.
+    """
+    if not mdp.is_episodic:
+        return
+    G = _union_graph(mdp)
+    ok = backward_reachable(G, mdp.terminal)
+    if not ok.all():
+        bad = np.flatnonzero(~ok)
+        raise ModelError(
+            f"no policy reaches a terminal state from state(s) {_list(bad)} (Assumption 4.1.1 fails): "
+            "add transitions towards a terminal state, make these states terminal, or use gamma < 1."
+        )
+
+
+def check_every_policy_proper(mdp: MDP) -> None:
+    """Check Assumption 4.1.1 in its strong form: every policy is proper.
+
+    A policy can avoid termination forever exactly when there is a nonempty set ``C`` of transient
+    states in which every state has an action that stays in ``C`` with probability 1. The largest such
+    ``C`` is found by repeatedly removing states all of whose actions can leave it. Raises
+    :class:`ModelError` naming the states of ``C``.
+    """
+    if not mdp.is_episodic:
+        return
+    S, A = mdp.n_states, mdp.n_actions
+    C = ~mdp.terminal.copy()
+    while True:
+        # leave[s*A+a] = P((not C) | s, a) > 0
+        leave = (mdp.P @ (~C).astype(float)) > 0
+        keepable = (~leave.reshape(S, A)).any(axis=1) & C
+        if np.array_equal(keepable, C):
+            break
+        C = keepable
+    if C.any():
+        raise ModelError(
+            f"some policy never terminates from state(s) {_list(np.flatnonzero(C))}: each of them has an "
+            "action that stays inside this set with probability 1 (strong Assumption 4.1.1 fails)."
+        )
+
+
+def proper_policy(mdp: MDP) -> np.ndarray:
+    """A deterministic proper policy, shape ``(S,)``, or :class:`ModelError` if none exists.
+
+    Built layer by layer backwards from the terminal states: each state takes an action with positive
+    probability of moving into the set of states already known to terminate, so the layer index
+    strictly decreases with positive probability at each step and termination is certain. Terminal
+    states get action 0. For a discounted MDP returns all zeros.
+    """
+    S, A = mdp.n_states, mdp.n_actions
+    policy = np.zeros(S, dtype=int)
+    if not mdp.is_episodic:
+        return policy
+    done = mdp.terminal.copy()
+    while not done.all():
+        hit = (mdp.P @ done.astype(float)).reshape(S, A) > 0  # action reaches `done` w.p. > 0
+        hit[done] = False
+        new = hit.any(axis=1)
+        if not new.any():
+            bad = np.flatnonzero(~done)
+            raise ModelError(
+                f"no proper policy exists: state(s) {_list(bad)} cannot reach a terminal state under any "
+                "policy (Assumption 4.1.1 fails)."
+            )
+        policy[new] = np.argmax(hit[new], axis=1)
+        done |= new
+    return policy
+
+
+def expected_episode_length(mdp: MDP, policy) -> np.ndarray:
+    """Expected number of steps until termination from each state, shape ``(S,)`` (0 on terminals).
+
+    Solves ``(I - Q_pi) L = 1`` on the transient states (``Q_pi`` = transitions among transient states).
+    Raises :class:`ModelError` naming the states from which the policy is improper (infinite length).
+    For a discounted MDP this is the expected discounted horizon ``1 / (1 - gamma)`` for every state.
+    """
+    if not mdp.is_episodic:
+        return np.full(mdp.n_states, 1.0 / (1.0 - mdp.gamma))
+    bad = improper_states(mdp, policy)
+    if bad.size:
+        raise ModelError(
+            f"the policy is improper: from state(s) {_list(bad)} it never terminates with probability 1, "
+            "so the expected episode length is infinite."
+        )
+    T = mdp.transient
+    Q = mdp.transition_under(policy)[T][:, T]
+    L = np.zeros(mdp.n_states)
+    L[T] = spla.spsolve((sp.identity(T.size, format="csc") - Q).tocsc(), np.ones(T.size))
+    return L
+
+
+def _union_graph(mdp: MDP) -> sp.csr_matrix:
+    """``(S, S)`` graph with an edge s -> t if some action moves s to t with positive probability."""
+    S, A = mdp.n_states, mdp.n_actions
+    agg = sp.csr_matrix((np.ones(S * A), (np.repeat(np.arange(S), A), np.arange(S * A))), shape=(S, S * A))
+    return (agg @ (mdp.P != 0).astype(float)).tocsr()
+
+
+def _list(idx: np.ndarray, limit: int = 10) -> str:
+    idx = [int(i) for i in idx]
+    head = ", ".join(map(str, idx[:limit]))
+    return head + (f", ... ({len(idx)} in all)" if len(idx) > limit else "")

@@ -1,0 +1,22 @@
+"""LP backends behind one interface; every solution carries a certificate safeopt computed itself.
+
+>>> from safeopt.solvers import LinearProgram, solve_lp
+>>> sol = solve_lp(LinearProgram(c=[1.0, 2.0], A_eq=[[1.0, 1.0]], b_eq=[1.0]))
+>>> round(sol.objective, 6), sol.duality_gap < 1e-7
+(1.0, True)
+"""
+
+from safeopt.solvers.api import BACKENDS, DEFAULT_TOL, available_backends, solve_lp, verified_solution
+from safeopt.solvers.lp import Certificate, LinearProgram, LPSolution, certify
+
+__all__ = [
+    "BACKENDS",
+    "DEFAULT_TOL",
+    "Certificate",
+    "LPSolution",
+    "LinearProgram",
+    "available_backends",
+    "certify",
+    "solve_lp",
+    "verified_solution",
+]

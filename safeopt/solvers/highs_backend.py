@@ -1,0 +1,48 @@
+"""HiGHS through ``scipy.optimize.linprog`` (interior point ``highs-ipm`` or dual simplex ``highs-ds``)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from safeopt.solvers.lp import LinearProgram
+from safeopt.solvers.raw import FAILED, INFEASIBLE, OPTIMAL, UNBOUNDED, RawResult
+
+
+def available() -> bool:
+    try:
+        from scipy.optimize import linprog  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+def solve(lp: LinearProgram, *, tol: float, method: str = "highs-ipm", **options) -> RawResult:
+    """Solve ``lp`` with HiGHS. scipy reports marginals ``d obj / d b``, which are ``-y`` here."""
+    from scipy.optimize import linprog
+
+    opts = {"primal_feasibility_tolerance": min(1e-9, tol / 10),
+            "dual_feasibility_tolerance": min(1e-9, tol / 10)}
+    if method == "highs-ipm":
+        opts["ipm_optimality_tolerance"] = min(1e-10, tol / 100)
+    opts.update(options)
+    res = linprog(
+        lp.c,
+        A_eq=lp.A_eq if lp.m_eq else None,
+        b_eq=lp.b_eq if lp.m_eq else None,
+        A_ub=lp.A_ub if lp.m_ub else None,
+        b_ub=lp.b_ub if lp.m_ub else None,
+        bounds=np.column_stack([lp.lb, lp.ub]),
+        method=method,
+        options=opts,
+    )
+    status = f"{res.status}: {res.message}"
+    iters = int(getattr(res, "nit", -1) or -1)
+    if res.status == 2:
+        return RawResult(INFEASIBLE, status, iterations=iters)
+    if res.status == 3:
+        return RawResult(UNBOUNDED, status, iterations=iters)
+    if res.status != 0 or res.x is None:
+        return RawResult(FAILED, status, iterations=iters)
+    y_eq = -np.asarray(res.eqlin.marginals) if lp.m_eq else np.zeros(0)
+    y_ub = -np.asarray(res.ineqlin.marginals) if lp.m_ub else np.zeros(0)
+    return RawResult(OPTIMAL, status, np.asarray(res.x, dtype=float), y_eq, y_ub, iters)
