@@ -1,0 +1,415 @@
+"""Loading the 280 NGSIM US-101 on-ramp merges (processed files, or the full public NGSIM format).
+
+Units are NGSIM's: feet, ft/s, ft/s^2, frames of 0.1 s. One :class:`Merge` per (file, Vehicle_ID):
+the ego's per-frame states and its per-frame front and back vehicles in the target lane (lane 5),
+plus the vehicle ahead in its own lane (NGSIM's ``Preceeding``/``Space_Hdwy``).
+
+Where the data comes from (:func:`locate_data`): a path argument, else the ``SAFEOPT_DATA``
+environment variable, else the user cache (``~/.cache/safeopt/us101-merges``, created by
+``safeopt data fetch``), else a :class:`~safeopt.errors.DataError` saying how to get it.
+
+Missing frames (13 of the 280 vehicles): in the processed files a merging vehicle's rows stop when
+its Local_X drops below 57.15 ft, so a hole in its frames means it crossed into lane 5 there and
+drifted back out later (every hole is in lane 5 or at its edge). The merge is complete at the first
+hole: :func:`read_processed_csv` keeps the rows before it and drops the rest (counted in
+``Merge.dropped_rows``). Every kept step is therefore a one-frame step.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from safeopt.errors import DataError
+
+__all__ = [
+    "MERGE_X_FT",
+    "GORE_Y_FT",
+    "DEFAULT_OTHER_LENGTH_FT",
+    "DEFAULT_OTHER_WIDTH_FT",
+    "PROCESSED_FILES",
+    "CHECKSUMS",
+    "Merge",
+    "locate_data",
+    "data_candidates",
+    "sha256",
+    "verify_checksums",
+    "read_processed_csv",
+    "load_merges",
+]
+
+#: A merge is complete when the ego's front centre is left of this Local_X (inside lane 5), ft.
+MERGE_X_FT = 57.15
+#: The Cahuenga off-ramp gore: a merge must complete before the ego's front reaches it, ft.
+GORE_Y_FT = 1344.5
+#: Length and width assumed for the front/back/leader vehicles, whose sizes the processed files lack
+#: (ft; the median NGSIM car is 14.5 ft long and 6.4 ft wide in these files).
+DEFAULT_OTHER_LENGTH_FT = 15.0
+DEFAULT_OTHER_WIDTH_FT = 6.0
+#: Placeholders the processed files use where no front / back vehicle was recorded (x, y).
+FRONT_PLACEHOLDER = (55.0, 1383.0)
+BACK_PLACEHOLDER = (55.0, 200.0)
+
+#: The processed files: (csv, period label, .mat of merging Vehicle_IDs).
+PROCESSED_FILES: tuple[tuple[str, str, str], ...] = (
+    ("df1.csv", "0750", "merging_0750.mat"),
+    ("df2.csv", "0805", "merging_0805.mat"),
+    ("df3.csv", "0820", "merging_0820.mat"),
+)
+
+#: sha256 of the processed files (from the data README).
+CHECKSUMS: dict[str, str] = {
+    "df1.csv": "61fdc821ae41b55e9dc060df947abf288605b9199c367121d90e8e221241c2c7",
+    "df2.csv": "dfbcd5a975aae222f3a9eacb301d3e2e7efccb255de8209e7eed2e149a01d550",
+    "df3.csv": "9ca64ec1397a6be751f99f0c92af62daca6a2106e090972a5afd793f967e7e7f",
+    "merging_0750.mat": "561d6836225a8674f5b6c9c30fa4a492f42b4bd7cd10e28d8c8a33cbeff14b87",
+    "merging_0805.mat": "48796e586d70ee23d17e62071d587deeafb19060111174cb7413e8e879607d66",
+    "merging_0820.mat": "f8244a17220713865f851375eb643677d375f0c4043871fa3870f4337baf2ce3",
+}
+
+#: Columns :func:`read_processed_csv` needs.
+PROCESSED_COLUMNS: tuple[str, ...] = (
+    "Vehicle_ID", "Frame_ID", "Local_X", "Local_Y", "v_Length", "v_Width", "v_Class", "v_Vel", "v_Acc",
+    "Lane_ID", "Preceeding", "Space_Hdwy", "yielding_pos_X", "yielding_pos_Y", "yielding_vel",
+    "yielding_acc", "front_pos_X", "front_pos_Y", "front_vel", "front_acc", "front_gap",
+)
+
+HOW_TO_GET = (
+    "get the data with `safeopt data fetch` (downloads and checksum-verifies it into "
+    "~/.cache/safeopt/us101-merges), or point SAFEOPT_DATA (or --data) at a folder holding df1.csv, "
+    "df2.csv, df3.csv"
+)
+
+
+@dataclass(frozen=True, eq=False)
+class Merge:
+    """One recorded merge: every field is a (T,) array over its consecutive frames unless noted.
+
+    Ego: ``x``, ``y`` (front centre, ft), ``vel`` (ft/s), ``acc`` (ft/s^2), ``lane`` (int: 7 ramp,
+    6 auxiliary, 5 target), scalars ``length``, ``width`` (ft) and ``v_class``.
+    Front vehicle in the target lane: ``front_x``, ``front_rear_y`` (its REAR, ft), ``front_vel``,
+    ``front_length``, ``front_width``, ``front_present`` (False on placeholder rows).
+    Back vehicle: ``back_x``, ``back_y`` (its FRONT), ``back_vel``, ``back_length``, ``back_width``,
+    ``back_present``. Own-lane leader: ``leader_id`` (0 = none), ``leader_y`` (its front,
+    ``y + Space_Hdwy``), ``leader_present``. ``frame``: NGSIM Frame_ID, consecutive.
+    The last row is the ego's last frame before its Local_X drops below 57.15 ft.
+    """
+
+    merge_id: str
+    source: str
+    vehicle_id: int
+    frame: np.ndarray
+    x: np.ndarray
+    y: np.ndarray
+    vel: np.ndarray
+    acc: np.ndarray
+    lane: np.ndarray
+    length: float
+    width: float
+    v_class: int
+    front_x: np.ndarray
+    front_rear_y: np.ndarray
+    front_vel: np.ndarray
+    front_length: np.ndarray
+    front_width: np.ndarray
+    front_present: np.ndarray
+    back_x: np.ndarray
+    back_y: np.ndarray
+    back_vel: np.ndarray
+    back_length: np.ndarray
+    back_width: np.ndarray
+    back_present: np.ndarray
+    leader_id: np.ndarray
+    leader_y: np.ndarray
+    leader_present: np.ndarray
+    dropped_rows: int = 0
+
+    @property
+    def n_frames(self) -> int:
+        """Number of recorded frames T."""
+        return int(self.frame.shape[0])
+
+    def displacements(self) -> np.ndarray:
+        """(T-1, 2) the human's per-frame displacements (step_x, step_y), ft/frame (the BC targets)."""
+        return np.stack([np.diff(self.x), np.diff(self.y)], axis=1)
+
+
+# ----------------------------------------------------------------------------------------------
+# locating the data
+
+
+def _holds_data(folder: Path) -> bool:
+    return all((folder / name).is_file() for name, _, _ in PROCESSED_FILES)
+
+
+def cache_dir() -> Path:
+    """The user cache folder for the data: ``$XDG_CACHE_HOME/safeopt/us101-merges`` (default ~/.cache)."""
+    base = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache")
+    return base / "safeopt" / "us101-merges"
+
+
+def data_candidates(path: str | os.PathLike | None = None) -> list[tuple[str, Path]]:
+    """The places :func:`locate_data` tries, in order, as (how it was named, folder)."""
+    out: list[tuple[str, Path]] = []
+    if path is not None:
+        out.append(("the path given", Path(path)))
+    env = os.environ.get("SAFEOPT_DATA")
+    if env:
+        out.append(("SAFEOPT_DATA", Path(env)))
+    out.append(("the user cache", cache_dir()))
+    return out
+
+
+def locate_data(path: str | os.PathLike | None = None, *, extra: Sequence[Path] = ()) -> Path:
+    """The folder holding df1.csv, df2.csv and df3.csv.
+
+    Tries ``path``, then ``$SAFEOPT_DATA``, then the user cache, then the folders in ``extra``; a
+    folder also counts when its ``us101-merges`` subfolder holds the files. A path given explicitly
+    that does not hold the files is an error (no silent fallback).
+
+    Raises
+    ------
+    DataError
+        Naming every place tried and how to get the data.
+    """
+    tried = []
+    candidates = data_candidates(path) + [("a fallback", Path(p)) for p in extra]
+    for label, folder in candidates:
+        for f in (folder, folder / "us101-merges"):
+            if _holds_data(f):
+                return f
+        tried.append(f"{label}: {folder}")
+        if label == "the path given":
+            raise DataError(f"no NGSIM merge data (df1.csv, df2.csv, df3.csv) in {folder}; {HOW_TO_GET}")
+    raise DataError("NGSIM merge data not found (tried " + "; ".join(tried) + f"); {HOW_TO_GET}")
+
+
+def sha256(path: Path) -> str:
+    """Hex sha256 of a file."""
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for chunk in iter(lambda: fh.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def verify_checksums(folder: Path, names: Sequence[str] | None = None) -> None:
+    """Check the sha256 of the named files (default: all of :data:`CHECKSUMS` present in ``folder``).
+
+    Raises
+    ------
+    DataError
+        Naming the first file whose checksum differs (it must not be used).
+    """
+    folder = Path(folder)
+    for name in names if names is not None else [n for n in CHECKSUMS if (folder / n).is_file()]:
+        got = sha256(folder / name)
+        if got != CHECKSUMS[name]:
+            raise DataError(
+                f"{folder / name} fails its sha256 check (expected {CHECKSUMS[name]}, got {got}); "
+                "the file is corrupt or not the published one: delete it and run `safeopt data fetch`"
+            )
+
+
+# ----------------------------------------------------------------------------------------------
+# validation
+
+
+def _line(i: int) -> str:
+    return f"row {i} (line {i + 2})"
+
+
+def validate_frame_table(df: pd.DataFrame, source: str, columns: Sequence[str]) -> None:
+    """Check columns, NaN, units, duplicate rows and per-vehicle frame order of an NGSIM table.
+
+    Rows are counted from 0 over the data rows (line = row + 2 with the header).
+
+    Raises
+    ------
+    DataError
+        Naming the file, row and column of the first problem.
+    """
+    missing = [c for c in columns if c not in df.columns]
+    if missing:
+        raise DataError(f"{source}: missing column(s) {', '.join(missing)} (needed: {', '.join(columns)})")
+    values = df[list(columns)]
+    non_numeric = [c for c in columns if not pd.api.types.is_numeric_dtype(values[c])]
+    if non_numeric:
+        c = non_numeric[0]
+        bad = pd.to_numeric(values[c], errors="coerce").isna() & values[c].notna()
+        i = int(np.flatnonzero(bad.to_numpy())[0]) if bad.any() else 0
+        raise DataError(f"{source}: {_line(i)}, column {c}: not a number ({values[c].iloc[i]!r})")
+    nan = values.isna().to_numpy()
+    if nan.any():
+        i, j = np.argwhere(nan)[0]
+        raise DataError(f"{source}: {_line(int(i))}, column {columns[j]}: missing value (NaN)")
+    # units: NGSIM vehicles are 8.5-25 ft long here (median 14.5 ft); in metres the median would be
+    # ~4.4, which no file in feet can reach.
+    length = values["v_Length"].to_numpy(float)
+    if np.median(length) < 8.0:
+        i = int(np.argmin(length))
+        raise DataError(
+            f"{source}: {_line(i)}, column v_Length: values look like metres, not feet (median "
+            f"{np.median(length):.2f}; NGSIM cars are 10-25 ft long); convert every position, length, "
+            "speed and acceleration to NGSIM's feet (x 3.2808)"
+        )
+    vid = values["Vehicle_ID"].to_numpy()
+    frame = values["Frame_ID"].to_numpy()
+    dup = pd.DataFrame({"v": vid, "f": frame}).duplicated().to_numpy()
+    if dup.any():
+        i = int(np.flatnonzero(dup)[0])
+        raise DataError(
+            f"{source}: {_line(i)}, column Frame_ID: duplicate row for Vehicle_ID {vid[i]:g}, "
+            f"Frame_ID {frame[i]:g} (each vehicle has one row per frame)"
+        )
+    same = vid[1:] == vid[:-1]
+    back = same & (np.diff(frame) <= 0)
+    if back.any():
+        i = int(np.flatnonzero(back)[0]) + 1
+        raise DataError(
+            f"{source}: {_line(i)}, column Frame_ID: frames of Vehicle_ID {vid[i]:g} are not increasing "
+            f"({frame[i - 1]:g} then {frame[i]:g}); sort each vehicle's rows by Frame_ID"
+        )
+
+
+# ----------------------------------------------------------------------------------------------
+# the processed files
+
+
+def _first_run(frames: np.ndarray) -> int:
+    """Length of the leading run of consecutive frames."""
+    holes = np.flatnonzero(np.diff(frames) != 1)
+    return int(holes[0]) + 1 if holes.size else int(frames.shape[0])
+
+
+def merges_from_table(
+    df: pd.DataFrame,
+    source: str,
+    *,
+    front_length: np.ndarray | None = None,
+    front_width: np.ndarray | None = None,
+    back_length: np.ndarray | None = None,
+    back_width: np.ndarray | None = None,
+) -> list[Merge]:
+    """Group a validated processed-format table into one :class:`Merge` per Vehicle_ID.
+
+    Optional (rows,) arrays give the front/back vehicles' real sizes (the raw-format path knows
+    them); otherwise :data:`DEFAULT_OTHER_LENGTH_FT` / :data:`DEFAULT_OTHER_WIDTH_FT` stand in.
+    """
+    n_rows = len(df)
+    sizes = {
+        "front_length": front_length, "front_width": front_width,
+        "back_length": back_length, "back_width": back_width,
+    }
+    for key, default in (("front_length", DEFAULT_OTHER_LENGTH_FT), ("front_width", DEFAULT_OTHER_WIDTH_FT),
+                         ("back_length", DEFAULT_OTHER_LENGTH_FT), ("back_width", DEFAULT_OTHER_WIDTH_FT)):
+        sizes[key] = np.full(n_rows, default) if sizes[key] is None else np.asarray(sizes[key], float)
+    col = {c: df[c].to_numpy(float) for c in PROCESSED_COLUMNS}
+    vid = col["Vehicle_ID"].astype(np.int64)
+    stem = Path(source).stem
+    # one vehicle's rows are contiguous in the files; group stably anyway
+    order = np.argsort(vid, kind="stable")
+    starts = np.flatnonzero(np.r_[True, vid[order][1:] != vid[order][:-1]])
+    ends = np.r_[starts[1:], n_rows]
+    merges = []
+    for s, e in zip(starts, ends):
+        rows = order[s:e]
+        rows = rows[np.argsort(col["Frame_ID"][rows], kind="stable")]
+        keep = _first_run(col["Frame_ID"][rows].astype(np.int64))
+        dropped = rows.shape[0] - keep
+        r = rows[:keep]
+        front_present = ~(np.isclose(col["front_pos_X"][r], FRONT_PLACEHOLDER[0])
+                          & np.isclose(col["front_pos_Y"][r], FRONT_PLACEHOLDER[1]))
+        back_present = ~(np.isclose(col["yielding_pos_X"][r], BACK_PLACEHOLDER[0])
+                         & np.isclose(col["yielding_pos_Y"][r], BACK_PLACEHOLDER[1]))
+        leader_id = col["Preceeding"][r].astype(np.int64)
+        hdwy = col["Space_Hdwy"][r]
+        v = int(vid[r[0]])
+        merges.append(
+            Merge(
+                merge_id=f"{stem}:{v}",
+                source=Path(source).name,
+                vehicle_id=v,
+                frame=col["Frame_ID"][r].astype(np.int64),
+                x=col["Local_X"][r],
+                y=col["Local_Y"][r],
+                vel=col["v_Vel"][r],
+                acc=col["v_Acc"][r],
+                lane=col["Lane_ID"][r].astype(np.int64),
+                length=float(np.median(col["v_Length"][r])),
+                width=float(np.median(col["v_Width"][r])),
+                v_class=int(col["v_Class"][r[0]]),
+                front_x=col["front_pos_X"][r],
+                front_rear_y=col["front_pos_Y"][r],
+                front_vel=col["front_vel"][r],
+                front_length=sizes["front_length"][r],
+                front_width=sizes["front_width"][r],
+                front_present=front_present,
+                back_x=col["yielding_pos_X"][r],
+                back_y=col["yielding_pos_Y"][r],
+                back_vel=col["yielding_vel"][r],
+                back_length=sizes["back_length"][r],
+                back_width=sizes["back_width"][r],
+                back_present=back_present,
+                leader_id=leader_id,
+                leader_y=col["Local_Y"][r] + hdwy,
+                leader_present=(leader_id > 0) & (hdwy > 0),
+                dropped_rows=int(dropped),
+            )
+        )
+    return merges
+
+
+def read_processed_csv(path: str | os.PathLike) -> list[Merge]:
+    """Read and validate one processed file (``df1.csv`` ...) into its merges (sorted by Vehicle_ID).
+
+    Raises
+    ------
+    DataError
+        If the file is missing or unreadable, lacks a column, has a NaN, a duplicate or out-of-order
+        frame, or is in metres (the message names the file, row and column).
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise DataError(f"{path}: no such file; {HOW_TO_GET}")
+    try:
+        df = pd.read_csv(path)
+    except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError) as exc:
+        raise DataError(f"{path}: not a readable CSV file ({exc})") from exc
+    validate_frame_table(df, str(path), PROCESSED_COLUMNS)
+    return merges_from_table(df, str(path))
+
+
+def load_merges(path: str | os.PathLike | None = None, *, verify: bool = True,
+                extra: Sequence[Path] = ()) -> list[Merge]:
+    """All 280 merges of the three processed files, in file then Vehicle_ID order.
+
+    ``path``: the data folder (see :func:`locate_data` for the lookup when None). ``verify``: check
+    the files' sha256 against :data:`CHECKSUMS` first (a file that fails is never used). The
+    Vehicle_IDs are cross-checked against the ``merging_*.mat`` lists where those are present.
+    """
+    folder = locate_data(path, extra=extra)
+    if verify:
+        verify_checksums(folder)
+    merges: list[Merge] = []
+    for csv_name, _, mat_name in PROCESSED_FILES:
+        found = read_processed_csv(folder / csv_name)
+        mat = folder / mat_name
+        if mat.is_file():
+            from scipy.io import loadmat
+
+            ids = set(np.asarray(loadmat(mat)["merging"]).ravel().astype(int).tolist())
+            have = {m.vehicle_id for m in found}
+            if ids != have:
+                raise DataError(
+                    f"{folder / csv_name}: its Vehicle_IDs differ from {mat_name} "
+                    f"(only in csv: {sorted(have - ids)[:5]}, only in mat: {sorted(ids - have)[:5]})"
+                )
+        merges.extend(found)
+    return merges
