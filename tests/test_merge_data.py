@@ -1,11 +1,11 @@
 """Loading the 280 real merges, the data lookup, checksums and every DataError of the loader."""
 
 import shutil
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
 import pytest
-from merge_data_paths import DATA_DIR
 
 from safeopt.errors import DataError
 from safeopt.merge.data import (
@@ -15,6 +15,9 @@ from safeopt.merge.data import (
     read_processed_csv,
     verify_checksums,
 )
+
+#: The real data, beside the clone (../shared, as in CI); never copied into the repository.
+DATA_DIR = Path(__file__).resolve().parents[1].parent / "shared/ngsim/us101-merges"
 
 
 @pytest.fixture(scope="module")
