@@ -83,7 +83,7 @@ class MDP:
             raise ModelError(f"R has a non-finite entry R[{s}, {a}] = {R[s, a]}; rewards must be finite.")
 
         if sp.issparse(self.P):
-            P = sp.csr_matrix(self.P, dtype=float)
+            P = sp.csr_matrix(self.P, dtype=float, copy=True)
         else:
             dense = _as_float_array(self.P, "P")
             if dense.ndim != 2:
