@@ -96,8 +96,9 @@ class Merge:
     Front vehicle in the target lane: ``front_x``, ``front_rear_y`` (its REAR, ft), ``front_vel``,
     ``front_length``, ``front_width``, ``front_present`` (False on placeholder rows).
     Back vehicle: ``back_x``, ``back_y`` (its FRONT), ``back_vel``, ``back_length``, ``back_width``,
-    ``back_present``. Own-lane leader: ``leader_id`` (0 = none), ``leader_y`` (its front,
-    ``y + Space_Hdwy``), ``leader_present``. ``frame``: NGSIM Frame_ID, consecutive.
+    ``back_present``; ``front_acc``, ``back_acc`` (ft/s^2, as recorded). Own-lane leader:
+    ``leader_id`` (0 = none), ``leader_y`` (its front, ``y + Space_Hdwy``), ``leader_present``.
+    ``frame``: NGSIM Frame_ID, consecutive.
     The last row is the ego's last frame before its Local_X drops below 57.15 ft.
     """
 
@@ -125,6 +126,8 @@ class Merge:
     back_length: np.ndarray
     back_width: np.ndarray
     back_present: np.ndarray
+    front_acc: np.ndarray
+    back_acc: np.ndarray
     leader_id: np.ndarray
     leader_y: np.ndarray
     leader_present: np.ndarray
@@ -357,6 +360,8 @@ def merges_from_table(
                 back_length=sizes["back_length"][r],
                 back_width=sizes["back_width"][r],
                 back_present=back_present,
+                front_acc=col["front_acc"][r],
+                back_acc=col["yielding_acc"][r],
                 leader_id=leader_id,
                 leader_y=col["Local_Y"][r] + hdwy,
                 leader_present=(leader_id > 0) & (hdwy > 0),

@@ -1,0 +1,359 @@
+"""The behavioural-cloning network of the thesis (section 5.2.3): train, evaluate, save, load.
+
+A fully connected network (default: 4 hidden layers of 64 units, ELU; linear output), MSE loss,
+Adam with learning rate 1e-3, mapping the ten inputs of :mod:`safeopt.merge.features` to the
+next-frame displacement (a_x, a_y) in ft/frame. Inputs and targets are standardised with the
+training rows' mean and standard deviation (stored with the weights).
+
+The split is BY MERGE (:func:`split_by_merge`, fixed seed): the published code split rows at
+random, which puts frames of one vehicle on both sides and measures memorisation. Training keeps
+the weights of the epoch with the lowest validation loss.
+
+Training is deterministic on CPU (``torch.manual_seed``, a fixed number of threads, a
+``numpy.random.Generator`` for the batch order). Torch is used only in this module: the returned
+:class:`BCPolicy` evaluates the network in numpy, so the simulator never sees torch.
+
+Saved files (:func:`save_bc`): ``bc_state.pt`` (the state dict; loaded with
+``torch.load(..., weights_only=True)``) and ``bc_config.json`` (config, scaling, split, errors).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import pickle  # only for its exception type: torch.load(weights_only=True) raises it
+import tempfile
+import time
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from safeopt.errors import DataError, ModelError
+from safeopt.merge.data import Merge
+from safeopt.merge.features import FEATURE_NAMES, TARGET_NAMES, training_rows
+
+__all__ = [
+    "BCConfig",
+    "MergeSplit",
+    "BCPolicy",
+    "BCResult",
+    "split_by_merge",
+    "train_bc",
+    "evaluate_policy",
+    "save_bc",
+    "load_bc",
+    "STATE_FILE",
+    "CONFIG_FILE",
+]
+
+STATE_FILE = "bc_state.pt"
+CONFIG_FILE = "bc_config.json"
+
+
+@dataclass(frozen=True)
+class BCConfig:
+    """Network and training options (defaults: the thesis's network).
+
+    ``hidden``: widths of the hidden layers; ``activation``: "elu", "relu" or "tanh"; ``lr``: Adam's
+    learning rate; ``epochs``; ``batch_size`` (rows per Adam step); ``fractions``: (train, validation,
+    test) shares of the MERGES; ``seed``: split, initialisation and batch order; ``threads``: torch
+    CPU threads (fixed for determinism); ``drop_outliers``: drop training rows with step_y >= 12 or
+    step_x >= 0.09 ft/frame as the published code did (validation and test rows are never dropped).
+    """
+
+    hidden: tuple[int, ...] = (64, 64, 64, 64)
+    activation: str = "elu"
+    lr: float = 1e-3
+    epochs: int = 85
+    batch_size: int = 256
+    fractions: tuple[float, float, float] = (0.7, 0.15, 0.15)
+    seed: int = 0
+    threads: int = 1
+    drop_outliers: bool = True
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "hidden", tuple(int(h) for h in self.hidden))
+        object.__setattr__(self, "fractions", tuple(float(f) for f in self.fractions))
+        if self.activation not in _ACTIVATIONS:
+            raise ModelError(f"BCConfig.activation must be one of {sorted(_ACTIVATIONS)}, got {self.activation!r}")
+        if not self.hidden or min(self.hidden) < 1:
+            raise ModelError(f"BCConfig.hidden must be a non-empty tuple of positive widths, got {self.hidden}")
+        if len(self.fractions) != 3 or min(self.fractions) <= 0 or abs(sum(self.fractions) - 1.0) > 1e-9:
+            raise ModelError(f"BCConfig.fractions must be three positive shares summing to 1, got {self.fractions}")
+        if self.epochs < 1 or self.batch_size < 1 or self.threads < 1 or not self.lr > 0:
+            raise ModelError("BCConfig.epochs, batch_size and threads must be >= 1 and lr > 0")
+
+
+_ACTIVATIONS = ("elu", "relu", "tanh")
+
+
+@dataclass(frozen=True)
+class MergeSplit:
+    """Merge ids on each side of the split (disjoint; together every merge given)."""
+
+    train: tuple[str, ...]
+    validation: tuple[str, ...]
+    test: tuple[str, ...]
+
+
+def split_by_merge(merge_ids: Sequence[str], *, fractions=(0.7, 0.15, 0.15), seed: int = 0) -> MergeSplit:
+    """Split merges (not rows) into train / validation / test with a seeded permutation.
+
+    The ids are sorted first, so the split depends only on the set of ids and the seed.
+    """
+    ids = sorted(set(merge_ids))
+    if len(ids) != len(merge_ids):
+        raise ModelError("split_by_merge: merge ids must be unique")
+    if len(ids) < 3:
+        raise ModelError(f"split_by_merge needs at least 3 merges, got {len(ids)}")
+    perm = np.random.default_rng(seed).permutation(len(ids))
+    n_train = max(1, int(round(fractions[0] * len(ids))))
+    n_val = max(1, int(round(fractions[1] * len(ids))))
+    n_train = min(n_train, len(ids) - n_val - 1)
+    pick = [ids[i] for i in perm]
+    return MergeSplit(
+        train=tuple(sorted(pick[:n_train])),
+        validation=tuple(sorted(pick[n_train:n_train + n_val])),
+        test=tuple(sorted(pick[n_train + n_val:])),
+    )
+
+
+def _activation(name: str, x: np.ndarray) -> np.ndarray:
+    if name == "elu":
+        return np.where(x > 0, x, np.expm1(np.minimum(x, 0.0)))
+    if name == "relu":
+        return np.maximum(x, 0.0)
+    return np.tanh(x)
+
+
+@dataclass(frozen=True, eq=False)
+class BCPolicy:
+    """The trained network as a numpy callable ``policy(features (n, 10)) -> (n, 2)`` ft/frame.
+
+    ``weights``/``biases``: per layer, (in, out) and (out,) arrays; ``x_mean``/``x_std`` (10,) and
+    ``y_mean``/``y_std`` (2,) the standardisation.
+    """
+
+    weights: tuple[np.ndarray, ...]
+    biases: tuple[np.ndarray, ...]
+    x_mean: np.ndarray
+    x_std: np.ndarray
+    y_mean: np.ndarray
+    y_std: np.ndarray
+    activation: str = "elu"
+    name: str = "bc"
+
+    def __call__(self, features: np.ndarray) -> np.ndarray:
+        z = np.asarray(features, float)
+        if z.ndim != 2 or z.shape[1] != self.x_mean.shape[0]:
+            raise ModelError(f"BCPolicy expects features of shape (n, {self.x_mean.shape[0]}), got {z.shape}")
+        z = (z - self.x_mean) / self.x_std
+        for k, (w, b) in enumerate(zip(self.weights, self.biases)):
+            z = z @ w + b
+            if k < len(self.weights) - 1:
+                z = _activation(self.activation, z)
+        return z * self.y_std + self.y_mean
+
+
+@dataclass(frozen=True, eq=False)
+class BCResult:
+    """A trained policy with its provenance.
+
+    ``errors``: per split ("train", "validation", "test") and output ("step_x", "step_y"), the
+    RMSE and MAE in ft/frame; ``history``: per-epoch training and validation loss (standardised
+    MSE); ``best_epoch``; ``train_seconds``; ``state_dict``: the torch state dict (tensors).
+    """
+
+    policy: BCPolicy
+    config: BCConfig
+    split: MergeSplit
+    errors: dict
+    history: dict
+    best_epoch: int
+    train_seconds: float
+    state_dict: dict = field(repr=False)
+
+
+def _build_module(config: BCConfig, n_in: int, n_out: int):
+    import torch
+
+    act = {"elu": torch.nn.ELU, "relu": torch.nn.ReLU, "tanh": torch.nn.Tanh}[config.activation]
+    layers, width = [], n_in
+    for h in config.hidden:
+        layers += [torch.nn.Linear(width, h), act()]
+        width = h
+    layers.append(torch.nn.Linear(width, n_out))
+    return torch.nn.Sequential(*layers)
+
+
+def _policy_from_state(state: dict, config: BCConfig, scaling: dict) -> BCPolicy:
+    n_layers = len(config.hidden) + 1
+    weights, biases = [], []
+    for k in range(n_layers):
+        idx = 2 * k  # Linear modules sit at even positions of the Sequential
+        weights.append(np.asarray(state[f"{idx}.weight"].detach().cpu().numpy(), float).T.copy())
+        biases.append(np.asarray(state[f"{idx}.bias"].detach().cpu().numpy(), float).copy())
+    return BCPolicy(
+        weights=tuple(weights), biases=tuple(biases),
+        x_mean=np.asarray(scaling["x_mean"], float), x_std=np.asarray(scaling["x_std"], float),
+        y_mean=np.asarray(scaling["y_mean"], float), y_std=np.asarray(scaling["y_std"], float),
+        activation=config.activation,
+    )
+
+
+def evaluate_policy(policy, X: np.ndarray, Y: np.ndarray) -> dict:
+    """Per output (step_x, step_y): RMSE and MAE of ``policy(X)`` against ``Y``, ft/frame."""
+    err = policy(X) - Y
+    return {
+        name: {"rmse": float(np.sqrt(np.mean(err[:, j] ** 2))), "mae": float(np.mean(np.abs(err[:, j])))}
+        for j, name in enumerate(TARGET_NAMES)
+    }
+
+
+def train_bc(merges: Sequence[Merge], config: BCConfig = BCConfig(), *, progress: bool = False) -> BCResult:
+    """Train the BC network on the training merges of a by-merge split; see the module docstring.
+
+    Returns the policy of the epoch with the lowest validation loss and its errors on all three
+    sides of the split (in ft/frame, every row of the validation and test merges).
+    """
+    import torch
+
+    t0 = time.perf_counter()
+    ids = [m.merge_id for m in merges]
+    split = split_by_merge(ids, fractions=config.fractions, seed=config.seed)
+    X, Y, group = training_rows(merges)
+    train_ids, val_ids = set(split.train), set(split.validation)
+    side = np.array([0 if i in train_ids else 1 if i in val_ids else 2 for i in ids])
+    row_side = side[group]
+    train = row_side == 0
+    if config.drop_outliers:
+        train &= ~((Y[:, 1] >= 12.0) | (Y[:, 0] >= 0.09))
+    x_mean, x_std = X[train].mean(0), X[train].std(0)
+    y_mean, y_std = Y[train].mean(0), Y[train].std(0)
+    x_std = np.where(x_std > 0, x_std, 1.0)
+    y_std = np.where(y_std > 0, y_std, 1.0)
+    scaling = {"x_mean": x_mean.tolist(), "x_std": x_std.tolist(), "y_mean": y_mean.tolist(), "y_std": y_std.tolist()}
+
+    prev_threads = torch.get_num_threads()
+    torch.set_num_threads(config.threads)
+    try:
+        torch.manual_seed(config.seed)
+        rng = np.random.default_rng(config.seed)
+        module = _build_module(config, X.shape[1], Y.shape[1]).double()
+        opt = torch.optim.Adam(module.parameters(), lr=config.lr)
+        xt = torch.from_numpy((X[train] - x_mean) / x_std)
+        yt = torch.from_numpy((Y[train] - y_mean) / y_std)
+        val = row_side == 1
+        xv = torch.from_numpy((X[val] - x_mean) / x_std)
+        yv = torch.from_numpy((Y[val] - y_mean) / y_std)
+        history = {"train_loss": [], "validation_loss": []}
+        best, best_epoch, best_state = np.inf, 0, None
+        epochs = range(config.epochs)
+        if progress:
+            from tqdm import tqdm
+
+            epochs = tqdm(epochs, desc="training BC", unit="epoch", leave=False)
+        n = xt.shape[0]
+        for epoch in epochs:
+            module.train()
+            order = torch.from_numpy(rng.permutation(n))
+            total = 0.0
+            for s in range(0, n, config.batch_size):
+                idx = order[s:s + config.batch_size]
+                opt.zero_grad()
+                loss = torch.mean((module(xt[idx]) - yt[idx]) ** 2)
+                loss.backward()
+                opt.step()
+                total += float(loss.detach()) * idx.shape[0]
+            module.eval()
+            with torch.no_grad():
+                v = float(torch.mean((module(xv) - yv) ** 2))
+            history["train_loss"].append(total / n)
+            history["validation_loss"].append(v)
+            if v < best:
+                best, best_epoch = v, epoch + 1
+                best_state = {k: t.detach().clone() for k, t in module.state_dict().items()}
+    finally:
+        torch.set_num_threads(prev_threads)
+
+    policy = _policy_from_state(best_state, config, scaling)
+    errors = {name: evaluate_policy(policy, X[row_side == k], Y[row_side == k])
+              for k, name in enumerate(("train", "validation", "test"))}
+    return BCResult(
+        policy=policy, config=config, split=split, errors=errors, history=history, best_epoch=best_epoch,
+        train_seconds=time.perf_counter() - t0, state_dict=best_state,
+    )
+
+
+def _atomic_write_bytes(path: Path, write) -> None:
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            write(fh)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def save_bc(result: BCResult, folder: str | os.PathLike, *, data_checksums: dict | None = None) -> None:
+    """Write ``bc_state.pt`` (state dict) and ``bc_config.json`` (config, scaling, split, errors) atomically."""
+    import torch
+
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    _atomic_write_bytes(folder / STATE_FILE, lambda fh: torch.save(result.state_dict, fh))
+    meta = {
+        "format": "safeopt-bc-1",
+        "config": asdict(result.config),
+        "features": list(FEATURE_NAMES),
+        "targets": list(TARGET_NAMES),
+        "scaling": {"x_mean": result.policy.x_mean.tolist(), "x_std": result.policy.x_std.tolist(),
+                    "y_mean": result.policy.y_mean.tolist(), "y_std": result.policy.y_std.tolist()},
+        "split": asdict(result.split),
+        "errors_ft_per_frame": result.errors,
+        "best_epoch": result.best_epoch,
+        "train_seconds": result.train_seconds,
+        "history": result.history,
+        "data_checksums": data_checksums or {},
+    }
+    text = json.dumps(meta, indent=2).encode()
+    _atomic_write_bytes(folder / CONFIG_FILE, lambda fh: fh.write(text))
+
+
+def load_bc(folder: str | os.PathLike) -> BCResult:
+    """Load what :func:`save_bc` wrote (``torch.load(..., weights_only=True)``; no pickle).
+
+    Raises
+    ------
+    DataError
+        If a file is missing or does not match its config (names the file and what is wrong).
+    """
+    import torch
+
+    folder = Path(folder)
+    for name in (STATE_FILE, CONFIG_FILE):
+        if not (folder / name).is_file():
+            raise DataError(f"{folder / name}: missing; train the network with `safeopt merge --out {folder}`")
+    try:
+        meta = json.loads((folder / CONFIG_FILE).read_text())
+        cfg = dict(meta["config"])
+        config = BCConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in cfg.items()})
+        if meta.get("features") != list(FEATURE_NAMES):
+            raise DataError(
+                f"{folder / CONFIG_FILE}: features {meta.get('features')} differ from {list(FEATURE_NAMES)}"
+            )
+        state = torch.load(folder / STATE_FILE, map_location="cpu", weights_only=True)
+        policy = _policy_from_state(state, config, meta["scaling"])
+    except (KeyError, TypeError, ValueError, RuntimeError, EOFError, pickle.UnpicklingError) as exc:
+        if isinstance(exc, DataError):
+            raise
+        raise DataError(f"{folder}: cannot load the BC network ({type(exc).__name__}: {exc})") from exc
+    split = MergeSplit(**{k: tuple(v) for k, v in meta["split"].items()})
+    return BCResult(
+        policy=policy, config=config, split=split, errors=meta["errors_ft_per_frame"], history=meta["history"],
+        best_epoch=int(meta["best_epoch"]), train_seconds=float(meta["train_seconds"]), state_dict=state,
+    )
