@@ -1,0 +1,706 @@
+"""An exact solver for the two-variable QP of the merge safety filter, with its own certificate.
+
+The problem (one instance, or n instances at once)::
+
+    minimise    (a - a0)^T W (a - a0)          a in R^2 (ft/frame), W (2, 2) symmetric positive definite
+    subject to  G a <= h                        G (m, 2), h (m,)  (box bounds are rows too)
+
+Method (docs/qp_filter.md, section "The exact solver"). With the Cholesky factor W = L L^T and
+``z = L^T (a - a0)`` the problem is the Euclidean projection of the origin onto the polygon
+``{z : C z <= b}``, ``C = G L^{-T}``, ``b = h - G a0``. In the plane the optimum has an active set of
+rank 0, 1 or 2, so it is one of the finitely many candidates: the origin, the projection onto one
+row's line, or the intersection of two rows' lines. A candidate that is primal feasible AND has
+non-negative multipliers satisfies the KKT conditions, which for a strictly convex QP are sufficient:
+it is THE optimum. The scalar solver enumerates candidates with pruning (a rank-1 optimum must be the
+projection onto the most violated row; every optimal active set contains a row violated at the
+origin) and stops at the first KKT point; the vectorised solver evaluates every candidate of every
+instance at once and takes the cheapest KKT point.
+
+Infeasibility is detected explicitly: when no candidate is feasible, a Farkas certificate
+``y >= 0, G^T y = 0, h^T y < 0`` is searched among triples of rows (by Helly's theorem, an empty
+intersection of half-planes contains an empty sub-intersection of at most three of them). With the
+rows normalised to unit length and ``sum(y) = 1``, ``-h^T y`` maximised over those triples is the
+smallest uniform relaxation of every row that makes the polygon non-empty (``infeasibility``, ft/frame).
+
+The certificate (:func:`qp2_residuals`) is computed from (a, lambda) in the ORIGINAL variables,
+independently of how they were found, with the scalings stated there.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from safeopt.errors import ModelError
+
+__all__ = [
+    "QP_OPTIMAL",
+    "QP_INFEASIBLE",
+    "QP_FAILED",
+    "ACCEPT_TOL",
+    "QPCertificate",
+    "QPBatchSolution",
+    "solve_qp2",
+    "solve_qp2_batch",
+    "qp2_residuals",
+    "random_qp2_instances",
+]
+
+#: Status codes of :class:`QPBatchSolution` (and the ``status`` word of :class:`QPCertificate`).
+QP_OPTIMAL, QP_INFEASIBLE, QP_FAILED = 0, 1, 2
+_STATUS_WORDS = {QP_OPTIMAL: "optimal", QP_INFEASIBLE: "infeasible", QP_FAILED: "failed"}
+
+#: An action is accepted only when all three scaled residuals are at most this (issue 6).
+ACCEPT_TOL = 1e-9
+
+# Candidate-selection tolerances (unit rows, the z-space of the docstring), relative to the problem's
+# length scale; far below ACCEPT_TOL so that selection never decides acceptance.
+_SEL_FEAS = 1e-11
+_SEL_DUAL = 1e-11
+_DET_EPS = 1e-14
+
+
+@dataclass(frozen=True)
+class QPCertificate:
+    """The solution of one instance and its certificate.
+
+    Attributes
+    ----------
+    status:
+        ``"optimal"`` (a KKT point was found), ``"infeasible"`` (a Farkas certificate was found) or
+        ``"failed"`` (neither; never returned on well-posed input, kept so no path is silent).
+    a:
+        (2,) the minimiser (a_x, a_y), ft/frame; ``a0`` copied for infeasible/failed instances (a
+        placeholder: callers must not apply it, see :meth:`accepted`).
+    multipliers:
+        (m,) lambda >= 0 of the rows of ``G a <= h`` (stationarity ``2 W (a - a0) + G^T lambda = 0``).
+    active:
+        Indices of the rows of the optimal active set (the candidate's defining rows).
+    max_violation, stationarity, complementarity:
+        The scaled residuals of :func:`qp2_residuals`.
+    objective:
+        ``(a - a0)^T W (a - a0)``.
+    farkas:
+        (m,) Farkas vector y (>= 0, ``G^T y = 0``, ``h^T y < 0``) for infeasible instances, else zeros.
+    infeasibility:
+        For infeasible instances the smallest uniform relaxation (ft/frame, rows normalised to unit
+        length) that would make the rows feasible, as certified by ``farkas``; 0 otherwise.
+    """
+
+    status: str
+    a: np.ndarray
+    multipliers: np.ndarray
+    active: tuple[int, ...]
+    max_violation: float
+    stationarity: float
+    complementarity: float
+    objective: float
+    farkas: np.ndarray
+    infeasibility: float
+
+    def accepted(self, tol: float = ACCEPT_TOL) -> bool:
+        """True iff the status is optimal and every scaled residual is at most ``tol``."""
+        return (
+            self.status == "optimal"
+            and self.max_violation <= tol
+            and self.stationarity <= tol
+            and self.complementarity <= tol
+        )
+
+
+@dataclass(frozen=True)
+class QPBatchSolution:
+    """Solutions of n instances with m rows each; the fields of :class:`QPCertificate`, stacked.
+
+    ``a`` (n, 2); ``status`` (n,) int8 (:data:`QP_OPTIMAL`, :data:`QP_INFEASIBLE`, :data:`QP_FAILED`);
+    ``multipliers`` (n, m); ``active`` (n, m) bool; ``max_violation``, ``stationarity``,
+    ``complementarity``, ``objective``, ``infeasibility`` (n,); ``farkas`` (n, m).
+    """
+
+    a: np.ndarray
+    status: np.ndarray
+    multipliers: np.ndarray
+    active: np.ndarray
+    max_violation: np.ndarray
+    stationarity: np.ndarray
+    complementarity: np.ndarray
+    objective: np.ndarray
+    farkas: np.ndarray
+    infeasibility: np.ndarray
+
+    @property
+    def n(self) -> int:
+        return int(self.a.shape[0])
+
+    def accepted(self, tol: float = ACCEPT_TOL) -> np.ndarray:
+        """(n,) bool: optimal and every scaled residual at most ``tol``."""
+        return (
+            (self.status == QP_OPTIMAL)
+            & (self.max_violation <= tol)
+            & (self.stationarity <= tol)
+            & (self.complementarity <= tol)
+        )
+
+    def certificate(self, i: int) -> QPCertificate:
+        """The :class:`QPCertificate` of instance ``i``."""
+        return QPCertificate(
+            status=_STATUS_WORDS[int(self.status[i])],
+            a=self.a[i].copy(),
+            multipliers=self.multipliers[i].copy(),
+            active=tuple(int(k) for k in np.flatnonzero(self.active[i])),
+            max_violation=float(self.max_violation[i]),
+            stationarity=float(self.stationarity[i]),
+            complementarity=float(self.complementarity[i]),
+            objective=float(self.objective[i]),
+            farkas=self.farkas[i].copy(),
+            infeasibility=float(self.infeasibility[i]),
+        )
+
+
+# ----------------------------------------------------------------------------------------------------
+# the certificate
+# ----------------------------------------------------------------------------------------------------
+def qp2_residuals(a0, G, h, W, a, lam) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Scaled KKT residuals of (a, lambda) for n instances, computed in the original variables.
+
+    Parameters: ``a0`` (n, 2), ``G`` (n, m, 2), ``h`` (n, m), ``W`` (n, 2, 2), ``a`` (n, 2),
+    ``lam`` (n, m). Returns three (n,) arrays:
+
+    - ``max_violation = max(0, max_i (g_i a - h_i) / |g_i|) / R``: the largest violation as a distance
+      in ft/frame, over the length scale ``R = max(1, |a0|_inf, |a|_inf, max_i |h_i| / |g_i|)``
+      (a zero row reads ``0 <= h_i`` and counts ``max(0, -h_i) / R``);
+    - ``stationarity = |2 W (a - a0) + G^T lambda|_inf / D`` with
+      ``D = max(1, |2 W (a - a0)|_inf, sum_i lambda_i |g_i|)``, plus ``max(0, -min lambda) / D`` so
+      that a negative multiplier can never pass;
+    - ``complementarity = max_i lambda_i |h_i - g_i a| / (D R)``.
+    """
+    gn = np.sqrt(np.einsum("nmd,nmd->nm", G, G))
+    slack = h - np.einsum("nmd,nd->nm", G, a)
+    safe = np.where(gn > 0.0, gn, 1.0)
+    h_over = np.where(gn > 0.0, np.abs(h) / safe, 0.0)
+    R = np.maximum.reduce(
+        [np.ones(a.shape[0]), np.abs(a0).max(axis=1), np.abs(a).max(axis=1), h_over.max(axis=1, initial=0.0)]
+    )
+    viol = np.where(gn > 0.0, -slack / safe, -h)
+    max_violation = np.maximum(0.0, viol.max(axis=1, initial=0.0)) / R
+    grad = 2.0 * np.einsum("nij,nj->ni", W, a - a0)
+    r = grad + np.einsum("nmd,nm->nd", G, lam)
+    D = np.maximum.reduce([np.ones(a.shape[0]), np.abs(grad).max(axis=1), (lam * gn).sum(axis=1)])
+    neg = np.maximum(0.0, -lam.min(axis=1, initial=0.0))
+    stationarity = (np.abs(r).max(axis=1) + neg) / D
+    complementarity = (np.abs(lam) * np.abs(slack)).max(axis=1, initial=0.0) / (D * R)
+    return max_violation, stationarity, complementarity
+
+
+# ----------------------------------------------------------------------------------------------------
+# input validation
+# ----------------------------------------------------------------------------------------------------
+def _check_weight(W: np.ndarray) -> None:
+    if not np.all(np.isfinite(W)):
+        raise ModelError("W must be finite (got NaN or inf); pass a symmetric positive definite (2, 2) matrix")
+    sym = np.abs(W[..., 0, 1] - W[..., 1, 0])
+    if np.any(sym > 1e-12 * np.maximum(1.0, np.abs(W).max(axis=(-2, -1)))):
+        raise ModelError("W must be symmetric (W[0, 1] == W[1, 0])")
+    det = W[..., 0, 0] * W[..., 1, 1] - W[..., 0, 1] ** 2
+    if np.any(W[..., 0, 0] <= 0.0) or np.any(det <= 0.0):
+        raise ModelError("W must be positive definite (W[0, 0] > 0 and det(W) > 0)")
+
+
+def _as_batch(a0, G, h, W):
+    a0 = np.asarray(a0, dtype=float)
+    G = np.asarray(G, dtype=float)
+    h = np.asarray(h, dtype=float)
+    if a0.ndim != 2 or a0.shape[1] != 2:
+        raise ModelError(f"a0 must have shape (n, 2), got {a0.shape}")
+    n = a0.shape[0]
+    if G.ndim != 3 or G.shape[0] != n or G.shape[2] != 2:
+        raise ModelError(f"G must have shape (n, m, 2) = ({n}, m, 2), got {G.shape}")
+    m = G.shape[1]
+    if h.shape != (n, m):
+        raise ModelError(f"h must have shape (n, m) = ({n}, {m}), got {h.shape}")
+    if W is None:
+        W = np.broadcast_to(np.eye(2), (n, 2, 2))
+    else:
+        W = np.asarray(W, dtype=float)
+        if W.shape == (2, 2):
+            W = np.broadcast_to(W, (n, 2, 2))
+        elif W.shape != (n, 2, 2):
+            raise ModelError(f"W must have shape (2, 2) or (n, 2, 2) = ({n}, 2, 2), got {W.shape}")
+    for name, arr in (("a0", a0), ("G", G), ("h", h)):
+        if not np.all(np.isfinite(arr)):
+            raise ModelError(f"{name} contains NaN or inf; every QP datum must be finite")
+    _check_weight(W)
+    return a0, G, h, W
+
+
+# ----------------------------------------------------------------------------------------------------
+# the vectorised solver
+# ----------------------------------------------------------------------------------------------------
+def _pairs(m: int) -> np.ndarray:
+    return np.array(list(itertools.combinations(range(m), 2)), dtype=int).reshape(-1, 2)
+
+
+def _triples(m: int) -> np.ndarray:
+    return np.array(list(itertools.combinations(range(m), 3)), dtype=int).reshape(-1, 3)
+
+
+def _transform(a0, G, h, W):
+    """Cholesky change of variables: unit rows U (n, m, 2), offsets beta (n, m), row norms, L^{-T}."""
+    l11 = np.sqrt(W[:, 0, 0])
+    l21 = W[:, 1, 0] / l11
+    l22 = np.sqrt(W[:, 1, 1] - l21**2)
+    # L^{-T} = [[1/l11, -l21/(l11 l22)], [0, 1/l22]]
+    t00, t01, t11 = 1.0 / l11, -l21 / (l11 * l22), 1.0 / l22
+    gx, gy = G[..., 0], G[..., 1]
+    cx = gx * t00[:, None]
+    cy = gx * t01[:, None] + gy * t11[:, None]
+    b = h - gx * a0[:, 0, None] - gy * a0[:, 1, None]
+    cn = np.sqrt(cx * cx + cy * cy)
+    zero = cn == 0.0
+    scale = np.where(zero, 1.0, cn)
+    U = np.stack([cx / scale, cy / scale], axis=-1)
+    beta = b / scale
+    return U, beta, scale, zero, (t00, t01, t11)
+
+
+def _solve_pair(uix, uiy, bi, ujx, ujy, bj):
+    """Intersection z of the lines u_i z = b_i, u_j z = b_j and the multipliers of 2 z + l_i u_i + l_j u_j = 0."""
+    det = uix * ujy - uiy * ujx
+    ok = np.abs(det) > _DET_EPS
+    d = np.where(ok, det, 1.0)
+    zx = (bi * ujy - bj * uiy) / d
+    zy = (uix * bj - ujx * bi) / d
+    li = (-2.0 * zx * ujy + 2.0 * zy * ujx) / d
+    lj = (-2.0 * zy * uix + 2.0 * zx * uiy) / d
+    return ok, zx, zy, li, lj
+
+
+def _farkas_batch(U, beta, zero):
+    """Best Farkas vector over triples, antiparallel pairs and zero rows of the unit rows.
+
+    Returns ``(y (n, m), t (n,))`` with y >= 0, sum(y) = 1 (unit rows), ``U^T y = 0`` and
+    ``t = -beta^T y``; t > 0 certifies infeasibility (t = 0 where nothing was found).
+    """
+    n, m = beta.shape
+    y_best = np.zeros((n, m))
+    t_best = np.zeros(n)
+    rows = np.arange(n)
+    zbad = zero & (beta < 0.0)
+    if np.any(zbad):
+        k = np.argmin(np.where(zbad, beta, np.inf), axis=1)
+        r = np.flatnonzero(zbad.any(axis=1))
+        y_best[r, k[r]] = 1.0
+        t_best[r] = -beta[r, k[r]]
+    T = _triples(m)
+    if T.size:
+        ux, uy, bt = U[:, T, 0], U[:, T, 1], beta[:, T]  # (n, T, 3)
+        y = np.stack([ux[..., 1] * uy[..., 2] - ux[..., 2] * uy[..., 1],
+                      ux[..., 2] * uy[..., 0] - ux[..., 0] * uy[..., 2],
+                      ux[..., 0] * uy[..., 1] - ux[..., 1] * uy[..., 0]], axis=-1)
+        s = y.sum(axis=-1)
+        y = y * np.where(s < 0.0, -1.0, 1.0)[..., None]
+        s = np.abs(s)
+        ok = (s > _DET_EPS) & np.all(y >= -1e-15 * s[..., None], axis=-1)
+        y = np.maximum(y, 0.0) / np.where(ok, s, 1.0)[..., None]
+        t = np.where(ok, -(y * bt).sum(axis=-1), -np.inf)
+        kb = np.argmax(t, axis=1)
+        tb = t[rows, kb]
+        better = tb > t_best
+        r = np.flatnonzero(better)
+        y_best[r] = 0.0
+        for c in range(3):
+            y_best[r, T[kb[r], c]] = y[r, kb[r], c]
+        t_best[r] = tb[r]
+    P = _pairs(m)
+    if P.size:
+        ui, uj = U[:, P[:, 0]], U[:, P[:, 1]]
+        anti = (np.abs(ui + uj).max(axis=-1) <= 1e-14) & ~zero[:, P[:, 0]] & ~zero[:, P[:, 1]]
+        t = np.where(anti, -0.5 * (beta[:, P[:, 0]] + beta[:, P[:, 1]]), -np.inf)
+        kb = np.argmax(t, axis=1)
+        tb = t[rows, kb]
+        r = np.flatnonzero(tb > t_best)
+        y_best[r] = 0.0
+        y_best[r, P[kb[r], 0]] = 0.5
+        y_best[r, P[kb[r], 1]] = 0.5
+        t_best[r] = tb[r]
+    return y_best, t_best
+
+
+def _dual_active_set(U, beta, tol_f, *, max_iter: int):
+    """Goldfarb-Idnani style dual active-set iterations in the plane, vectorised over instances.
+
+    Start at z = 0 with no active row. While some row is violated, add the most violated row j and
+    move to the minimiser over the rows of the current active set plus j, which has j active and is
+    one of at most three candidates ({j}, {j, i1}, {j, i2}). ||z|| strictly increases, so no active
+    set repeats. Returns ``z (n, 2)``, ``act (n, 2)`` row indices (-1 none), ``lam (n, 2)`` (unit-row
+    multipliers), ``state`` (n,) int8: 0 converged, 1 the sub-problem of <= 3 rows is infeasible (so is
+    the whole), 2 not converged in ``max_iter`` (the caller falls back to enumeration).
+    """
+    n, m = beta.shape
+    z = np.zeros((n, 2))
+    act = np.full((n, 2), -1)
+    lam = np.zeros((n, 2))
+    state = np.full(n, 2, np.int8)
+    live = np.arange(n)
+    for _ in range(max_iter):
+        if live.size == 0:
+            break
+        Ul, bl = U[live], beta[live]
+        zl = z[live]
+        r = Ul[..., 0] * zl[:, 0, None] + Ul[..., 1] * zl[:, 1, None] - bl
+        j = np.argmax(r, axis=1)
+        k = np.arange(live.size)
+        conv = r[k, j] <= tol_f[live]
+        state[live[conv]] = 0
+        keep = ~conv
+        live, j, Ul, bl, k = live[keep], j[keep], Ul[keep], bl[keep], np.arange(int(keep.sum()))
+        if live.size == 0:
+            break
+        a1, a2 = act[live, 0], act[live, 1]
+        ujx, ujy, bj = Ul[k, j, 0], Ul[k, j, 1], bl[k, j]
+        dtol = _SEL_DUAL
+        ftol = tol_f[live]
+
+        def row_ok(zx, zy, idx, Ul=Ul, bl=bl, k=k, ftol=ftol):
+            safe = np.maximum(idx, 0)
+            v = Ul[k, safe, 0] * zx + Ul[k, safe, 1] * zy - bl[k, safe]
+            return (idx < 0) | (v <= ftol)
+
+        # candidate {j}
+        z0x, z0y = bj * ujx, bj * ujy
+        l0 = -2.0 * bj
+        v0 = (l0 >= -dtol * np.maximum(1.0, np.abs(bj))) & row_ok(z0x, z0y, a1) & row_ok(z0x, z0y, a2)
+        o0 = np.where(v0, z0x**2 + z0y**2, np.inf)
+        cands = [(o0, z0x, z0y, l0, np.zeros_like(l0), np.full_like(j, -1))]
+        for ia, ib in ((a1, a2), (a2, a1)):
+            s = np.maximum(ia, 0)
+            ok, zx, zy, lj_, li_ = _solve_pair(ujx, ujy, bj, Ul[k, s, 0], Ul[k, s, 1], bl[k, s])
+            dt = -dtol * np.maximum(1.0, np.abs(zx) + np.abs(zy))
+            v = (ia >= 0) & ok & (lj_ >= dt) & (li_ >= dt) & row_ok(zx, zy, ib)
+            cands.append((np.where(v, zx**2 + zy**2, np.inf), zx, zy, lj_, li_, ia))
+        objs = np.stack([c[0] for c in cands])
+        best = np.argmin(objs, axis=0)
+        none = ~np.isfinite(objs[best, k])
+        state[live[none]] = 1
+        zx, zy, lj_, li_, other = (np.choose(best, [c[t] for c in cands]) for t in range(1, 6))
+        upd = ~none
+        u = live[upd]
+        z[u, 0], z[u, 1] = zx[upd], zy[upd]
+        act[u, 0] = j[upd]
+        act[u, 1] = other[upd]
+        lam[u, 0] = np.maximum(lj_[upd], 0.0)
+        lam[u, 1] = np.where(other[upd] >= 0, np.maximum(li_[upd], 0.0), 0.0)
+        live = u
+    return z, act, lam, state
+
+
+def _enumerate(U, beta, zero, tol_f):
+    """Every candidate (origin, m projections, m(m-1)/2 intersections) of every instance; the cheapest
+    KKT point. Returns ``z, act, lam`` as :func:`_dual_active_set` and ``found`` (n,) bool."""
+    n, m = beta.shape
+    P = _pairs(m)
+    Zs = beta[..., None] * U
+    lam_s = -2.0 * beta
+    ok, zx, zy, li, lj = _solve_pair(U[:, P[:, 0], 0], U[:, P[:, 0], 1], beta[:, P[:, 0]],
+                                     U[:, P[:, 1], 0], U[:, P[:, 1], 1], beta[:, P[:, 1]])
+    Z = np.concatenate([np.zeros((n, 1, 2)), Zs, np.stack([zx, zy], axis=-1)], axis=1)  # (n, K, 2)
+    lam_min = np.concatenate([np.zeros((n, 1)), lam_s, np.minimum(li, lj)], axis=1)
+    struct_ok = np.concatenate([np.ones((n, 1), bool), ~zero, ok & ~zero[:, P[:, 0]] & ~zero[:, P[:, 1]]],
+                               axis=1)
+    viol = (Z[:, :, None, 0] * U[:, None, :, 0] + Z[:, :, None, 1] * U[:, None, :, 1]
+            - beta[:, None, :]).max(axis=2)
+    znorm2 = (Z**2).sum(axis=2)
+    kkt = struct_ok & (viol <= tol_f[:, None]) & (lam_min >= -_SEL_DUAL * np.maximum(1.0, np.sqrt(znorm2)))
+    obj = np.where(kkt, znorm2, np.inf)
+    kb = np.argmin(obj, axis=1)
+    rows = np.arange(n)
+    found = np.isfinite(obj[rows, kb])
+    z = Z[rows, kb]
+    act = np.full((n, 2), -1)
+    lam = np.zeros((n, 2))
+    single = (kb >= 1) & (kb <= m)
+    act[single, 0] = kb[single] - 1
+    lam[single, 0] = np.maximum(lam_s[single, kb[single] - 1], 0.0)
+    pair = kb > m
+    pk = kb[pair] - 1 - m
+    act[pair, 0], act[pair, 1] = P[pk, 0], P[pk, 1]
+    lam[pair, 0] = np.maximum(li[pair, pk], 0.0)
+    lam[pair, 1] = np.maximum(lj[pair, pk], 0.0)
+    return z, act, lam, found
+
+
+def solve_qp2_batch(a0, G, h, *, W=None, method: str = "active-set", chunk: int = 8192) -> QPBatchSolution:
+    """Solve n two-variable QPs ``min (a - a0)^T W (a - a0) s.t. G a <= h`` exactly, vectorised.
+
+    Parameters
+    ----------
+    a0:
+        (n, 2) the unfiltered actions, ft/frame.
+    G, h:
+        (n, m, 2) and (n, m): the rows ``G[k] a <= h[k]`` of instance k (bounds included as rows;
+        a zero row ``0 <= h`` is allowed and pads instances with fewer rows).
+    W:
+        (2, 2) or (n, 2, 2) symmetric positive definite weight; identity if None.
+    method:
+        ``"active-set"`` (dual active-set iterations; instances that do not converge in 4 m + 4
+        iterations go to enumeration) or ``"enumerate"`` (every candidate; the reference).
+    chunk:
+        Instances per block (bounds the work arrays).
+
+    Returns
+    -------
+    QPBatchSolution
+        Optimal instances carry multipliers and residuals; infeasible ones a Farkas vector.
+        Raises :class:`~safeopt.errors.ModelError` on NaN/inf data, a W that is not SPD or an
+        unknown method.
+    """
+    if method not in ("active-set", "enumerate"):
+        raise ModelError(f"unknown method {method!r}; use 'active-set' or 'enumerate'")
+    a0, G, h, W = _as_batch(a0, G, h, W)
+    n, m = h.shape
+    if n == 0:
+        e = np.zeros(0)
+        return QPBatchSolution(np.zeros((0, 2)), np.zeros(0, np.int8), np.zeros((0, m)),
+                               np.zeros((0, m), bool), e, e, e, e, np.zeros((0, m)), e)
+    parts = [_solve_block(a0[s : s + chunk], G[s : s + chunk], h[s : s + chunk], W[s : s + chunk], method)
+             for s in range(0, n, chunk)]
+    if len(parts) == 1:
+        return parts[0]
+    return QPBatchSolution(*(np.concatenate([getattr(p, f) for p in parts])
+                             for f in QPBatchSolution.__dataclass_fields__))
+
+
+def _solve_block(a0, G, h, W, method) -> QPBatchSolution:
+    n, m = h.shape
+    U, beta, scale, zero, (t00, t01, t11) = _transform(a0, G, h, W)
+    tol_f = _SEL_FEAS * np.maximum(1.0, np.abs(beta).max(axis=1, initial=0.0))
+    zbad = (zero & (beta < 0.0)).any(axis=1)
+    if m == 0:  # no row: a = a0
+        z, act, lam2, found = np.zeros((n, 2)), np.full((n, 2), -1), np.zeros((n, 2)), np.ones(n, bool)
+    elif method == "active-set":
+        z, act, lam2, state = _dual_active_set(U, beta, tol_f, max_iter=4 * m + 4)
+        state[zbad] = 1
+        redo = np.flatnonzero(state == 2)
+        if redo.size:
+            zr, ar, lr, fr = _enumerate(U[redo], beta[redo], zero[redo], tol_f[redo])
+            z[redo], act[redo], lam2[redo] = zr, ar, lr
+            state[redo] = np.where(fr, 0, 1)
+        found = state == 0
+    else:
+        z, act, lam2, found = _enumerate(U, beta, zero, tol_f)
+        found &= ~zbad
+    rows = np.arange(n)
+    a = np.stack([a0[:, 0] + t00 * z[:, 0] + t01 * z[:, 1], a0[:, 1] + t11 * z[:, 1]], axis=1)
+    lam = np.zeros((n, m))
+    active = np.zeros((n, m), bool)
+    for c in range(2):
+        has = found & (act[:, c] >= 0)
+        r, k = rows[has], act[has, c]
+        lam[r, k] = lam2[has, c] / scale[r, k]
+        active[r, k] = True
+    status = np.where(found, QP_OPTIMAL, QP_FAILED).astype(np.int8)
+    a = np.where(found[:, None], a, a0)
+    farkas = np.zeros((n, m))
+    infeas = np.zeros(n)
+    if np.any(~found):
+        nf = np.flatnonzero(~found)
+        y_u, t = _farkas_batch(U[nf], beta[nf], zero[nf])
+        y = np.where(zero[nf], y_u, y_u / scale[nf])
+        cert = t > 0.0
+        status[nf[cert]] = QP_INFEASIBLE
+        farkas[nf[cert]] = y[cert]
+        infeas[nf[cert]] = t[cert]
+    mv, st, co = qp2_residuals(a0, G, h, W, a, lam)
+    d = a - a0
+    objective = W[:, 0, 0] * d[:, 0] ** 2 + 2.0 * W[:, 0, 1] * d[:, 0] * d[:, 1] + W[:, 1, 1] * d[:, 1] ** 2
+    return QPBatchSolution(a, status, lam, active, mv, st, co, objective, farkas, infeas)
+
+
+# ----------------------------------------------------------------------------------------------------
+# the scalar solver (pure Python floats: the per-step latency path)
+# ----------------------------------------------------------------------------------------------------
+def solve_qp2(a0, G, h, *, W=None) -> QPCertificate:
+    """Solve one QP ``min (a - a0)^T W (a - a0) s.t. G a <= h`` exactly (pure-Python fast path).
+
+    Parameters: ``a0`` (2,), ``G`` (m, 2), ``h`` (m,), ``W`` (2, 2) SPD or None (identity); lists or
+    arrays. The dual active-set iterations of :func:`solve_qp2_batch` in Python floats (no numpy
+    call on the way), with the same certificate. Infeasible instances, and any that do not converge,
+    are handed to the vectorised code (Farkas certificate, enumeration).
+    """
+    a0l = a0.tolist() if isinstance(a0, np.ndarray) else list(a0)
+    Gl = G.tolist() if isinstance(G, np.ndarray) else [list(r) for r in G]
+    hl = h.tolist() if isinstance(h, np.ndarray) else list(h)
+    m = len(hl)
+    if len(a0l) != 2 or len(Gl) != m or any(len(r) != 2 for r in Gl):
+        raise ModelError(f"solve_qp2 expects a0 (2,), G (m, 2), h (m,); got {len(a0l)}, {len(Gl)} rows, {m}")
+    if W is None:
+        w11, w12, w21, w22 = 1.0, 0.0, 0.0, 1.0
+    else:
+        Wl = W.tolist() if isinstance(W, np.ndarray) else [list(r) for r in W]
+        (w11, w12), (w21, w22) = Wl
+    ax0, ay0 = float(a0l[0]), float(a0l[1])
+    total = ax0 + ay0 + w11 + w12 + w21 + w22 + sum(hl) + sum(gx + gy for gx, gy in Gl)
+    if not math.isfinite(total):  # NaN and inf propagate into the sum (overflow is re-checked)
+        flat = [ax0, ay0, w11, w12, w21, w22, *hl, *(v for r in Gl for v in r)]
+        if not all(math.isfinite(v) for v in flat):
+            raise ModelError("a0, G, h and W must be finite (got NaN or inf); every QP datum must be finite")
+    if abs(w12 - w21) > 1e-12 * max(1.0, abs(w11), abs(w22), abs(w12)):
+        raise ModelError("W must be symmetric (W[0, 1] == W[1, 0])")
+    if w11 <= 0.0 or w11 * w22 - w12 * w12 <= 0.0:
+        raise ModelError("W must be positive definite (W[0, 0] > 0 and det(W) > 0)")
+    l11 = math.sqrt(w11)
+    l21 = w12 / l11
+    l22 = math.sqrt(w22 - l21 * l21)
+    i11, t01, i22 = 1.0 / l11, -l21 / (l11 * l22), 1.0 / l22
+    # unit rows (ux, uy, beta) in z-space; sc = |c_i|; gn = |g_i|
+    ux, uy, be, sc, gn = [], [], [], [], []
+    bmax = 0.0
+    R = max(1.0, abs(ax0), abs(ay0))
+    for (gx, gy), hi in zip(Gl, hl):
+        cx = gx * i11
+        cy = gx * t01 + gy * i22
+        b = hi - gx * ax0 - gy * ay0
+        cn = math.sqrt(cx * cx + cy * cy)
+        if cn == 0.0:
+            if b < 0.0:
+                return _via_batch(a0, G, h, W)
+            ux.append(0.0)
+            uy.append(0.0)
+            be.append(b)
+            sc.append(1.0)
+            gn.append(0.0)
+            continue
+        r = 1.0 / cn
+        ux.append(cx * r)
+        uy.append(cy * r)
+        be.append(b * r)
+        sc.append(cn)
+        g = math.sqrt(gx * gx + gy * gy)
+        gn.append(g)
+        bmax = max(bmax, abs(b * r))
+        R = max(R, abs(hi) / g)
+    tol = _SEL_FEAS * max(1.0, bmax)
+    rows = list(zip(ux, uy, be)) or [(0.0, 0.0, 0.0)]  # no row: the origin is optimal
+    # dual active-set iterations (as _dual_active_set, in floats)
+    zx = zy = 0.0
+    i1 = i2 = -1
+    l1 = l2 = 0.0
+    for _ in range(4 * m + 4):
+        v = [x * zx + y * zy - b for x, y, b in rows]
+        rj = max(v)
+        if rj <= tol:
+            break
+        j = v.index(rj)
+        ujx, ujy, bj = rows[j]
+        best = None
+        cx, cy = bj * ujx, bj * ujy  # candidate {j}
+        if -2.0 * bj >= -_SEL_DUAL * max(1.0, abs(bj)) and all(
+            ux[i] * cx + uy[i] * cy - be[i] <= tol for i in (i1, i2) if i >= 0
+        ):
+            best = (cx * cx + cy * cy, cx, cy, -2.0 * bj, -1, 0.0)
+        for ia, ib in ((i1, i2), (i2, i1)):
+            if ia < 0:
+                continue
+            uix, uiy, bi = rows[ia]
+            det = ujx * uiy - ujy * uix
+            if abs(det) <= _DET_EPS:
+                continue
+            cx = (bj * uiy - bi * ujy) / det
+            cy = (ujx * bi - uix * bj) / det
+            lj = (-2.0 * cx * uiy + 2.0 * cy * uix) / det
+            li = (-2.0 * cy * ujx + 2.0 * cx * ujy) / det
+            dt = -_SEL_DUAL * max(1.0, abs(cx) + abs(cy))
+            if lj < dt or li < dt:
+                continue
+            if ib >= 0 and ux[ib] * cx + uy[ib] * cy - be[ib] > tol:
+                continue
+            obj = cx * cx + cy * cy
+            if best is None or obj < best[0]:
+                best = (obj, cx, cy, lj, ia, li)
+        if best is None:  # the <= 3-row sub-problem is infeasible: so is the whole
+            return _via_batch(a0, G, h, W)
+        _, zx, zy, l1, i2, l2 = best
+        i1 = j
+        l1, l2 = max(l1, 0.0), max(l2, 0.0)
+    else:
+        return _via_batch(a0, G, h, W)
+    # --- certificate in the original variables (qp2_residuals, in floats) -----------------------------
+    ax, ay = ax0 + i11 * zx + t01 * zy, ay0 + i22 * zy
+    R = max(R, abs(ax), abs(ay))
+    dx, dy = ax - ax0, ay - ay0
+    grx, gry = 2.0 * (w11 * dx + w12 * dy), 2.0 * (w12 * dx + w22 * dy)
+    viol = 0.0
+    for (gx, gy), hi, g in zip(Gl, hl, gn):
+        e = (gx * ax + gy * ay - hi) / g if g > 0.0 else -hi
+        if e > viol:
+            viol = e
+    lam = [0.0] * m
+    rx, ry, lam_g, comp = grx, gry, 0.0, 0.0
+    active = []
+    for i, li in ((i1, l1), (i2, l2)):
+        if i < 0:
+            continue
+        lo = li / sc[i]
+        lam[i] = lo
+        active.append(i)
+        gx, gy = Gl[i]
+        rx += gx * lo
+        ry += gy * lo
+        lam_g += lo * gn[i]
+        comp = max(comp, lo * abs(hl[i] - gx * ax - gy * ay))
+    D = max(1.0, abs(grx), abs(gry), lam_g)
+    return QPCertificate(
+        status="optimal",
+        a=np.array((ax, ay)),
+        multipliers=np.array(lam),
+        active=tuple(sorted(active)),
+        max_violation=viol / R,
+        stationarity=max(abs(rx), abs(ry)) / D,
+        complementarity=comp / (D * R),
+        objective=0.5 * (dx * grx + dy * gry),
+        farkas=np.zeros(m),
+        infeasibility=0.0,
+    )
+
+
+def _via_batch(a0, G, h, W) -> QPCertificate:
+    sol = solve_qp2_batch(np.asarray(a0, float)[None], np.asarray(G, float)[None],
+                          np.asarray(h, float)[None], W=None if W is None else np.asarray(W, float))
+    return sol.certificate(0)
+
+
+# ----------------------------------------------------------------------------------------------------
+# reference instances (tests and benchmarks)
+# ----------------------------------------------------------------------------------------------------
+def random_qp2_instances(rng: np.random.Generator, n: int, *, m_rows: int = 4,
+                         infeasible_share: float = 0.1):
+    """n random instances shaped like the filter's QP: ``m_rows`` random rows plus 4 box-bound rows.
+
+    Feasible instances: rows through random points around a random interior point (so the polygon is
+    non-empty) with a0 drawn to violate some rows; a share ``infeasible_share`` gets one extra
+    contradiction (a row's reversal shifted past it), so the polygon is empty. Returns
+    ``(a0 (n, 2), G (n, m_rows + 5, 2), h (n, m_rows + 5), W (n, 2, 2), infeasible (n,) bool)``;
+    feasible instances carry a zero padding row ``0 <= 1`` in the last slot.
+    """
+    p = rng.normal(0.0, 1.0, (n, 2))  # an interior point
+    ang = rng.uniform(0.0, 2 * np.pi, (n, m_rows))
+    Gr = np.stack([np.cos(ang), np.sin(ang)], axis=-1) * rng.uniform(0.2, 5.0, (n, m_rows, 1))
+    hr = np.einsum("nmd,nd->nm", Gr, p) + rng.exponential(0.5, (n, m_rows))
+    lo, hi = p - rng.uniform(0.5, 3.0, (n, 2)), p + rng.uniform(0.5, 3.0, (n, 2))
+    Gb = np.broadcast_to(np.array([[1.0, 0.0], [-1.0, 0.0], [0.0, 1.0], [0.0, -1.0]]), (n, 4, 2))
+    hb = np.stack([hi[:, 0], -lo[:, 0], hi[:, 1], -lo[:, 1]], axis=1)
+    infeasible = rng.random(n) < infeasible_share
+    k = rng.integers(0, m_rows, n)
+    g_extra = -Gr[np.arange(n), k]
+    h_extra = -(hr[np.arange(n), k] + rng.uniform(0.01, 1.0, n) * np.linalg.norm(g_extra, axis=1))
+    G_pad = np.where(infeasible[:, None], g_extra, 0.0)
+    h_pad = np.where(infeasible, h_extra, 1.0)
+    G = np.concatenate([Gr, Gb, G_pad[:, None, :]], axis=1)
+    h = np.concatenate([hr, hb, h_pad[:, None]], axis=1)
+    a0 = p + rng.normal(0.0, 2.5, (n, 2))
+    A = rng.normal(0.0, 1.0, (n, 2, 2))
+    W = np.einsum("nij,nkj->nik", A, A) + 0.1 * np.eye(2)
+    return a0, G, h, W, infeasible
