@@ -44,7 +44,7 @@ def solve(lp: LinearProgram, *, tol: float, max_iter: int = 200, verbose: bool =
     s = clarabel.DefaultSettings()
     s.verbose = verbose
     s.max_iter = max_iter
-    inner = min(1e-8, tol / 10)
+    inner = min(1e-10, tol / 1000)
     s.tol_gap_abs = inner
     s.tol_gap_rel = inner
     s.tol_feas = inner

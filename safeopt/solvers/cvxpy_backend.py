@@ -52,7 +52,7 @@ def solve(lp: LinearProgram, *, tol: float, solver: str = "CLARABEL", verbose: b
         cons.append(x[ub_idx] <= lp.ub[ub_idx])
     prob = cp.Problem(cp.Minimize(lp.c @ x), cons)
     if solver == "CLARABEL":
-        inner = min(1e-8, tol / 10)
+        inner = min(1e-10, tol / 1000)
         options = {"tol_gap_abs": inner, "tol_gap_rel": inner, "tol_feas": inner, **options}
     try:
         prob.solve(solver=solver, verbose=verbose, **options)

@@ -14,9 +14,9 @@ is allowed only where ``lb_j`` is finite, ``r_j <= 0`` only where ``ub_j`` is fi
 Whatever a backend reports, :func:`certify` recomputes from ``(x, y_eq, y_ub)`` alone:
 
 * ``primal_residual``: the largest violation of the equality, inequality and bound constraints,
-  divided by ``1 + max(||b_eq||_inf, ||b_ub||_inf)``;
+  divided by ``1 + max(||b_eq||, ||b_ub||, ||A_eq x||, ||A_ub x||)`` (sup norms);
 * ``dual_residual``: the largest violation of dual feasibility (``y_ub >= 0`` and the sign rules of
-  ``r``), divided by ``1 + ||c||_inf``;
+  ``r``), divided by ``1 + max(||c||, ||A_eq' y_eq||, ||A_ub' y_ub||)``;
 * ``duality_gap``: ``|c'x - d(y)| / (1 + |c'x| + |d(y)|)`` with the dual objective
   ``d(y) = -b_eq'y_eq - b_ub'y_ub + lb'z_l - ub'z_u``, ``z_l = max(r, 0)``, ``z_u = max(-r, 0)`` on
   finite bounds.
@@ -138,6 +138,10 @@ class Certificate:
         return max(self.primal_residual, self.dual_residual, self.duality_gap) <= tol
 
 
+def _inf(v) -> float:
+    return float(np.max(np.abs(v), initial=0.0))
+
+
 def certify(lp: LinearProgram, x, y_eq, y_ub) -> tuple[Certificate, np.ndarray]:
     """Recompute primal/dual feasibility and the duality gap of ``(x, y_eq, y_ub)`` for ``lp``.
 
@@ -147,21 +151,20 @@ def certify(lp: LinearProgram, x, y_eq, y_ub) -> tuple[Certificate, np.ndarray]:
     x = np.asarray(x, dtype=float)
     y_eq = np.asarray(y_eq, dtype=float)
     y_ub = np.asarray(y_ub, dtype=float)
-    b_scale = 1.0 + max(np.max(np.abs(lp.b_eq), initial=0.0), np.max(np.abs(lp.b_ub), initial=0.0))
-    c_scale = 1.0 + np.max(np.abs(lp.c), initial=0.0)
-
-    viol = [np.max(np.abs(lp.A_eq @ x - lp.b_eq), initial=0.0),
-            np.max(lp.A_ub @ x - lp.b_ub, initial=0.0),
-            np.max(lp.lb - x, initial=0.0),
-            np.max(x - lp.ub, initial=0.0)]
+    Ax_eq, Ax_ub = lp.A_eq @ x, lp.A_ub @ x
+    b_scale = 1.0 + max(_inf(lp.b_eq), _inf(lp.b_ub), _inf(Ax_eq), _inf(Ax_ub))
+    viol = [_inf(Ax_eq - lp.b_eq), np.max(Ax_ub - lp.b_ub, initial=0.0),
+            np.max(lp.lb - x, initial=0.0), np.max(x - lp.ub, initial=0.0)]
     primal_residual = max(0.0, *viol) / b_scale
 
-    r = lp.c + lp.A_eq.T @ y_eq + lp.A_ub.T @ y_ub
+    Aty_eq, Aty_ub = lp.A_eq.T @ y_eq, lp.A_ub.T @ y_ub
+    r = lp.c + Aty_eq + Aty_ub
+    c_scale = 1.0 + max(_inf(lp.c), _inf(Aty_eq), _inf(Aty_ub))
     lb_fin, ub_fin = np.isfinite(lp.lb), np.isfinite(lp.ub)
     z_l = np.where(lb_fin, np.maximum(r, 0.0), 0.0)
     z_u = np.where(ub_fin, np.maximum(-r, 0.0), 0.0)
     dual_viol = np.abs(r - z_l + z_u)  # the part of r that no finite bound can absorb
-    dual_residual = max(np.max(dual_viol, initial=0.0), np.max(-y_ub, initial=0.0)) / c_scale
+    dual_residual = max(_inf(dual_viol), np.max(-y_ub, initial=0.0)) / c_scale
 
     primal_obj = float(lp.c @ x)
     dual_obj = float(-lp.b_eq @ y_eq - lp.b_ub @ np.maximum(y_ub, 0.0)
