@@ -1,0 +1,1 @@
+"""Figures (matplotlib, Agg backend). Called from the CLI and examples only; nothing here reads data."""
