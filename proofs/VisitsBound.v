@@ -133,6 +133,72 @@ Proof.
   - intros j Hj. right. symmetry. apply Hx. exact Hj.
 Qed.
 
+(** ** Entries instead of visits
+
+    An entry into [F] is a time [t] with [s_t] in [F] and [t = 0] or [s_(t-1)] not in [F].  Their
+    expected number, [E[entries] = sum_{s in F} (d0 s + sum_{s' not in F} Q s' s * x s')], lies between
+    the failure probability and the expected number of visits. *)
+Definition entries_mass (n : nat) (Q : nat -> nat -> R) (F : nat -> bool) (d0 x : nat -> R) : R :=
+  sum n (fun s => ind F s * (d0 s + flowT n Q (fun s' => (1 - ind F s') * x s') s)).
+
+(** [F] made absorbing: its rows are cut, which does not change the probability of reaching it. *)
+Definition absorb (F : nat -> bool) (Q : nat -> nat -> R) : nat -> nat -> R :=
+  fun s j => if F s then 0 else Q s j.
+
+Lemma hit_absorb : forall n Q F T s, hit n (absorb F Q) F T s = hit n Q F T s.
+Proof.
+  intros n Q F T. induction T as [|T IH]; intros s; simpl; [reflexivity|].
+  destruct (F s) eqn:EF; [reflexivity|]. apply sum_ext. intros j _. unfold absorb. rewrite EF, IH.
+  reflexivity.
+Qed.
+
+Lemma ind_cases : forall F s, (F s = true /\ ind F s = 1) \/ (F s = false /\ ind F s = 0).
+Proof. intros F s. unfold ind. destruct (F s); [left|right]; split; reflexivity. Qed.
+
+Theorem entries_le_visits : forall n Q F (d0 x : nat -> R),
+  nonneg_matrix n Q -> nonneg_vector n x ->
+  (forall j, (j < n)%nat -> d0 j + flowT n Q x j <= x j) ->
+  entries_mass n Q F d0 x <= mass_on n F x.
+Proof.
+  intros n Q F d0 x HQ Hx Hsup. unfold entries_mass, mass_on. apply sum_le. intros s Hs.
+  apply Rmult_le_compat_l; [apply ind_nonneg|].
+  eapply Rle_trans; [|apply Hsup; exact Hs]. apply Rplus_le_compat_l. unfold flowT. apply sum_le.
+  intros i Hi. apply Rmult_le_compat_l; [apply HQ; assumption|].
+  pose proof (Hx i Hi). destruct (ind_cases F i) as [[_ E]|[_ E]]; rewrite E; lra.
+Qed.
+
+(** P(reach F within T steps) <= E[entries into F]. *)
+Theorem failure_probability_le_entries : forall n Q F (d0 x : nat -> R),
+  nonneg_matrix n Q -> nonneg_vector n d0 -> nonneg_vector n x ->
+  (forall j, (j < n)%nat -> d0 j + flowT n Q x j <= x j) ->
+  forall T, dot n d0 (hit n Q F T) <= entries_mass n Q F d0 x.
+Proof.
+  intros n Q F d0 x HQ Hd0 Hx Hsup T.
+  (* x' = x off F, the entry flow on F, is a supersolution for the chain with F absorbing *)
+  set (x' := fun s => if F s then d0 s + flowT n Q (fun s' => (1 - ind F s') * x s') s else x s).
+  assert (HQa : nonneg_matrix n (absorb F Q)).
+  { intros i j Hi Hj. unfold absorb. destruct (F i); [lra | apply HQ; assumption]. }
+  assert (Hflow_eq : forall j, flowT n (absorb F Q) x' j = flowT n Q (fun s' => (1 - ind F s') * x s') j).
+  { intros j. unfold flowT. apply sum_ext. intros i _. unfold absorb, x', ind.
+    destruct (F i); ring. }
+  assert (Hx'nn : nonneg_vector n x').
+  { intros s Hs. unfold x'. destruct (F s); [|apply Hx; exact Hs].
+    assert (0 <= flowT n Q (fun s' => (1 - ind F s') * x s') s).
+    { apply flowT_nonneg; [exact HQ| |exact Hs]. intros i Hi. pose proof (Hx i Hi).
+      destruct (ind_cases F i) as [[_ E]|[_ E]]; rewrite E; lra. }
+    pose proof (Hd0 s Hs). lra. }
+  assert (Hsup' : forall j, (j < n)%nat -> d0 j + flowT n (absorb F Q) x' j <= x' j).
+  { intros j Hj. rewrite Hflow_eq. unfold x'. destruct (F j) eqn:EF; [lra|].
+    eapply Rle_trans; [|apply Hsup; exact Hj]. apply Rplus_le_compat_l. unfold flowT. apply sum_le.
+    intros i Hi. apply Rmult_le_compat_l; [apply HQ; assumption|].
+    pose proof (Hx i Hi). destruct (ind_cases F i) as [[_ E]|[_ E]]; rewrite E; lra. }
+  pose proof (failure_probability_bound n (absorb F Q) F d0 x' HQa Hd0 Hx'nn Hsup' T) as H.
+  assert (Hh : dot n d0 (hit n (absorb F Q) F T) = dot n d0 (hit n Q F T)).
+  { unfold dot. apply sum_ext. intros. rewrite hit_absorb. reflexivity. }
+  rewrite <- Hh. eapply Rle_trans; [exact H|]. right. unfold mass_on, entries_mass. apply sum_ext.
+  intros s _. unfold x', ind. destruct (F s); ring.
+Qed.
+
 (** ** The state-action form, as the LP uses it *)
 
 (** [P s a s'] = P(s' | s, a) restricted to transient [s'], [mu s a] an LP point, [pi] the policy
@@ -143,20 +209,36 @@ Definition state_mass (A : nat) (mu : nat -> nat -> R) : nat -> R := fun s => su
 Definition policy_matrix (A : nat) (P : nat -> nat -> nat -> R) (pi : nat -> nat -> R) :
   nat -> nat -> R := fun s s' => sum A (fun a => pi s a * P s a s').
 
-Lemma policy_flow_matches_lp : forall n A (P : nat -> nat -> nat -> R) (mu pi : nat -> nat -> R),
+(** The extracted policy reproduces the LP's flow: for any weights [g],
+    [sum_s' Q_pi(s', j) g(s') x(s') = sum_s' g(s') sum_a P(j | s', a) mu(s', a)]. *)
+Lemma policy_flow_matches_lp_weighted : forall n A (P : nat -> nat -> nat -> R) (mu pi : nat -> nat -> R)
+  (g : nat -> R),
   (forall s a, (s < n)%nat -> (a < A)%nat -> 0 <= mu s a) ->
   (forall s a, (s < n)%nat -> (a < A)%nat -> 0 < state_mass A mu s -> pi s a = mu s a / state_mass A mu s) ->
-  forall j, flowT n (policy_matrix A P pi) (state_mass A mu) j
-            = sum n (fun s => sum A (fun a => P s a j * mu s a)).
+  forall j, flowT n (policy_matrix A P pi) (fun s => g s * state_mass A mu s) j
+            = sum n (fun s => g s * sum A (fun a => P s a j * mu s a)).
 Proof.
-  intros n A P mu pi Hmu Hpi j. unfold flowT. apply sum_ext. intros s Hs.
-  unfold policy_matrix. rewrite <- sum_scal_r.
+  intros n A P mu pi g Hmu Hpi j. unfold flowT. apply sum_ext. intros s Hs.
+  unfold policy_matrix. rewrite <- sum_scal_r, <- sum_scal_l.
   assert (Hx : 0 <= state_mass A mu s) by (apply sum_nonneg; intros a Ha; apply Hmu; assumption).
   destruct (Rle_lt_or_eq_dec 0 (state_mass A mu s) Hx) as [Hpos|Hzero].
   - apply sum_ext. intros a Ha. rewrite (Hpi s a Hs Ha Hpos). field. lra.
   - assert (Hz : forall a, (a < A)%nat -> mu s a = 0).
     { apply sum_nonneg_eq_0; [intros a Ha; apply Hmu; assumption | symmetry; exact Hzero]. }
     apply sum_ext. intros a Ha. rewrite (Hz a Ha), <- Hzero. ring.
+Qed.
+
+Lemma policy_flow_matches_lp : forall n A (P : nat -> nat -> nat -> R) (mu pi : nat -> nat -> R),
+  (forall s a, (s < n)%nat -> (a < A)%nat -> 0 <= mu s a) ->
+  (forall s a, (s < n)%nat -> (a < A)%nat -> 0 < state_mass A mu s -> pi s a = mu s a / state_mass A mu s) ->
+  forall j, flowT n (policy_matrix A P pi) (state_mass A mu) j
+            = sum n (fun s => sum A (fun a => P s a j * mu s a)).
+Proof.
+  intros n A P mu pi Hmu Hpi j.
+  transitivity (flowT n (policy_matrix A P pi) (fun s => 1 * state_mass A mu s) j).
+  - unfold flowT. apply sum_ext. intros. ring.
+  - rewrite (policy_flow_matches_lp_weighted n A P mu pi (fun _ => 1) Hmu Hpi j).
+    apply sum_ext. intros. ring.
 Qed.
 
 (** The bound [safe_imitation_lp] relies on: an LP point [mu >= 0] satisfying the flow constraints
@@ -181,6 +263,33 @@ Proof.
   - intros s Hs. apply sum_nonneg. intros a Ha. apply Hmu; assumption.
   - intros j Hj. rewrite (policy_flow_matches_lp n A P mu pi Hmu Hext j). right. symmetry.
     apply Hflow. exact Hj.
+Qed.
+
+(** The same with the constraint on expected entries, the quantity [safe_imitation_lp] bounds:
+    [sum_{s in F} (d0 s + sum_{s' not in F} sum_a P(s | s', a) mu(s', a)) <= delta]. *)
+Theorem safe_lp_failure_bound_entries : forall n A (P : nat -> nat -> nat -> R) (mu pi : nat -> nat -> R)
+  (d0 : nat -> R) (F : nat -> bool) (delta : R),
+  (forall s a s', (s < n)%nat -> (a < A)%nat -> (s' < n)%nat -> 0 <= P s a s') ->
+  (forall s a, (s < n)%nat -> (a < A)%nat -> 0 <= mu s a) ->
+  (forall s a, (s < n)%nat -> (a < A)%nat -> 0 <= pi s a) ->
+  (forall s a, (s < n)%nat -> (a < A)%nat -> 0 < state_mass A mu s -> pi s a = mu s a / state_mass A mu s) ->
+  nonneg_vector n d0 ->
+  (forall s, (s < n)%nat -> state_mass A mu s = d0 s + sum n (fun s' => sum A (fun a => P s' a s * mu s' a))) ->
+  sum n (fun s => ind F s * (d0 s + sum n (fun s' => (1 - ind F s') * sum A (fun a => P s' a s * mu s' a))))
+    <= delta ->
+  forall T, dot n d0 (hit n (policy_matrix A P pi) F T) <= delta.
+Proof.
+  intros n A P mu pi d0 F delta HP Hmu Hpi Hext Hd0 Hflow Hdelta T.
+  eapply Rle_trans; [|exact Hdelta].
+  eapply Rle_trans; [apply (failure_probability_le_entries n _ F d0 (state_mass A mu))|].
+  - intros i j Hi Hj. apply sum_nonneg. intros a Ha.
+    apply Rmult_le_pos; [apply Hpi | apply HP]; assumption.
+  - exact Hd0.
+  - intros s Hs. apply sum_nonneg. intros a Ha. apply Hmu; assumption.
+  - intros j Hj. rewrite (policy_flow_matches_lp n A P mu pi Hmu Hext j). right. symmetry.
+    apply Hflow. exact Hj.
+  - right. unfold entries_mass. apply sum_ext. intros s _. f_equal. f_equal.
+    apply (policy_flow_matches_lp_weighted n A P mu pi (fun s' => 1 - ind F s') Hmu Hext s).
 Qed.
 
 (** ** The trajectory form: Markov's inequality for a count *)
