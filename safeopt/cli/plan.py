@@ -34,7 +34,7 @@ def planning_table(sizes, *, seed: int, slip: float, backends=None) -> list[dict
     import numpy as np
 
     from safeopt.envs import GridWorld
-    from safeopt.mdp import policy_evaluation, policy_iteration, solve_dual_lp, solve_primal_lp, value_iteration
+    from safeopt.mdp import policy_iteration, solve_dual_lp, solve_primal_lp, value_iteration
     from safeopt.solvers import available_backends
 
     backends = backends or ["structured", *available_backends()]
@@ -46,28 +46,33 @@ def planning_table(sizes, *, seed: int, slip: float, backends=None) -> list[dict
         pi = policy_iteration(mdp)
         t_pi = time.perf_counter() - t0
         V_star = pi.V
-        ref = float(mdp.d0 @ V_star)
-
-        def row(method, backend, V, policy, seconds, bound=float("nan"), sol=None):
-            regret = ref - float(mdp.d0 @ policy_evaluation(mdp, policy))
-            return {
-                "grid": f"{N}x{N}", "method": method, "backend": backend, "objective": float(mdp.d0 @ V),
-                "max_abs_dV": float(np.max(np.abs(V - V_star))), "policy_regret": regret, "bound": bound,
-                "primal_res": sol.primal_residual if sol else float("nan"),
-                "dual_res": sol.dual_residual if sol else float("nan"),
-                "gap": sol.duality_gap if sol else float("nan"), "seconds": seconds,
-            }
-
-        rows.append(row("policy_iteration", "-", V_star, pi.policy, t_pi, pi.bound))
+        ctx = (N, mdp, V_star)
+        rows.append(_row(ctx, "policy_iteration", "-", V_star, pi.policy, t_pi, pi.bound))
         t0 = time.perf_counter()
         vi = value_iteration(mdp, tol=1e-8)
-        rows.append(row("value_iteration", "-", vi.V, vi.policy, time.perf_counter() - t0, vi.bound))
+        rows.append(_row(ctx, "value_iteration", "-", vi.V, vi.policy, time.perf_counter() - t0, vi.bound))
         for backend in backends:
             for name, solve in (("dual_lp", solve_dual_lp), ("primal_lp", solve_primal_lp)):
                 t0 = time.perf_counter()
                 res = solve(mdp, backend=backend)
-                rows.append(row(name, backend, res.V, res.policy, time.perf_counter() - t0, sol=res.solution))
+                rows.append(_row(ctx, name, backend, res.V, res.policy, time.perf_counter() - t0, sol=res.solution))
     return rows
+
+
+def _row(ctx, method, backend, V, policy, seconds, bound=float("nan"), sol=None) -> dict:
+    import numpy as np
+
+    from safeopt.mdp import policy_evaluation
+
+    N, mdp, V_star = ctx
+    regret = float(mdp.d0 @ V_star) - float(mdp.d0 @ policy_evaluation(mdp, policy))
+    return {
+        "grid": f"{N}x{N}", "method": method, "backend": backend, "objective": float(mdp.d0 @ V),
+        "max_abs_dV": float(np.max(np.abs(V - V_star))), "policy_regret": regret, "bound": bound,
+        "primal_res": sol.primal_residual if sol else float("nan"),
+        "dual_res": sol.dual_residual if sol else float("nan"),
+        "gap": sol.duality_gap if sol else float("nan"), "seconds": seconds,
+    }
 
 
 def format_table(rows, columns=METHOD_COLUMNS) -> str:
