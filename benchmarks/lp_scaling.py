@@ -6,8 +6,9 @@
 For each N: model build, value iteration, policy evaluation, and the SSP dual (occupancy) LP on
 every backend, each in a fresh child process (so peak memory is that job's own) with a timeout.
 Columns: build_s (model or LP construction), solve_s (time inside the backend, cvxpy's compile
-included), total_s (the whole call: build, solve, safeopt's certificate), peak_MB (child's peak RSS minus its RSS after imports), x_VI (total_s / value iteration's at
-the same N) and x_cvxpy (total_s / cvxpy+Clarabel's at the same N), all measured in the same run. The
+included), total_s (the whole call: build, solve, safeopt's certificate), peak_MB (child's peak
+RSS minus its RSS after imports), x_VI (total_s / value iteration's at the same N) and x_cvxpy
+(total_s / cvxpy+Clarabel's at the same N), all measured in the same run. The
 imitation LPs (identity and 16 random features) are added from ``benchmarks/imitation_lps.py`` when it
 is present.
 """
