@@ -1,0 +1,58 @@
+"""Imitation by occupancy matching (thesis chapters 3-4): demonstrations, empirical occupancy, the l1
+minimax LP and distribution matching, LPAL, max-margin, MaxEnt IRL and tabular behavioural cloning.
+
+Data flows one way: ``MDP -> demonstrations -> empirical occupancy -> imitation LP -> policy``.
+"""
+
+from safeopt.imitation.bc_tabular import behavioral_cloning_tabular
+from safeopt.imitation.empirical import check_occupancy, empirical_feature_expectations, empirical_occupancy
+from safeopt.imitation.features import (
+    coordinate_features,
+    feature_expectations,
+    feature_matrix,
+    identity_features,
+    random_features,
+    state_features,
+)
+from safeopt.imitation.l1 import distribution_matching, imitate_l1, inner_maximiser
+from safeopt.imitation.maxent import maxent_irl, soft_policy
+from safeopt.imitation.results import (
+    BCResult,
+    ImitationResult,
+    L1Result,
+    LPALResult,
+    MaxEntResult,
+    MaxMarginResult,
+    evaluate_policy,
+    policy_value,
+)
+from safeopt.imitation.trajectories import Trajectory, check_trajectories, sample_trajectories
+
+__all__ = [
+    "BCResult",
+    "ImitationResult",
+    "L1Result",
+    "LPALResult",
+    "MaxEntResult",
+    "MaxMarginResult",
+    "Trajectory",
+    "behavioral_cloning_tabular",
+    "check_occupancy",
+    "check_trajectories",
+    "coordinate_features",
+    "distribution_matching",
+    "empirical_feature_expectations",
+    "empirical_occupancy",
+    "evaluate_policy",
+    "feature_expectations",
+    "feature_matrix",
+    "identity_features",
+    "imitate_l1",
+    "inner_maximiser",
+    "maxent_irl",
+    "policy_value",
+    "random_features",
+    "sample_trajectories",
+    "soft_policy",
+    "state_features",
+]

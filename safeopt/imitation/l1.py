@@ -1,0 +1,252 @@
+"""The episodic l1 minimax imitation LP (thesis eqs. 4.3-4.10) and distribution matching (eq. 3.17).
+
+``imitate_l1`` solves
+
+    min_{mu in K}  max_{||w||_inf <= 1}  w . Phi^T (mu - mu_hat)  =  min_{mu in K} ||Phi^T (mu - mu_hat)||_1
+
+(the dual-norm identity eq. 4.8 turns the inner maximisation into the l1 norm, eq. 4.9), ``K`` the flow
+polytope (eq. 4.10; discounted or SSP, :mod:`safeopt.mdp.occupancy`). The epigraph split is written in
+equality form: with ``beta = Phi^T mu - Phi^T mu_hat = p - q``, ``p, q >= 0``,
+
+    min 1'p + 1'q   s.t.   F mu = b,   Phi_K^T mu - p + q = Phi^T mu_hat,   mu, p, q >= 0,
+
+``m + k`` equality rows and ``n + 2k`` variables, no inequality rows. ``distribution_matching`` is the
+case ``Phi = I`` (eq. 3.17), which has a smaller special form: substituting ``mu = mu_hat + p - q`` with
+``0 <= q <= mu_hat`` (a decrease can never exceed ``mu_hat``, which keeps ``mu >= 0`` without any
+inequality row) gives
+
+    min 1'p + 1'q   s.t.   F p - F q = b - F mu_hat,   p >= 0,   0 <= q <= mu_hat,
+
+where ``q`` lives only on the support of ``mu_hat`` (a handful of pairs for a few demonstrations).
+
+The optimal face. With few features the optimum is often 0 and the optimal face is large: policies on it
+match the features but may differ wildly in value, and an interior-point solver returns a point near the
+face's analytic centre, a simplex solver some vertex. safeopt resolves the tie by a second LP over the
+face ``{objective <= optimum + slack}`` (``slack = face_tol * (1 + optimum + mean |rhs|)`` in scaled
+units), chosen by ``tie_break``:
+
+* ``"shortest"`` (SSP default): minimise the expected episode length ``sum(mu)``; it removes the nearly
+  improper policies of long episodes, the failure mode seen on large gridworlds;
+* ``"closest"`` (discounted default, where ``sum(mu) = 1``): minimise ``||mu - mu_hat||_1`` over the face,
+  staying as near the demonstrated state-action distribution as the features allow;
+* ``"none"``: return the first LP's point as the backend gives it (backend-dependent on a large face).
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import scipy.sparse as sp
+
+from safeopt.imitation.empirical import check_occupancy
+from safeopt.imitation.features import feature_matrix
+from safeopt.imitation.occupancy_lp import (
+    certified_solve,
+    default_tie_break,
+    extract_policy,
+    face_slack,
+    optimal_face,
+    scaled_flow,
+    solve_on_face,
+)
+from safeopt.imitation.results import L1Result
+from safeopt.mdp.model import MDP
+from safeopt.solvers import DEFAULT_TOL, LinearProgram
+
+__all__ = ["imitate_l1", "distribution_matching", "inner_maximiser"]
+
+_INFEASIBLE_HINT = (
+    "The flow polytope is empty: from some state that d0 reaches no policy terminates "
+    "(safeopt.mdp.properness.check_termination_reachable names the states)."
+)
+
+
+def inner_maximiser(beta, *, fallback=None, rtol: float = 1e-9) -> np.ndarray:
+    """A maximiser ``w*`` of ``max_{||w||_inf <= 1} w . beta`` (eq. 4.8): ``sign(beta)``.
+
+    Where ``|beta_i| <= rtol * max(1, ||beta||_inf)`` any ``w_i`` in ``[-1, 1]`` is optimal; the entry is then
+    taken from ``fallback`` (clipped to ``[-1, 1]``; the LP's dual, a saddle-point adversary) or 0.
+    """
+    beta = np.asarray(beta, dtype=float)
+    tiny = np.abs(beta) <= rtol * max(1.0, float(np.max(np.abs(beta), initial=0.0)))
+    w = np.sign(beta)
+    if fallback is None:
+        w[tiny] = 0.0
+    else:
+        w[tiny] = np.clip(np.asarray(fallback, dtype=float)[tiny], -1.0, 1.0)
+    return w
+
+
+def _finish(mdp, *, method, mu, Phi, mu_hat, sol_first, sols, y_feat, tie_break, tie_obj, scale, t0):
+    pi, ev, extraction_error = extract_policy(mdp, mu)
+    beta = np.asarray(Phi.T @ (mu - mu_hat).ravel()).ravel()
+    obj = float(np.abs(beta).sum())
+    return L1Result(
+        method=method,
+        mu=mu,
+        policy=pi,
+        objective=obj,
+        certificate=sols[-1].certificate(),
+        bound=obj,
+        episode_length=ev.episode_length,
+        wall_time=time.perf_counter() - t0,
+        adversary=inner_maximiser(beta, fallback=y_feat),
+        l1_optimum=float(sol_first.objective / scale),
+        tie_break=tie_break,
+        tie_break_objective=float(tie_obj),
+        extraction_error=extraction_error,
+        certificates=tuple(s.certificate() for s in sols),
+        scale=float(scale),
+    )
+
+
+def imitate_l1(
+    mdp: MDP,
+    mu_hat,
+    phi,
+    *,
+    tie_break: str | None = None,
+    backend: str = "clarabel",
+    tol: float = DEFAULT_TOL,
+    face_tol: float = 1e-6,
+    **options,
+) -> L1Result:
+    """Minimise ``||Phi^T (mu - mu_hat)||_1`` over the flow polytope (eqs. 4.9-4.10, module docstring).
+
+    Parameters
+    ----------
+    mu_hat:
+        ``(S, A)`` empirical occupancy (:func:`~safeopt.imitation.empirical.empirical_occupancy`), in
+        the scaling of :mod:`safeopt.mdp.occupancy`; 0 on terminal states of an SSP.
+    phi:
+        Features ``(S, A, k)`` or ``(S*A, k)``, dense or sparse.
+    tie_break:
+        ``"shortest"``, ``"closest"`` or ``"none"``; default ``"shortest"`` for an SSP, ``"closest"``
+        when discounted (module docstring).
+    backend, tol, options:
+        Passed to :func:`safeopt.solvers.solve_lp`; every LP's certificate is checked against ``tol``.
+    face_tol:
+        Relative slack of the optimal face searched by the tie-break LP.
+
+    Returns
+    -------
+    L1Result
+        ``mu`` ``(S, A)``, the marginal ``policy``, ``objective = ||Phi^T (mu - mu_hat)||_1``, the
+        ``adversary`` ``w*`` ``(k,)``, the certificates and the extracted policy's episode length.
+
+    Raises
+    ------
+    ModelError
+        Bad ``mu_hat`` or ``phi`` (shape, NaN, negative entries, mass on terminal states).
+    InfeasibleError
+        If the flow polytope is empty.
+    SolverError
+        If an LP is not certified optimal, or the extracted policy is improper.
+    """
+    t0 = time.perf_counter()
+    mu_hat = check_occupancy(mdp, mu_hat)
+    Phi = feature_matrix(mdp, phi)
+    tie_break = default_tie_break(mdp, tie_break)
+    fl = scaled_flow(mdp)
+    n, k, m = fl.n, Phi.shape[1], fl.A_eq.shape[0]
+    PhiT = Phi[fl.pairs].T.tocsr()  # (k, n)
+    mh = mu_hat.ravel()[fl.pairs] * fl.scale
+    c_feat = PhiT @ mh  # Phi^T mu_hat, scaled (mu_hat vanishes off the LP's pairs)
+    I_k = sp.identity(k, format="csr")
+    A_eq = sp.bmat([[fl.A_eq, None, None], [PhiT, -I_k, I_k]], format="csr")
+    b_eq = np.concatenate([fl.b_eq, c_feat])
+    cost = np.concatenate([np.zeros(n), np.ones(2 * k)])
+    what = "imitate_l1"
+    lp1 = LinearProgram(cost, A_eq=A_eq, b_eq=b_eq)
+    first = certified_solve(lp1, backend=backend, tol=tol, what=what, hint=_INFEASIBLE_HINT, **options)
+    y_feat = first.y_eq[m:]
+    sols = [first]
+    x = first.x
+    tie_obj = float("nan")
+    if tie_break != "none":
+        slack = face_slack(first.objective, b_eq, face_tol)
+        fixed, x_fixed = optimal_face(lp1, first)
+        kw = dict(slack=slack, backend=backend, tol=tol, what=what + " (tie-break)", hint=_INFEASIBLE_HINT)
+        if tie_break == "shortest":
+            c2 = np.concatenate([np.ones(n), np.zeros(2 * k)])
+            x, sol2 = solve_on_face(lp1, first.objective, fixed, x_fixed, c2, **kw, **options)
+            tie_obj = float(c2 @ x) / fl.scale
+        else:  # closest: variables (u, v, p, q) with mu = mu_hat + u - v, 0 <= v <= mu_hat on its support
+            supp = np.flatnonzero(mh > 0)
+            ns = supp.size
+            Z = sp.csr_matrix((m, k))
+            A2 = sp.bmat([[fl.A_eq, -fl.A_eq[:, supp], Z, Z], [PhiT, -PhiT[:, supp], -I_k, I_k]], format="csr")
+            b2 = np.concatenate([fl.b_eq - fl.A_eq @ mh, np.zeros(k)])
+            ub = np.concatenate([np.full(n, np.inf), mh[supp], np.full(2 * k, np.inf)])
+            lp2 = LinearProgram(np.concatenate([np.zeros(n + ns), np.ones(2 * k)]), A_eq=A2, b_eq=b2, ub=ub)
+            # the face in these variables: mu_j pinned to 0 means u_j = 0 and v_j = mu_hat_j
+            mu_zero = fixed[:n]
+            v_fixed = mu_zero[supp]
+            fixed2 = np.concatenate([mu_zero, v_fixed, fixed[n:]])
+            x_fixed2 = np.zeros(n + ns + 2 * k)
+            x_fixed2[n : n + ns][v_fixed] = mh[supp][v_fixed]
+            x_fixed2[n + ns :] = x_fixed[n:]
+            c2 = np.concatenate([np.ones(n + ns), np.zeros(2 * k)])
+            z, sol2 = solve_on_face(lp2, first.objective, fixed2, x_fixed2, c2, **kw, **options)
+            x = mh + z[:n]
+            x[supp] -= z[n : n + ns]
+            tie_obj = float(c2 @ z) / fl.scale
+        sols.append(sol2)
+    mu = fl.to_full(x[:n])
+    return _finish(mdp, method="imitate_l1", mu=mu, Phi=Phi, mu_hat=mu_hat, sol_first=first, sols=sols,
+                   y_feat=y_feat, tie_break=tie_break, tie_obj=tie_obj, scale=fl.scale, t0=t0)
+
+
+def distribution_matching(
+    mdp: MDP,
+    mu_hat,
+    *,
+    tie_break: str | None = None,
+    backend: str = "clarabel",
+    tol: float = DEFAULT_TOL,
+    face_tol: float = 1e-6,
+    **options,
+) -> L1Result:
+    """Distribution matching (eq. 3.17): ``min_{mu in K} ||mu - mu_hat||_1``, the ``Phi = I`` case of
+    :func:`imitate_l1`, solved in its special form (module docstring).
+
+    ``tie_break="closest"`` is the objective itself here, so for a discounted MDP the default adds no
+    second LP. The ``adversary`` has one entry per state-action pair (shape ``(S*A,)``, row ``s*A + a``).
+    Parameters, returns and errors as for :func:`imitate_l1`.
+    """
+    t0 = time.perf_counter()
+    mu_hat = check_occupancy(mdp, mu_hat)
+    tie_break = default_tie_break(mdp, tie_break)
+    fl = scaled_flow(mdp)
+    n = fl.n
+    mh = mu_hat.ravel()[fl.pairs] * fl.scale
+    supp = np.flatnonzero(mh > 0)
+    F = fl.A_eq
+    A_eq = sp.hstack([F, -F[:, supp]], format="csr")
+    b_eq = fl.b_eq - F @ mh
+    ub = np.concatenate([np.full(n, np.inf), mh[supp]])
+    cost = np.ones(n + supp.size)
+    what = "distribution_matching"
+    lp1 = LinearProgram(cost, A_eq=A_eq, b_eq=b_eq, lb=0.0, ub=ub)
+    first = certified_solve(lp1, backend=backend, tol=tol, what=what, hint=_INFEASIBLE_HINT, **options)
+    sols = [first]
+    x = first.x
+    tie_obj = first.objective / fl.scale
+    if tie_break == "shortest":
+        fixed, x_fixed = optimal_face(lp1, first)
+        c2 = np.concatenate([np.ones(n), -np.ones(supp.size)])  # sum(mu) - sum(mu_hat)
+        x, sol2 = solve_on_face(lp1, first.objective, fixed, x_fixed, c2,
+                                slack=face_slack(first.objective, fl.b_eq, face_tol), backend=backend,
+                                tol=tol, what=what + " (tie-break)", hint=_INFEASIBLE_HINT, **options)
+        sols.append(sol2)
+        tie_obj = (float(c2 @ x) + mh.sum()) / fl.scale
+    mu_x = mh + x[:n]
+    mu_x[supp] -= x[n:]
+    mu = fl.to_full(mu_x)
+    # The saddle-point adversary from the duals: w = -F' y (module docstring of imitate_l1).
+    w_dual = np.zeros(mdp.n_states * mdp.n_actions)
+    w_dual[fl.pairs] = -(F.T @ first.y_eq)
+    Phi = sp.identity(mdp.n_states * mdp.n_actions, format="csr")
+    return _finish(mdp, method="distribution_matching", mu=mu, Phi=Phi, mu_hat=mu_hat, sol_first=first,
+                   sols=sols, y_feat=w_dual, tie_break=tie_break, tie_obj=tie_obj, scale=fl.scale, t0=t0)

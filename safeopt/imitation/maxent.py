@@ -1,0 +1,285 @@
+"""Maximum (causal) entropy IRL with state-action features (thesis Algorithms 5-6, eqs. 3.33-3.40).
+
+The reward is ``R_w(s, a) = w . phi(s, a)`` (eq. 3.33). The soft backward pass (Algorithm 5, in log
+space) gives ``Q(s, a) = R_w(s, a) + gamma sum_s' P(s'|s, a) V(s')`` and
+``V(s) = log sum_a exp Q(s, a)``, and the Boltzmann policy ``pi(a|s) = exp(Q(s, a) - V(s))`` (the local
+action probabilities ``Z_a / Z_s``); the forward pass gives its expected state-action counts ``mu_w``.
+The weights maximise the concave dual
+
+    g(w) = w . v_hat - c * d0 . V_w(s_0) - (l2 / 2) ||w||^2,        grad g = v_hat - Phi^T mu_w - l2 w
+
+(eq. 3.40, with ``c = 1 - gamma`` in the normalised discounted scaling and ``c = 1`` otherwise), whose
+maximiser matches the feature expectations ``v_hat = Phi^T mu_hat`` (eq. 3.35). Two settings:
+
+* ``horizon=T`` (Algorithm 5 as printed): a time-dependent policy over ``T`` steps; the counts weigh step
+  ``t`` by ``gamma^t``; terminal states of an SSP end the episode (``V = 0`` there).
+* ``horizon=None``: the stationary soft-optimal policy of the discounted MDP or the SSP, computed by soft
+  policy iteration (exact sparse evaluation of the entropy-regularised value, then soft improvement),
+  which converges in a handful of sparse solves; its counts are the occupancy of
+  :mod:`safeopt.mdp.occupancy`.
+
+Unlike the MCE-IRL of the ``imitation`` library (fixed horizon, dense transitions, state-only rewards),
+transitions stay sparse, rewards may depend on the action, and SSPs are supported.
+"""
+
+from __future__ import annotations
+
+import time
+import warnings
+from collections.abc import Iterable
+
+import numpy as np
+import scipy.optimize as so
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+from scipy.special import logsumexp
+
+from safeopt.errors import ModelError, SolverError
+from safeopt.imitation.empirical import empirical_occupancy
+from safeopt.imitation.features import feature_matrix
+from safeopt.imitation.results import MaxEntResult
+from safeopt.imitation.trajectories import Trajectory, check_trajectories
+from safeopt.mdp.model import MDP
+
+__all__ = ["maxent_irl", "soft_policy", "finite_horizon_soft_policy"]
+
+#: Soft values beyond this magnitude are treated as divergent (an improper loop with positive reward).
+_SOFT_VALUE_LIMIT = 1e8
+
+
+def _entropy(pi: np.ndarray) -> np.ndarray:
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return -np.sum(np.where(pi > 0, pi * np.log(pi), 0.0), axis=1)
+
+
+def soft_policy(mdp: MDP, R, *, tol: float = 1e-10, max_iter: int = 200) -> tuple[np.ndarray, np.ndarray]:
+    """Stationary soft-optimal (maximum causal entropy) policy for reward ``R`` ``(S, A)``.
+
+    Soft policy iteration: evaluate the Boltzmann policy's entropy-regularised value exactly, by one
+    sparse solve of ``(I - gamma P_pi) V = r_pi + H_pi`` (SSP: on the transient states, ``V = 0`` on
+    terminal ones), then improve ``pi = softmax(R + gamma P V)``; stop when the soft Bellman residual
+    ``||logsumexp(R + gamma P V) - V||_inf <= tol``.
+
+    Returns ``(pi, V)``: the ``(S, A)`` policy and the ``(S,)`` soft value.
+
+    Raises
+    ------
+    ModelError
+        If the soft value diverges (an SSP where a loop of non-negative reward plus the entropy bonus
+        can be repeated forever): make the rewards more negative, or use a finite ``horizon``.
+    SolverError
+        If the residual does not fall below ``tol`` in ``max_iter`` improvements.
+    """
+    S, A = mdp.n_states, mdp.n_actions
+    R = np.asarray(R, dtype=float)
+    g = mdp.gamma
+    T = mdp.transient if mdp.is_episodic else np.arange(S)
+    pi = np.full((S, A), 1.0 / A)
+    V = np.zeros(S)
+    eye = sp.identity(T.size, format="csc")
+    for _ in range(max_iter):
+        r = (pi * R).sum(axis=1) + _entropy(pi)
+        Ppi = mdp.transition_under(pi)
+        M = (eye - g * Ppi[T][:, T]).tocsc()
+        V = np.zeros(S)
+        with warnings.catch_warnings():
+            warnings.simplefilter("error", spla.MatrixRankWarning)
+            try:
+                V[T] = spla.spsolve(M, r[T])
+            except (spla.MatrixRankWarning, RuntimeError) as exc:
+                raise ModelError(
+                    "the soft value is infinite: the Boltzmann policy never terminates from some state. "
+                    "Check that a terminal state is reachable from every state "
+                    "(safeopt.mdp.properness.check_termination_reachable)."
+                ) from exc
+        if not np.all(np.isfinite(V)) or np.max(np.abs(V)) > _SOFT_VALUE_LIMIT:
+            raise ModelError(
+                "the soft (maximum-entropy) value diverges for this reward: some loop of states has reward "
+                "plus entropy bonus >= 0 and can be repeated forever. Use more negative rewards, a "
+                "discount gamma < 1, or a finite horizon."
+            )
+        Q = R + g * (mdp.P @ V).reshape(S, A)
+        V_new = logsumexp(Q, axis=1)
+        pi = np.exp(Q - V_new[:, None])
+        if mdp.is_episodic:
+            V_new[mdp.terminal] = 0.0
+        if np.max(np.abs(V_new - V)) <= tol * max(1.0, np.max(np.abs(V))):
+            return pi, V_new
+    raise SolverError(
+        f"soft policy iteration did not converge in {max_iter} improvements (residual "
+        f"{np.max(np.abs(V_new - V)):.3g}); raise max_iter or use a finite horizon.",
+        solver="soft_policy_iteration",
+        status="max_iter",
+    )
+
+
+def finite_horizon_soft_policy(mdp: MDP, R, horizon: int) -> tuple[np.ndarray, np.ndarray]:
+    """Backward pass of Algorithm 5 in log space: ``(pi, V0)``, ``pi`` of shape ``(T, S, A)``.
+
+    ``V_T = 0``; ``Q_t = R + gamma P V_{t+1}``, ``V_t = logsumexp_a Q_t``, ``pi_t = exp(Q_t - V_t)``
+    (SSP: ``V_t = 0`` on terminal states, where the episode has ended).
+    """
+    S, A = mdp.n_states, mdp.n_actions
+    R = np.asarray(R, dtype=float)
+    pi = np.empty((horizon, S, A))
+    V = np.zeros(S)
+    for t in range(horizon - 1, -1, -1):
+        Q = R + mdp.gamma * (mdp.P @ V).reshape(S, A)
+        V = logsumexp(Q, axis=1)
+        pi[t] = np.exp(Q - V[:, None])
+        if mdp.is_episodic:
+            V[mdp.terminal] = 0.0
+    return pi, V
+
+
+def _forward_counts(mdp: MDP, pi_t: np.ndarray) -> tuple[np.ndarray, float]:
+    """Forward pass of Algorithm 5: ``sum_t gamma^t D_t(s) pi_t(a|s)`` ``(S, A)`` and the expected number
+    of steps taken within the horizon (undiscounted)."""
+    S, A = mdp.n_states, mdp.n_actions
+    D = mdp.d0.copy()
+    if mdp.is_episodic:
+        D[mdp.terminal] = 0.0
+    mu = np.zeros((S, A))
+    PT = mdp.P.T.tocsr()
+    steps = 0.0
+    for t in range(pi_t.shape[0]):
+        x = D[:, None] * pi_t[t]
+        mu += mdp.gamma**t * x
+        steps += float(D.sum())
+        D = PT @ x.ravel()
+        if mdp.is_episodic:
+            D[mdp.terminal] = 0.0
+    return mu, steps
+
+
+def maxent_irl(
+    mdp: MDP,
+    demos: Iterable[Trajectory],
+    phi,
+    *,
+    horizon: int | None = None,
+    l2: float = 0.0,
+    grad_tol: float = 1e-6,
+    max_iter: int = 1000,
+    w0=None,
+) -> MaxEntResult:
+    """Maximum-entropy IRL (Algorithm 6) by L-BFGS on the concave dual (see the module docstring).
+
+    Parameters
+    ----------
+    demos:
+        Expert trajectories; ``v_hat = Phi^T mu_hat`` with ``mu_hat`` from
+        :func:`~safeopt.imitation.empirical.empirical_occupancy` (with ``horizon`` when given).
+    phi:
+        Features, ``(S, A, k)`` or ``(S*A, k)`` (dense or sparse).
+    horizon:
+        ``None`` for the stationary soft policy (discounted or SSP), or ``T`` steps.
+    l2:
+        Optional ridge ``(l2 / 2) ||w||^2``; it keeps ``w`` finite when ``v_hat`` lies on the boundary of
+        the achievable feature expectations (for example a feature the demonstrations never touch).
+    grad_tol:
+        Stop when ``||grad g(w)||_inf <= grad_tol`` (gradient of eq. 3.40 plus the ridge term).
+    max_iter:
+        Maximum number of L-BFGS iterations; if reached first, ``converged`` is False and a
+        ``UserWarning`` says so.
+    w0:
+        Initial weights ``(k,)`` (default zeros, the uniform-policy reward).
+    """
+    t0 = time.perf_counter()
+    trajs = check_trajectories(mdp, demos)
+    Phi = feature_matrix(mdp, phi)
+    S, A = mdp.n_states, mdp.n_actions
+    k = Phi.shape[1]
+    if horizon is not None:
+        horizon = int(horizon)
+        if horizon < 1:
+            raise ModelError(f"horizon must be a positive number of steps or None; got {horizon}.")
+    if l2 < 0:
+        raise ModelError(f"l2 must be >= 0; got {l2}.")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", UserWarning)  # truncation bias is irrelevant within a horizon
+        mu_hat = empirical_occupancy(mdp, trajs, horizon=horizon)
+    v_hat = np.asarray(Phi.T @ mu_hat.ravel()).ravel()
+    c = 1.0 if (horizon is not None or mdp.is_episodic) else 1.0 - mdp.gamma
+    s_dem = np.concatenate([tr.states[:-1] for tr in trajs])
+    a_dem = np.concatenate([tr.actions for tr in trajs])
+    t_dem = np.concatenate([np.arange(len(tr)) for tr in trajs])
+    if horizon is not None:
+        keep = t_dem < horizon
+        s_dem, a_dem, t_dem = s_dem[keep], a_dem[keep], t_dem[keep]
+
+    cache: dict = {}
+
+    def solve(w: np.ndarray):
+        key = w.tobytes()
+        if key in cache:
+            return cache[key]
+        R = np.asarray(Phi @ w).reshape(S, A)
+        if mdp.is_episodic:
+            R[mdp.terminal] = 0.0
+        if horizon is None:
+            pi, V = soft_policy(mdp, R)
+            from safeopt.mdp.occupancy import occupancy
+
+            mu = occupancy(mdp, pi)
+            steps = float(mu.sum()) if mdp.is_episodic else 1.0 / (1.0 - mdp.gamma)
+            loglik = float(np.log(pi[s_dem, a_dem]).sum() / len(trajs))
+        else:
+            pi, V = finite_horizon_soft_policy(mdp, R, horizon)
+            mu, steps = _forward_counts(mdp, pi)
+            loglik = float(np.log(pi[t_dem, s_dem, a_dem]).sum() / len(trajs))
+        dual = float(w @ v_hat - c * mdp.d0 @ V - 0.5 * l2 * w @ w)
+        grad = v_hat - np.asarray(Phi.T @ mu.ravel()).ravel() - l2 * w
+        cache.clear()
+        cache[key] = (dual, grad, pi, mu, steps, loglik)
+        return cache[key]
+
+    duals: list[float] = []
+    logliks: list[float] = []
+
+    def fun(w):
+        dual, grad, *_ = solve(w)
+        return -dual, -grad
+
+    def record(w):
+        dual, _, _, _, _, ll = solve(np.asarray(w, dtype=float))
+        duals.append(dual)
+        logliks.append(ll)
+
+    w_init = np.zeros(k) if w0 is None else np.asarray(w0, dtype=float)
+    if w_init.shape != (k,):
+        raise ModelError(f"w0 must have shape ({k},); got {w_init.shape}.")
+    record(w_init)
+    opt = so.minimize(
+        fun, w_init, jac=True, method="L-BFGS-B", callback=record,
+        options={"gtol": grad_tol, "maxiter": max_iter, "ftol": 0.0, "maxcor": 20},
+    )
+    w = np.asarray(opt.x, dtype=float)
+    dual, grad, pi, mu, steps, _ = solve(w)
+    gnorm = float(np.max(np.abs(grad)))
+    converged = gnorm <= grad_tol
+    if not converged:
+        warnings.warn(
+            f"maxent_irl stopped after {opt.nit} iterations with ||grad||_inf = {gnorm:.3g} > grad_tol = "
+            f"{grad_tol:g} ({opt.message}); the weights may be unbounded (add l2 > 0) or need more "
+            "iterations.",
+            UserWarning,
+            stacklevel=2,
+        )
+    return MaxEntResult(
+        method="maxent_irl",
+        mu=mu,
+        policy=pi,
+        objective=dual,
+        certificate={"gradient_inf_norm": gnorm, "grad_tol": grad_tol, "lbfgs_message": str(opt.message)},
+        bound=None,
+        episode_length=steps,
+        wall_time=time.perf_counter() - t0,
+        w=w,
+        horizon=horizon,
+        log_likelihood=np.array(logliks),
+        dual_history=np.array(duals),
+        gradient_norm=gnorm,
+        converged=converged,
+        iterations=int(opt.nit),
+    )

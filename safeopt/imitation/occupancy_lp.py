@@ -1,0 +1,189 @@
+"""What the imitation LPs share: the scaled flow polytope, the certified solve, and policy extraction.
+
+Scaling. The flow right-hand side is ``(1 - gamma) d0`` (discounted) or ``d0`` (SSP); on an ``N x N``
+gridworld its entries are ``~1 / N^2``, far below the solvers' absolute tolerances. Every imitation LP is
+positively homogeneous in ``(d0, mu_hat)``: multiplying both by ``scale`` multiplies the optimal ``mu``
+and objective by ``scale`` and leaves the duals unchanged. safeopt therefore solves with
+``scale = 1 / max(b_eq)`` (the largest right-hand side becomes 1) and divides the answer back; the
+certificates stored in results are those of the scaled LP.
+
+Policy extraction follows eq. 3.13 (``rule="marginal"``). States whose total occupancy is at most
+``1e-9`` times the largest are treated as unvisited and get, in an SSP, the proper policy of
+:func:`safeopt.mdp.properness.proper_policy` (so the extracted policy terminates from every state), and
+the uniform policy when discounted. The extracted policy is then evaluated exactly: its occupancy is
+compared with the LP's ``mu`` (Theorem 3.1.2) and its expected episode length is reported; an SSP
+policy that is improper raises :class:`~safeopt.errors.SolverError`.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.sparse as sp
+
+from safeopt.errors import InfeasibleError, ModelError, SolverError
+from safeopt.imitation.results import PolicyEvaluation, evaluate_policy
+from safeopt.mdp.model import MDP
+from safeopt.mdp.occupancy import FlowPolytope, flow_constraints, policy_from_occupancy
+from safeopt.solvers import LinearProgram, LPSolution, solve_lp
+
+__all__ = [
+    "ScaledFlow",
+    "scaled_flow",
+    "certified_solve",
+    "extract_policy",
+    "optimal_face",
+    "restrict",
+    "solve_on_face",
+    "TIE_BREAKS",
+]
+
+#: Tie-break rules among optimal solutions (see :func:`safeopt.imitation.l1.imitate_l1`).
+TIE_BREAKS = ("shortest", "closest", "none")
+
+
+class ScaledFlow:
+    """The flow polytope of ``mdp`` with its right-hand side multiplied by ``scale``."""
+
+    def __init__(self, mdp: MDP) -> None:
+        self.flow: FlowPolytope = flow_constraints(mdp)
+        bmax = float(np.max(self.flow.b_eq, initial=0.0))
+        self.scale = 1.0 / bmax if bmax > 0 else 1.0
+        self.A_eq = self.flow.A_eq
+        self.b_eq = self.flow.b_eq * self.scale
+        self.pairs = self.flow.pairs
+        self.n = self.flow.n_variables
+
+    def to_full(self, x_scaled) -> np.ndarray:
+        """``(S, A)`` measure in the original units from a scaled LP vector."""
+        return self.flow.to_full(np.maximum(np.asarray(x_scaled) / self.scale, 0.0))
+
+
+def scaled_flow(mdp: MDP) -> ScaledFlow:
+    """:class:`ScaledFlow` of ``mdp`` (see the module docstring)."""
+    return ScaledFlow(mdp)
+
+
+def certified_solve(lp: LinearProgram, *, backend: str, tol: float, what: str, hint: str, **options) -> LPSolution:
+    """``solve_lp`` with the imitation layer's message on infeasibility (``what`` names the LP,
+    ``hint`` says what to change)."""
+    try:
+        return solve_lp(lp, backend=backend, tol=tol, **options)
+    except InfeasibleError as exc:
+        raise InfeasibleError(f"{what}: {exc} {hint}", solver=exc.solver, status=exc.status) from exc
+
+
+def default_tie_break(mdp: MDP, tie_break: str | None) -> str:
+    """``"shortest"`` for an SSP, ``"closest"`` when discounted (where ``sum(mu) = 1`` is constant)."""
+    if tie_break is None:
+        return "shortest" if mdp.is_episodic else "closest"
+    if tie_break not in TIE_BREAKS:
+        raise ModelError(f"tie_break must be one of {', '.join(TIE_BREAKS)} or None; got {tie_break!r}.")
+    if tie_break == "shortest" and not mdp.is_episodic:
+        raise ModelError(
+            "tie_break='shortest' minimises the expected episode length, which is constant (sum(mu) = 1) "
+            "in a discounted MDP; use 'closest' or 'none'."
+        )
+    return tie_break
+
+
+def face_slack(optimum_scaled: float, rhs_scaled: np.ndarray, face_tol: float) -> float:
+    """Allowed excess over the first LP's optimum when the tie-break LP searches its optimal face
+    (scaled units): ``face_tol * (1 + optimum + mean |rhs|)``, a few orders above solver accuracy."""
+    return float(face_tol * (1.0 + abs(optimum_scaled) + float(np.mean(np.abs(rhs_scaled)))))
+
+
+def optimal_face(lp: LinearProgram, sol: LPSolution) -> tuple[np.ndarray, np.ndarray]:
+    """Variables that complementary slackness pins to a bound on the whole optimal face of ``lp``.
+
+    For ANY optimal dual ``(y, r)``, every optimal ``x`` has ``(x_j - lb_j) r_j = 0`` where ``r_j > 0``
+    and ``(ub_j - x_j) r_j = 0`` where ``r_j < 0``; with those variables fixed, every feasible point is
+    optimal (its objective equals the dual objective). A variable counts as pinned when its reduced cost
+    clearly dominates its distance to the bound (``|r_j| > max(1e-9, distance)``, the interior-point
+    indicator); ambiguous variables stay free, which only enlarges the set searched.
+
+    Returns ``(fixed, x_fixed)``: a boolean ``(n,)`` mask and the ``(n,)`` bound values (where fixed).
+    """
+    x, r = sol.x, sol.reduced_costs
+    to_lb = np.isfinite(lp.lb) & (r > np.maximum(1e-9, x - lp.lb))
+    to_ub = np.isfinite(lp.ub) & (-r > np.maximum(1e-9, lp.ub - x)) & ~to_lb
+    x_fixed = np.zeros(lp.n)
+    x_fixed[to_lb] = lp.lb[to_lb]
+    x_fixed[to_ub] = lp.ub[to_ub]
+    return to_lb | to_ub, x_fixed
+
+
+def restrict(lp: LinearProgram, fixed: np.ndarray, x_fixed: np.ndarray, c=None) -> LinearProgram:
+    """``lp`` (or its constraints with objective ``c``) over the free variables, the fixed ones moved to
+    the right-hand sides."""
+    free = ~fixed
+    c = lp.c if c is None else np.asarray(c, dtype=float)
+    xf = np.where(fixed, x_fixed, 0.0)
+    kw = {}
+    if lp.m_eq:
+        kw.update(A_eq=lp.A_eq[:, free], b_eq=lp.b_eq - lp.A_eq @ xf)
+    if lp.m_ub:
+        kw.update(A_ub=lp.A_ub[:, free], b_ub=lp.b_ub - lp.A_ub @ xf)
+    return LinearProgram(c[free], lb=lp.lb[free], ub=lp.ub[free], **kw)
+
+
+def solve_on_face(
+    lp: LinearProgram,
+    optimum: float,
+    fixed: np.ndarray,
+    x_fixed: np.ndarray,
+    c2: np.ndarray,
+    *,
+    slack: float,
+    backend: str,
+    tol: float,
+    what: str,
+    hint: str,
+    **options,
+) -> tuple[np.ndarray, LPSolution]:
+    """The tie-break LP: minimise ``c2 . x`` over the optimal face of ``lp``; returns ``(x, solution)``.
+
+    ``lp.c`` is the first objective (in ``lp``'s variables) and ``optimum`` its optimal value; the face is
+    given by the pinned variables ``fixed``/``x_fixed`` (:func:`optimal_face`), which yields a
+    well-conditioned LP in fewer variables. The answer is accepted only if ``lp.c . x <= optimum +
+    slack``; otherwise (a misclassified variable) the slab ``lp.c . x <= optimum + slack`` is solved
+    over all variables instead.
+    """
+    cap = optimum + slack
+    sol = certified_solve(restrict(lp, fixed, x_fixed, c2), backend=backend, tol=tol, what=what, hint=hint,
+                          **options)
+    x = np.where(fixed, x_fixed, 0.0)
+    x[~fixed] = sol.x
+    if float(lp.c @ x) <= cap:
+        return x, sol
+    row = sp.csr_matrix(lp.c[None, :]) if lp.m_ub == 0 else sp.vstack([lp.A_ub, lp.c[None, :]], format="csr")
+    slab = LinearProgram(c2, A_eq=lp.A_eq if lp.m_eq else None, b_eq=lp.b_eq if lp.m_eq else None,
+                         A_ub=row, b_ub=np.append(lp.b_ub, cap), lb=lp.lb, ub=lp.ub)
+    sol = certified_solve(slab, backend=backend, tol=tol, what=what, hint=hint, **options)
+    return sol.x, sol
+
+
+def extract_policy(mdp: MDP, mu: np.ndarray) -> tuple[np.ndarray, PolicyEvaluation, float]:
+    """The marginal policy of ``mu`` (eq. 3.13), its exact evaluation and ``||occupancy - mu||_1``.
+
+    Raises
+    ------
+    SolverError
+        If the extracted SSP policy is improper (see the module docstring).
+    """
+    totals = mu.sum(axis=1)
+    atol = 1e-9 * float(np.max(totals, initial=0.0))
+    fill = None
+    if mdp.is_episodic:
+        from safeopt.mdp.properness import proper_policy
+
+        fill = proper_policy(mdp)
+    pi = policy_from_occupancy(mdp, mu, rule="marginal", atol=atol, fill=fill)
+    try:
+        ev = evaluate_policy(mdp, pi)
+    except ModelError as exc:
+        raise SolverError(
+            f"the policy extracted from the LP's occupancy measure is improper ({exc}); the LP solution is "
+            "not the occupancy of a proper policy. Use tie_break='shortest' or another backend.",
+            solver="extraction", status="improper policy",
+        ) from exc
+    return pi, ev, float(np.abs(ev.mu - mu).sum())
