@@ -1,0 +1,224 @@
+"""The QP safety filter on hypothesis-generated scenes, degenerate geometry and bad input (issue 6, Tests)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from safeopt.errors import ModelError
+from safeopt.merge.filters.qp import (
+    MODE_CORRECTED,
+    MODE_EMERGENCY,
+    MODE_PASSED,
+    MODE_SOFT,
+    OTHERS,
+    QPFilterConfig,
+    QPSafetyFilter,
+    build_constraints,
+    qp_filter_factory,
+)
+from safeopt.merge.filters.qp_solver import ACCEPT_TOL, qp2_residuals
+from safeopt.merge.geometry import box_distance
+from safeopt.merge.scene import STATUS_CORRECTED, STATUS_FALLBACK, STATUS_PASSED, Scene, SafetyFilter, VehicleBatch
+
+CFG = QPFilterConfig()
+
+# one vehicle relative to the ego: (dx, dy, vy_rel, present); includes overlaps (|dx| < 6, |dy| < 15),
+# a car exactly beside the ego (dy = 0), and exact contact
+offset = st.tuples(
+    st.one_of(st.floats(-20.0, 20.0), st.sampled_from([0.0, 6.1, -6.1, 12.0, -12.0])),
+    st.one_of(st.floats(-60.0, 60.0), st.sampled_from([0.0, 15.0, -15.0, 19.0, -19.5])),
+    st.floats(-2.0, 2.0),
+    st.booleans(),
+)
+merge_state = st.fixed_dictionaries({
+    "x": st.floats(52.0, 75.0),
+    "y": st.floats(200.0, 1300.0),
+    "vy": st.floats(0.0, 8.0),
+    "lane": st.sampled_from([5, 6, 7]),
+    "front": offset,
+    "back": offset,
+    "leader": offset,
+    "a_bc": st.tuples(st.floats(-1.5, 1.0), st.floats(-1.0, 11.0)),
+    "zero_gap": st.booleans(),
+})
+
+
+def make_scene(states: list[dict]) -> tuple[Scene, np.ndarray]:
+    n = len(states)
+    col = lambda key: np.array([s[key] for s in states], float)  # noqa: E731
+    ego = VehicleBatch(x=col("x"), y=col("y"), vx=np.zeros(n), vy=col("vy"), length=np.full(n, 15.0),
+                       width=np.full(n, 6.0), present=np.ones(n, bool))
+    others = {}
+    for name in OTHERS:
+        off = np.array([s[name][:3] for s in states], float).reshape(n, 3)
+        pres = np.array([s[name][3] for s in states], bool)
+        others[name] = VehicleBatch(x=ego.x + off[:, 0], y=ego.y + off[:, 1], vx=np.zeros(n),
+                                    vy=ego.vy + off[:, 2], length=np.full(n, 15.0), width=np.full(n, 6.0),
+                                    present=pres)
+    # zero gap: the back car's front exactly at the front car's rear
+    zg = np.array([s["zero_gap"] for s in states]) & others["front"].present & others["back"].present
+    b = others["back"]
+    others["back"] = VehicleBatch(x=b.x, y=np.where(zg, others["front"].rear, b.y), vx=b.vx, vy=b.vy,
+                                  length=b.length, width=b.width, present=b.present)
+    scene = Scene(ego=ego, **others, lane=np.array([s["lane"] for s in states]), frame=np.arange(n))
+    return scene, np.array([s["a_bc"] for s in states], float)
+
+
+def next_boxes(scene: Scene, a: np.ndarray):
+    e = scene.ego
+    moved = VehicleBatch(x=e.x + a[:, 0], y=e.y + a[:, 1], vx=e.vx, vy=e.vy, length=e.length,
+                         width=e.width, present=e.present)
+    pred = {name: VehicleBatch(x=o.x + o.vx, y=o.y + o.vy, vx=o.vx, vy=o.vy, length=o.length, width=o.width,
+                               present=o.present)
+            for name, o in ((nm, getattr(scene, nm)) for nm in OTHERS)}
+    return moved, pred
+
+
+@settings(max_examples=150, deadline=None)
+@given(st.lists(merge_state, min_size=1, max_size=6))
+def test_filter_properties(states):
+    scene, a_bc = make_scene(states)
+    filt = QPSafetyFilter()
+    filt.reset(scene.n)
+    out = filt(scene, a_bc)
+    a, mode, info = out.action, out.info["mode"], out.info
+    assert a.shape == (scene.n, 2) and np.all(np.isfinite(a))
+    cons = build_constraints(scene, a_bc, CFG)
+    # bounds (hard in every mode)
+    assert np.all(a >= cons.lo - 1e-12) and np.all(a <= cons.hi + 1e-12)
+    ok = (mode == MODE_PASSED) | (mode == MODE_CORRECTED)
+    # accepted actions: every row to 1e-9 (scaled) and the KKT conditions of the certificate
+    W = np.broadcast_to(filt.W, (scene.n, 2, 2))
+    mv, stn, co = qp2_residuals(a_bc, cons.G, cons.h, W, a, info["multipliers"])
+    assert np.all(mv[ok] <= ACCEPT_TOL) and np.all(stn[ok] <= ACCEPT_TOL) and np.all(co[ok] <= ACCEPT_TOL)
+    assert np.all(info["multipliers"] >= 0.0)
+    # ... which keep the true closest-point distance to every present vehicle at its predicted position
+    moved, pred = next_boxes(scene, a)
+    for name in OTHERS:
+        d = box_distance(moved, pred[name])
+        assert np.all(d[ok] >= CFG.d_safe - 1e-9)
+    # a_bc already feasible comes back unchanged
+    feasible_bc = np.all(np.einsum("nmd,nd->nm", cons.G, a_bc) <= cons.h, axis=1)
+    assert np.all(mode[feasible_bc] == MODE_PASSED)
+    assert np.array_equal(a[feasible_bc], a_bc[feasible_bc])
+    assert np.all(out.status[mode == MODE_PASSED] == STATUS_PASSED)
+    assert np.all(out.status[mode == MODE_CORRECTED] == STATUS_CORRECTED)
+    assert np.all(out.status[mode >= MODE_SOFT] == STATUS_FALLBACK)
+    assert np.array_equal(out.modified, np.any(a != a_bc, axis=1))
+    assert np.allclose(out.correction, np.linalg.norm(a - a_bc, axis=1))
+    # no margin smaller after filtering than with a_bc unless the certificate says why:
+    # for accepted steps another row is active with a positive multiplier, and the margin still
+    # meets its requirement; fallback steps say FALLBACK (and the soft QP reports its slack)
+    m_bc, m_a = info["margins_bc"], info["margins"]
+    shrunk = np.isfinite(m_bc) & (m_a < m_bc - 1e-9)
+    for k, r in zip(*np.nonzero(shrunk)):
+        if ok[k]:
+            others_active = [j for j in range(8) if j != r and info["multipliers"][k, j] > 0.0]
+            assert others_active, (k, r)
+            assert m_a[k, r] >= info["required"][k, r] - 1e-9 * max(1.0, abs(info["required"][k, r]))
+        else:
+            assert out.status[k] == STATUS_FALLBACK
+    soft = mode == MODE_SOFT
+    assert np.all(info["slack"] >= 0.0)
+    assert np.all(info["slack"][~soft] == 0.0)
+    # the soft QP relaxes only the distance rows: its action meets them up to the reported slack
+    viol = np.einsum("nmd,nd->nm", cons.G[:, :3], a) - cons.h[:, :3]
+    assert np.all(viol[soft] <= info["slack"][soft] + 1e-6)
+    counts = filt.counts
+    assert counts["steps"] == scene.n
+    assert counts["passed"] + counts["corrected"] + counts["soft"] + counts["emergency"] == scene.n
+
+
+def test_degenerate_cases_by_hand():
+    base = {"x": 62.0, "y": 700.0, "vy": 4.0, "lane": 6, "a_bc": (-0.3, 4.0), "zero_gap": False,
+            "front": (0.0, 0.0, 0.0, False), "back": (0.0, 0.0, 0.0, False), "leader": (0.0, 0.0, 0.0, False)}
+    overlapping = dict(base, front=(-2.0, 3.0, 0.0, True))  # boxes overlap: nothing is feasible
+    beside = dict(base, front=(-6.5, 0.0, 0.0, True))  # a car right beside, 0.5 ft clear
+    zero_gap = dict(base, front=(-6.0, 40.0, 0.0, True), back=(-6.0, -40.0, 0.0, True), zero_gap=True, x=59.5)
+    free = dict(base)
+    scene, a_bc = make_scene([overlapping, beside, zero_gap, free])
+    filt = QPSafetyFilter()
+    out = filt(scene, a_bc)
+    mode = out.info["mode"]
+    assert mode[0] == MODE_SOFT and out.info["slack"][0].max() > 0.0 and out.info["infeasibility"][0] > 0.0
+    assert mode[1] in (MODE_SOFT, MODE_CORRECTED) and out.action[1, 0] >= a_bc[1, 0]  # pushed away, rightwards
+    assert mode[2] == MODE_CORRECTED and out.action[2, 0] == 0.0  # gap rule: no lateral progress
+    assert out.info["multipliers"][2, 3] > 0.0
+    assert mode[3] == MODE_PASSED and np.array_equal(out.action[3], a_bc[3])
+    assert filt.counts["soft"] >= 1
+
+
+def test_emergency_action_when_the_soft_qp_cannot_be_certified(monkeypatch):
+    import safeopt.merge.filters.qp as qp
+
+    monkeypatch.setattr(qp, "_soft_qp", lambda *args: (None, None, False, np.inf))
+    scene, a_bc = make_scene([{"x": 62.0, "y": 700.0, "vy": 4.0, "lane": 6, "a_bc": (-0.3, 4.0),
+                               "zero_gap": False, "front": (-2.0, 3.0, 0.0, True),
+                               "back": (0.0, 0.0, 0.0, False), "leader": (0.0, 0.0, 0.0, False)}])
+    filt = QPSafetyFilter()
+    out = filt(scene, a_bc)
+    assert out.info["mode"][0] == MODE_EMERGENCY and out.status[0] == STATUS_FALLBACK
+    assert out.action[0, 0] == 0.0 and out.action[0, 1] == pytest.approx(4.0 - CFG.emergency_brake)
+    assert filt.counts["emergency"] == 1
+
+
+def test_rate_limits_hold_between_steps():
+    cfg = QPFilterConfig(rate_limit=(0.05, 0.1))
+    state = {"x": 70.0, "y": 500.0, "vy": 4.0, "lane": 7, "a_bc": (-0.8, 6.0), "zero_gap": False,
+             "front": (0.0, 0.0, 0.0, False), "back": (0.0, 0.0, 0.0, False), "leader": (0.0, 0.0, 0.0, False)}
+    scene, a_bc = make_scene([state])
+    filt = QPSafetyFilter(cfg)
+    filt.reset(1)
+    first = filt(scene, a_bc).action[0]
+    assert np.array_equal(first, a_bc[0])  # no previous action on the first frame
+    scene2 = Scene(scene.ego, scene.front, scene.back, scene.leader, scene.lane, np.array([1]))
+    second = filt(scene2, np.array([[0.2, 3.0]])).action[0]
+    assert np.all(np.abs(second - first) <= np.array([0.05, 0.1]) + 1e-12)
+    filt.reset(1)
+    assert np.array_equal(filt(scene2, np.array([[0.2, 3.0]])).action[0], [0.2, 3.0])
+
+
+def test_bad_input_raises():
+    state = {"x": 62.0, "y": 700.0, "vy": 4.0, "lane": 6, "a_bc": (-0.3, 4.0), "zero_gap": False,
+             "front": (-8.0, 30.0, 0.0, True), "back": (0.0, 0.0, 0.0, False), "leader": (0.0, 0.0, 0.0, False)}
+    scene, a_bc = make_scene([state])
+    filt = QPSafetyFilter()
+    with pytest.raises(ModelError, match="a_bc contains NaN"):
+        filt(scene, np.array([[np.nan, 4.0]]))
+    with pytest.raises(ModelError, match=r"a_bc must have shape \(n, 2\)"):
+        filt(scene, np.zeros((2, 2)))
+    f = scene.front
+    nan_front = VehicleBatch(x=np.array([np.nan]), y=f.y, vx=f.vx, vy=f.vy, length=f.length, width=f.width,
+                             present=f.present)
+    with pytest.raises(ModelError, match=r"scene.front.x contains NaN"):
+        filt(Scene(scene.ego, nan_front, scene.back, scene.leader, scene.lane, scene.frame), a_bc)
+    # an ABSENT vehicle's fields are ignored, NaN or not
+    absent = VehicleBatch(x=np.array([np.nan]), y=f.y, vx=f.vx, vy=f.vy, length=f.length, width=f.width,
+                          present=np.array([False]))
+    out = filt(Scene(scene.ego, absent, scene.back, scene.leader, scene.lane, scene.frame), a_bc)
+    assert out.info["mode"][0] == MODE_PASSED
+    neg = VehicleBatch(x=f.x, y=f.y, vx=f.vx, vy=f.vy, length=np.array([-1.0]), width=f.width, present=f.present)
+    with pytest.raises(ModelError, match=r"scene.front.length must be >= 0"):
+        filt(Scene(scene.ego, neg, scene.back, scene.leader, scene.lane, scene.frame), a_bc)
+
+
+@pytest.mark.parametrize(("kwargs", "match"), [
+    ({"d_safe": 0.0}, "d_safe must be a positive"),
+    ({"gamma": 1.5}, r"gamma must lie in \(0, 1\]"),
+    ({"gap_min": np.nan}, "gap_min must be a positive"),
+    ({"lane_line_x": np.inf}, "lane_line_x must be finite"),
+    ({"ax_bounds": (1.0, -1.0)}, "ax_bounds must be finite"),
+    ({"rate_limit": (0.1, -0.1)}, "rate_limit must be a positive"),
+    ({"weight": (1.0, 0.0)}, "weight must be a positive"),
+])
+def test_config_validation(kwargs, match):
+    with pytest.raises(ModelError, match=match):
+        QPFilterConfig(**kwargs)
+
+
+def test_factory_implements_the_protocol():
+    filt = qp_filter_factory(QPFilterConfig(d_safe=5.0))
+    assert isinstance(filt, SafetyFilter) and filt.config.d_safe == 5.0 and filt.name == "BC + QP filter"
