@@ -21,7 +21,7 @@ from safeopt.merge.filters.qp import (
 )
 from safeopt.merge.filters.qp_solver import ACCEPT_TOL, qp2_residuals
 from safeopt.merge.geometry import box_distance
-from safeopt.merge.scene import STATUS_CORRECTED, STATUS_FALLBACK, STATUS_PASSED, Scene, SafetyFilter, VehicleBatch
+from safeopt.merge.scene import STATUS_CORRECTED, STATUS_FALLBACK, STATUS_PASSED, SafetyFilter, Scene, VehicleBatch
 
 CFG = QPFilterConfig()
 
