@@ -1,0 +1,170 @@
+"""The gridworld safety experiment of thesis section 4.3, as a pure function (no I/O).
+
+Pipeline (one way): ground-truth reward -> expert (value iteration) -> demonstrations from random safe
+start states -> empirical occupancy -> imitation policy (the l1 minimax LP, eq. 4.10) -> unsafe sets
+(both definitions of eq. 4.11) -> ``pi_safe`` (artificial reward, eq. 4.13) -> switching policies (eq.
+4.12) and the safety-constrained LP -> exact certificates of every policy.
+
+"Safe start states" are the transient states outside the forbidden set and outside the reach-unsafe
+set; ``d0`` is uniform over them, both for the demonstrations and for the evaluation.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from safeopt.envs.gridworld import GridWorld
+from safeopt.errors import ModelError
+from safeopt.imitation import coordinate_features, empirical_occupancy, imitate_l1, sample_trajectories
+from safeopt.mdp.model import MDP
+from safeopt.mdp.planning import policy_evaluation, value_iteration
+from safeopt.mdp.properness import improper_states
+from safeopt.safety.artificial import DEFAULT_ALPHA, safe_policy
+from safeopt.safety.certificate import SafetyCertificate, certify_policy
+from safeopt.safety.safe_lp import safe_imitation_lp
+from safeopt.safety.switching import certified_switching_policy, switching_policy
+from safeopt.safety.unsafe import UnsafeSet, unsafe_states
+
+__all__ = ["GridSafetyExperiment", "PolicyRow", "default_forbidden", "run_gridworld_experiment", "TABLE_COLUMNS"]
+
+TABLE_COLUMNS = ("grid", "policy", "value_d0", "rel_value_error", "fail_d0", "fail_worst", "episode_length",
+                 "n_switched", "proper")
+
+
+def default_forbidden(n: int) -> list[tuple[int, int]]:
+    """The forbidden cells of an ``n x n`` grid: the top-right cell (thesis), plus, from ``n >= 10``, a
+    fixed pattern of interior cells (about one per 25 cells) that the expert must route around."""
+    cells = {(0, n - 1)}
+    if n >= 10:
+        fractions = [(0.3, 0.4), (0.6, 0.7), (0.8, 0.2), (0.15, 0.75), (0.45, 0.15), (0.7, 0.45),
+                     (0.35, 0.9), (0.9, 0.6), (0.55, 0.35), (0.2, 0.2), (0.65, 0.85), (0.85, 0.85),
+                     (0.1, 0.5), (0.4, 0.6), (0.75, 0.05), (0.5, 0.5)]
+        for fr, fc in fractions[: max(3, n * n // 25 - 1)]:
+            cells.add((int(fr * (n - 1)), int(fc * (n - 1))))
+    cells.discard((n - 1, n - 1))
+    return sorted(cells)
+
+
+@dataclass(frozen=True)
+class PolicyRow:
+    """One row of the experiment's table (see :data:`TABLE_COLUMNS`)."""
+
+    grid: str
+    policy: str
+    value_d0: float
+    rel_value_error: float
+    fail_d0: float
+    fail_worst: float
+    episode_length: float
+    n_switched: int
+    proper: bool
+
+    def as_dict(self) -> dict:
+        return {c: getattr(self, c) for c in TABLE_COLUMNS}
+
+
+@dataclass(frozen=True, eq=False)
+class GridSafetyExperiment:
+    """Everything the experiment computed (for the table, the figures and the tests).
+
+    ``policies`` maps a name to an ``(S,)`` or ``(S, A)`` policy; ``values`` to its ``(S,)`` value under
+    the true reward (``-inf`` from improper states); ``certificates`` to its
+    :class:`~safeopt.safety.certificate.SafetyCertificate`.
+    """
+
+    grid: GridWorld
+    mdp: MDP
+    reward: np.ndarray
+    artificial_reward: np.ndarray
+    unsafe: dict[str, UnsafeSet]
+    policies: dict[str, np.ndarray]
+    values: dict[str, np.ndarray]
+    certificates: dict[str, SafetyCertificate]
+    rows: tuple[PolicyRow, ...]
+    delta: float
+    n_demos: int
+
+
+def _values(mdp: MDP, policy) -> np.ndarray:
+    bad = improper_states(mdp, policy)
+    if bad.size:
+        V = np.full(mdp.n_states, -np.inf)
+        V[mdp.terminal] = 0.0
+        return V
+    return policy_evaluation(mdp, policy)
+
+
+def run_gridworld_experiment(
+    n: int = 5,
+    *,
+    forbidden=None,
+    slip: float = 0.3,
+    delta: float = 0.05,
+    n_demos: int | None = None,
+    features: str = "identity",
+    alpha: float = DEFAULT_ALPHA,
+    z: float = 1.0,
+    rng: np.random.Generator,
+) -> GridSafetyExperiment:
+    """Run the section 4.3 experiment on an ``n x n`` grid (module docstring).
+
+    Parameters
+    ----------
+    forbidden:
+        ``(row, col)`` cells; default :func:`default_forbidden`. The terminal cell is bottom-right.
+    delta:
+        ``delta_safety`` for both unsafe sets and the bound of :func:`safe_imitation_lp`.
+    n_demos:
+        Number of expert demonstrations (default ``2 * n * n``).
+    features:
+        ``"identity"`` (distribution matching) or ``"coordinates"`` (few features, a harder imitation).
+    rng:
+        Draws the reward and the demonstrations.
+    """
+    grid = GridWorld(n, n, slip=slip, forbidden=default_forbidden(n) if forbidden is None else forbidden)
+    F = grid.forbidden_mask
+    reward = grid.random_reward(rng)
+    mdp0 = grid.to_mdp(reward)
+    unsafe_reach = unsafe_states(mdp0, F, delta, definition="reach")  # does not depend on d0
+    safe_start = ~F & ~grid.terminal_mask & ~unsafe_reach.mask
+    if not safe_start.any():
+        safe_start = ~F & ~grid.terminal_mask
+    mdp = grid.to_mdp(reward, d0=safe_start / safe_start.sum())
+    unsafe = {"one-step": unsafe_states(mdp, F, delta, definition="one-step"), "reach": unsafe_reach}
+
+    expert = value_iteration(mdp, tol=1e-10).policy
+    demos = sample_trajectories(mdp, expert, n_demos or 2 * n * n, rng=rng)
+    mu_hat = empirical_occupancy(mdp, demos)
+    if features == "identity":
+        phi = np.eye(mdp.n_states * mdp.n_actions)
+    elif features == "coordinates":
+        phi = coordinate_features(n, n, mdp.n_actions)
+    else:
+        raise ModelError(f"features must be 'identity' or 'coordinates'; got {features!r}")
+    pi_il = imitate_l1(mdp, mu_hat, phi).policy
+    sp_ = safe_policy(mdp, F, z=z, alpha=alpha)
+
+    policies: dict[str, np.ndarray] = {"expert": expert, "imitation (l1 LP)": pi_il}
+    switched: dict[str, int] = {}
+    for name, U in unsafe.items():
+        policies[f"switching ({name})"] = switching_policy(pi_il, sp_.policy, U)
+        switched[f"switching ({name})"] = int(U.mask.sum())
+        cert_pi, check = certified_switching_policy(mdp, pi_il, sp_.policy, U, F)
+        policies[f"certified switching ({name})"] = cert_pi
+        switched[f"certified switching ({name})"] = int(check.satisfied.sum())
+    policies["safe_imitation_lp"] = safe_imitation_lp(mdp, mu_hat, phi, F, delta).policy
+    policies["pi_safe"] = sp_.policy
+
+    values = {k: _values(mdp, p) for k, p in policies.items()}
+    certs = {k: certify_policy(mdp, p, F) for k, p in policies.items()}
+    v_exp = float(mdp.d0 @ values["expert"])
+    rows = []
+    for k in policies:
+        v = float(mdp.d0 @ values[k])
+        c = certs[k]
+        rows.append(PolicyRow(f"{n}x{n}", k, v, abs(v - v_exp) / abs(v_exp), c.failure_from_d0, c.worst_failure,
+                              c.episode_length_from_d0, switched.get(k, 0), c.is_proper))
+    return GridSafetyExperiment(grid, mdp, reward, sp_.reward[:, 0].copy(), unsafe, policies, values, certs,
+                                tuple(rows), float(delta), int(n_demos or 2 * n * n))
