@@ -1,0 +1,100 @@
+"""Velocities from noisy positions: Savitzky-Golay derivatives within identity-constant segments.
+
+NGSIM positions are video-tracked and noisy, and its velocities come from differentiating them, so
+the speeds used for TTC and for constant-velocity predictions are derived here from smoothed
+positions, for the recorded and the simulated trajectories alike. In the processed files the
+"front" and "back" vehicle of a frame can change identity from one frame to the next (a different
+car becomes the closest one); a jump in position starts a new segment and no derivative crosses it.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.signal import savgol_coeffs
+
+__all__ = ["SMOOTH_WINDOW", "SMOOTH_ORDER", "segment_starts", "smoothed_velocity", "smoothed_derivative"]
+
+#: Savitzky-Golay window (frames, odd) and polynomial order.
+SMOOTH_WINDOW = 11
+SMOOTH_ORDER = 2
+
+
+def segment_starts(x: np.ndarray, y: np.ndarray, present: np.ndarray, speed_ft_s: np.ndarray | None = None,
+                   *, jump_ft: float = 3.0) -> np.ndarray:
+    """(T,) bool: True where a new identity segment starts.
+
+    A segment starts at frame 0, wherever ``present`` changes, and wherever the position jumps by
+    more than ``jump_ft`` beyond what the recorded speed explains (``|dy - v dt| > jump_ft`` or
+    ``|dx| > jump_ft``), which is how a change of the closest vehicle shows in the processed files.
+    """
+    x = np.asarray(x, float)
+    y = np.asarray(y, float)
+    present = np.asarray(present, bool)
+    expected = np.zeros(max(y.shape[0] - 1, 0)) if speed_ft_s is None else 0.1 * np.asarray(speed_ft_s, float)[:-1]
+    start = np.zeros(y.shape[0], bool)
+    if y.shape[0]:
+        start[0] = True
+    start[1:] = ((present[1:] != present[:-1]) | (np.abs(np.diff(y) - expected) > jump_ft)
+                 | (np.abs(np.diff(x)) > jump_ft))
+    return start
+
+
+def smoothed_velocity(pos: np.ndarray, starts: np.ndarray | None = None, *, window: int = SMOOTH_WINDOW,
+                      order: int = SMOOTH_ORDER) -> np.ndarray:
+    """(T,) velocity in ft/frame of a (T,) position track, segment by segment (vectorised).
+
+    At each frame: the Savitzky-Golay first derivative (polynomial ``order``) over the largest
+    centred odd window <= ``window`` that stays inside the frame's segment (see
+    :func:`segment_starts`; default: one segment); a segment's first and last frames get the
+    one-sided difference, a single-frame segment NaN (no velocity can be measured there: the caller
+    supplies a fallback).
+    """
+    pos = np.asarray(pos, float)
+    T = pos.shape[0]
+    out = np.zeros(T)
+    if T == 0:
+        return out
+    starts = np.r_[True, np.zeros(T - 1, bool)] if starts is None else np.asarray(starts, bool).copy()
+    starts[0] = True
+    idx = np.arange(T)
+    first = np.maximum.accumulate(np.where(starts, idx, 0))
+    ends = np.r_[np.flatnonzero(starts)[1:], T]
+    last = ends[np.cumsum(starts) - 1] - 1
+    half = np.minimum(np.minimum(idx - first, last - idx), window // 2)
+    for h in range(1, window // 2 + 1):
+        at = np.flatnonzero(half == h)
+        if at.size:
+            c = savgol_coeffs(2 * h + 1, min(order, 2 * h), deriv=1, use="dot")
+            out[at] = pos[at[:, None] + np.arange(-h, h + 1)[None, :]] @ c
+    head = (half == 0) & (idx == first) & (last > idx)
+    tail = (half == 0) & (idx == last) & (first < idx)
+    out[head] = pos[np.flatnonzero(head) + 1] - pos[head]
+    out[tail] = pos[tail] - pos[np.flatnonzero(tail) - 1]
+    out[(first == idx) & (last == idx)] = np.nan
+    return out
+
+
+def smoothed_derivative(pos: np.ndarray, deriv: int, *, window: int = 21, order: int | None = None) -> np.ndarray:
+    """(T,) ``deriv``-th derivative (per frame^deriv) of one (T,) track by Savitzky-Golay.
+
+    Polynomial order ``max(2, deriv)`` unless given; each frame uses the largest centred odd window
+    <= ``window`` inside the track that has more points than the order; frames where none fits
+    (the ends of the track) are NaN. NaN positions end the track (the tail of a padded episode).
+    """
+    pos = np.asarray(pos, float)
+    order = max(2, deriv) if order is None else order
+    out = np.full(pos.shape[0], np.nan)
+    valid = np.isfinite(pos)
+    T = int(np.argmin(valid)) if not valid.all() else pos.shape[0]
+    if T == 0:
+        return out
+    idx = np.arange(T)
+    half = np.minimum(np.minimum(idx, T - 1 - idx), window // 2)
+    for h in range(1, window // 2 + 1):
+        if 2 * h + 1 <= order:
+            continue
+        at = np.flatnonzero(half == h)
+        if at.size:
+            c = savgol_coeffs(2 * h + 1, order, deriv=deriv, use="dot")
+            out[at] = pos[at[:, None] + np.arange(-h, h + 1)[None, :]] @ c
+    return out

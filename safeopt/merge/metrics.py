@@ -1,0 +1,218 @@
+"""Safety and comfort metrics of merge rollouts, per episode and aggregated.
+
+Definitions (every distance in ft, between the closest points of the boxes of
+:mod:`safeopt.merge.geometry`, over every frame 0..steps of an episode):
+
+- ``min_distance_ft``: to any other vehicle of the scene (front, back, own-lane leader; thesis eq.
+  5.2); ``min_dist_front_ft``, ``min_dist_back_ft``, ``min_dist_leader_ft`` per vehicle.
+- ``min_ttc_s``: constant-velocity time to collision (:func:`~safeopt.merge.geometry.time_to_collision`:
+  only for pairs whose boxes would overlap in both axes within 10 s), with every velocity from
+  smoothed positions (:mod:`safeopt.merge.kinematics`): the ego's from its own trajectory,
+  recorded or simulated; the others' from their recorded positions (or IDM's).
+- ``max_drac``: the largest deceleration rate to avoid a crash, ft/s^2, of the ego behind the
+  front car or the leader, and of the back car behind the ego (conflict threshold 3.4 m/s^2 =
+  11.15 ft/s^2).
+- unsafe maneuvers, two definitions: ``unsafe_distance`` (min distance < 3.3 ft, the thesis's
+  delta_emergency) and ``unsafe_ttc`` (min TTC < 1.5 s); ``*_new`` variants count only episodes
+  that were not already below the threshold at frame 0 (a conflict the policy created).
+- ``collided``: the boxes overlap at some frame (a pair overlapping from frame 0 on counts only
+  after it first separated); for simulated policies this is the "collided" outcome, for the
+  recorded human row it reports the recording as it is (position noise, assumed sizes).
+- filter: ``filter_steps`` (modified steps), ``filter_share`` (of the steps), ``activated``
+  (at least one), ``mean_correction`` / ``max_correction`` of ||a_filtered - a_BC|| over the
+  modified steps (ft/frame).
+- comfort (nuPlan's limits, converted to ft): longitudinal acceleration in [-13.29, 7.87] ft/s^2,
+  |lateral acceleration| <= 16.04 ft/s^2, |longitudinal jerk| <= 13.55 ft/s^3, from
+  Savitzky-Golay derivatives of the ego's positions (21-frame window).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+import pandas as pd
+
+from safeopt.merge.geometry import FRAME_S, box_distance, boxes_overlap, drac, time_to_collision
+from safeopt.merge.kinematics import smoothed_derivative, smoothed_velocity
+from safeopt.merge.scene import VehicleBatch
+from safeopt.merge.sim import SLOTS, Rollout
+
+__all__ = [
+    "UNSAFE_DISTANCE_FT",
+    "UNSAFE_TTC_S",
+    "TTC_THRESHOLDS_S",
+    "DRAC_CONFLICT_FT_S2",
+    "COMFORT_LIMITS",
+    "episode_metrics",
+    "summarize",
+]
+
+UNSAFE_DISTANCE_FT = 3.3
+UNSAFE_TTC_S = 1.5
+TTC_THRESHOLDS_S = (1.5, 3.0)
+DRAC_CONFLICT_FT_S2 = 3.4 / 0.3048
+_M = 1.0 / 0.3048
+#: nuPlan comfort limits in ft/s^2 and ft/s^3.
+COMFORT_LIMITS = {
+    "lon_acc_min": -4.05 * _M, "lon_acc_max": 2.40 * _M, "lat_acc_abs": 4.89 * _M, "lon_jerk_abs": 4.13 * _M,
+}
+
+
+def _flat(slot: dict, valid: np.ndarray) -> VehicleBatch:
+    return VehicleBatch(x=slot["x"][valid], y=slot["y"][valid], vx=slot["vx"][valid], vy=slot["vy"][valid],
+                        length=slot["length"][valid], width=slot["width"][valid], present=slot["present"][valid])
+
+
+def _scatter(values: np.ndarray, valid: np.ndarray, fill: float) -> np.ndarray:
+    out = np.full(valid.shape, fill)
+    out[valid] = values
+    return out
+
+
+def episode_metrics(rollout: Rollout) -> pd.DataFrame:
+    """One row per episode of ``rollout`` with the columns described in the module docstring."""
+    r = rollout
+    n, H1 = r.ego_x.shape
+    valid = np.arange(H1)[None, :] <= r.steps[:, None]
+    # ego velocities from smoothed positions, per episode (ft/frame)
+    evx = np.zeros((n, H1))
+    evy = np.zeros((n, H1))
+    lon_acc = np.full((n, H1), np.nan)
+    lat_acc = np.full((n, H1), np.nan)
+    lon_jerk = np.full((n, H1), np.nan)
+    for i in range(n):
+        k = int(r.steps[i]) + 1
+        evx[i, :k] = smoothed_velocity(r.ego_x[i, :k])
+        evy[i, :k] = smoothed_velocity(r.ego_y[i, :k])
+        lon_acc[i, :k] = smoothed_derivative(r.ego_y[i, :k], 2) / FRAME_S**2
+        lat_acc[i, :k] = smoothed_derivative(r.ego_x[i, :k], 2) / FRAME_S**2
+        lon_jerk[i, :k] = smoothed_derivative(r.ego_y[i, :k], 3) / FRAME_S**3
+    ego = VehicleBatch(x=r.ego_x[valid], y=r.ego_y[valid], vx=evx[valid], vy=evy[valid],
+                       length=np.broadcast_to(r.ego_length[:, None], (n, H1))[valid],
+                       width=np.broadcast_to(r.ego_width[:, None], (n, H1))[valid],
+                       present=np.ones(int(valid.sum()), bool))
+    dist, ttc, overlap = {}, {}, {}
+    for s in SLOTS:
+        other = _flat(r.others[s], valid)
+        dist[s] = _scatter(box_distance(ego, other), valid, np.inf)
+        ttc[s] = _scatter(time_to_collision(ego, other), valid, np.inf)
+        overlap[s] = _scatter(boxes_overlap(ego, other).astype(float), valid, 0.0) > 0.5
+    dr = np.maximum.reduce([
+        _scatter(drac(ego, _flat(r.others["front"], valid)), valid, 0.0),
+        _scatter(drac(ego, _flat(r.others["leader"], valid)), valid, 0.0),
+        _scatter(drac(_flat(r.others["back"], valid), ego), valid, 0.0),
+    ])
+    # a pair overlapping from frame 0 on counts as a collision only after it first separated
+    collided = np.zeros(n, bool)
+    for s in SLOTS:
+        ov = overlap[s]
+        separated = np.cumsum(~ov, axis=1) > 0
+        collided |= np.any(ov & separated & valid, axis=1)
+    d_all = np.minimum.reduce([dist[s] for s in SLOTS])
+    t_all = np.minimum.reduce([ttc[s] for s in SLOTS])
+    H = r.modified.shape[1]
+    step_valid = np.arange(H)[None, :] < r.steps[:, None]
+    mod = r.modified & step_valid
+    n_mod = mod.sum(1)
+    corr = np.where(mod, r.correction, np.nan)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        mean_corr = np.where(n_mod > 0, np.nansum(np.nan_to_num(corr), axis=1) / np.maximum(n_mod, 1), 0.0)
+    max_corr = np.where(n_mod > 0, np.max(np.where(mod, r.correction, 0.0), axis=1), 0.0)
+
+    def nanmax(a):
+        return np.array([np.nanmax(row) if np.isfinite(row).any() else np.nan for row in a])
+
+    def nanmin(a):
+        return np.array([np.nanmin(row) if np.isfinite(row).any() else np.nan for row in a])
+
+    min_d = d_all.min(1)
+    min_t = t_all.min(1)
+    df = pd.DataFrame({
+        "merge_id": list(r.merge_ids),
+        "policy": r.policy,
+        "traffic": r.traffic,
+        "filter": r.filter,
+        "outcome": r.outcome,
+        "reason": r.reason,
+        "steps": r.steps,
+        "start_conflict": r.start_conflict,
+        "collided": collided,
+        "min_distance_ft": min_d,
+        "min_dist_front_ft": dist["front"].min(1),
+        "min_dist_back_ft": dist["back"].min(1),
+        "min_dist_leader_ft": dist["leader"].min(1),
+        "start_distance_ft": d_all[:, 0],
+        "min_ttc_s": min_t,
+        "start_ttc_s": t_all[:, 0],
+        "max_drac": dr.max(1),
+        "unsafe_distance": min_d < UNSAFE_DISTANCE_FT,
+        "unsafe_distance_new": (min_d < UNSAFE_DISTANCE_FT) & ~(d_all[:, 0] < UNSAFE_DISTANCE_FT),
+        "unsafe_ttc": min_t < UNSAFE_TTC_S,
+        "unsafe_ttc_new": (min_t < UNSAFE_TTC_S) & ~(t_all[:, 0] < UNSAFE_TTC_S),
+        "filter_steps": n_mod,
+        "filter_share": n_mod / np.maximum(r.steps, 1),
+        "activated": n_mod > 0,
+        "mean_correction": mean_corr,
+        "max_correction": max_corr,
+        "min_lon_acc": nanmin(lon_acc),
+        "max_lon_acc": nanmax(lon_acc),
+        "max_abs_lat_acc": nanmax(np.abs(lat_acc)),
+        "max_abs_lon_jerk": nanmax(np.abs(lon_jerk)),
+    })
+    lim = COMFORT_LIMITS
+    df["comfort_violation"] = (
+        (df.min_lon_acc < lim["lon_acc_min"]) | (df.max_lon_acc > lim["lon_acc_max"])
+        | (df.max_abs_lat_acc > lim["lat_acc_abs"]) | (df.max_abs_lon_jerk > lim["lon_jerk_abs"])
+    )
+    return df
+
+
+def summarize(episodes: pd.DataFrame, *, subsets: dict[str, Sequence[str]] | None = None) -> pd.DataFrame:
+    """Aggregate :func:`episode_metrics` rows per (policy, traffic) and per subset of merges.
+
+    ``subsets``: name -> merge ids (default: {"all": every merge}). One row per (subset, policy,
+    traffic): counts of merged / failed (gore, traffic end) / collided, unsafe under both
+    definitions (and the ``_new`` variants), TTC shares below 1.5 and 3.0 s, DRAC conflicts,
+    filter activations (count and %), share of modified steps, corrections, percentiles (5, 25, 50)
+    of the min distance and min TTC, comfort violations.
+    """
+    subsets = subsets or {"all": sorted(set(episodes.merge_id))}
+    rows = []
+    for sub, ids in subsets.items():
+        ids = set(ids)
+        part = episodes[episodes.merge_id.isin(ids)]
+        for (policy, traffic), g in part.groupby(["policy", "traffic"], sort=False):
+            n = len(g)
+            steps = g.steps.sum()
+            row = {
+                "subset": sub, "policy": policy, "traffic": traffic, "episodes": n,
+                "merged": int((g.outcome == "merged").sum()),
+                "failed": int((g.outcome == "failed").sum()),
+                "failed_gore": int((g.reason == "gore").sum()),
+                "failed_traffic_end": int((g.reason == "traffic_end").sum()),
+                "collided": int(g.collided.sum()),
+                "collided_front": int((g.reason == "collision_front").sum()),
+                "collided_back": int((g.reason == "collision_back").sum()),
+                "collided_leader": int((g.reason == "collision_leader").sum()),
+                "start_conflict": int(g.start_conflict.sum()),
+                "unsafe_distance": int(g.unsafe_distance.sum()),
+                "unsafe_distance_new": int(g.unsafe_distance_new.sum()),
+                "unsafe_ttc": int(g.unsafe_ttc.sum()),
+                "unsafe_ttc_new": int(g.unsafe_ttc_new.sum()),
+                "ttc_below_1.5_pct": 100.0 * float((g.min_ttc_s < 1.5).mean()),
+                "ttc_below_3.0_pct": 100.0 * float((g.min_ttc_s < 3.0).mean()),
+                "drac_conflicts": int((g.max_drac > DRAC_CONFLICT_FT_S2).sum()),
+                "activations": int(g.activated.sum()),
+                "activations_pct": 100.0 * float(g.activated.mean()),
+                "modified_steps_pct": 100.0 * float(g.filter_steps.sum() / max(steps, 1)),
+                "mean_correction": float(g.mean_correction[g.activated].mean()) if g.activated.any() else 0.0,
+                "max_correction": float(g.max_correction.max()),
+                "comfort_violations": int(g.comfort_violation.sum()),
+            }
+            for q in (5, 25, 50):
+                # "nearest": a percentile is one episode's value (no arithmetic on inf = no conflict)
+                row[f"min_distance_p{q}_ft"] = float(np.percentile(g.min_distance_ft, q, method="nearest"))
+                row[f"min_ttc_p{q}_s"] = float(np.percentile(g.min_ttc_s, q, method="nearest"))
+            rows.append(row)
+    return pd.DataFrame(rows)
