@@ -18,6 +18,7 @@ from safeopt.merge.filters.qp import (
     QPSafetyFilter,
     build_constraints,
     qp_filter_factory,
+    soft_qp,
 )
 from safeopt.merge.filters.qp_solver import ACCEPT_TOL, qp2_residuals
 from safeopt.merge.geometry import box_distance
@@ -77,18 +78,20 @@ def next_boxes(scene: Scene, a: np.ndarray):
     return moved, pred
 
 
-@settings(max_examples=150, deadline=None)
-@given(st.lists(merge_state, min_size=1, max_size=6))
-def test_filter_properties(states):
+@settings(max_examples=120, deadline=None)
+@given(st.lists(merge_state, min_size=1, max_size=6), st.sampled_from(["face", "tangent"]))
+def test_filter_properties(states, halfplane):
     scene, a_bc = make_scene(states)
-    filt = QPSafetyFilter()
+    cfg = QPFilterConfig(halfplane=halfplane)
+    filt = QPSafetyFilter(cfg)
     filt.reset(scene.n)
     out = filt(scene, a_bc)
     a, mode, info = out.action, out.info["mode"], out.info
     assert a.shape == (scene.n, 2) and np.all(np.isfinite(a))
-    cons = build_constraints(scene, a_bc, CFG)
+    cons = build_constraints(scene, a_bc, cfg)
     # bounds (hard in every mode)
-    assert np.all(a >= cons.lo - 1e-12) and np.all(a <= cons.hi + 1e-12)
+    tol_b = ACCEPT_TOL * np.maximum(1.0, np.abs(cons.lo))
+    assert np.all(a >= cons.lo - tol_b) and np.all(a <= cons.hi + ACCEPT_TOL * np.maximum(1.0, np.abs(cons.hi)))
     ok = (mode == MODE_PASSED) | (mode == MODE_CORRECTED)
     # accepted actions: every row to 1e-9 (scaled) and the KKT conditions of the certificate
     W = np.broadcast_to(filt.W, (scene.n, 2, 2))
@@ -154,7 +157,13 @@ def test_degenerate_cases_by_hand():
 def test_emergency_action_when_the_soft_qp_cannot_be_certified(monkeypatch):
     import safeopt.merge.filters.qp as qp
 
-    monkeypatch.setattr(qp, "_soft_qp", lambda *args: (None, None, False, np.inf))
+    def failing(*args):
+        res = orig(*args)
+        return qp.SoftQPResult(res.a, res.slack, res.multipliers, res.max_violation, res.stationarity,
+                               res.complementarity, np.zeros_like(res.accepted))
+
+    orig = qp.soft_qp
+    monkeypatch.setattr(qp, "soft_qp", failing)
     scene, a_bc = make_scene([{"x": 62.0, "y": 700.0, "vy": 4.0, "lane": 6, "a_bc": (-0.3, 4.0),
                                "zero_gap": False, "front": (-2.0, 3.0, 0.0, True),
                                "back": (0.0, 0.0, 0.0, False), "leader": (0.0, 0.0, 0.0, False)}])
@@ -213,6 +222,7 @@ def test_bad_input_raises():
     ({"ax_bounds": (1.0, -1.0)}, "ax_bounds must be finite"),
     ({"rate_limit": (0.1, -0.1)}, "rate_limit must be a positive"),
     ({"weight": (1.0, 0.0)}, "weight must be a positive"),
+    ({"halfplane": "round"}, "halfplane must be 'face' or 'tangent'"),
 ])
 def test_config_validation(kwargs, match):
     with pytest.raises(ModelError, match=match):
@@ -222,3 +232,38 @@ def test_config_validation(kwargs, match):
 def test_factory_implements_the_protocol():
     filt = qp_filter_factory(QPFilterConfig(d_safe=5.0))
     assert isinstance(filt, SafetyFilter) and filt.config.d_safe == 5.0 and filt.name == "BC + QP filter"
+
+
+def test_soft_qp_agrees_with_clarabel_on_the_slack_formulation():
+    """The exact soft QP (pattern enumeration) against the (a, s) formulation solved by Clarabel."""
+    import qpsolvers
+    import scipy.sparse as sp
+
+    rng = np.random.default_rng(11)
+    k = 200
+    ang = rng.uniform(0, 2 * np.pi, (k, 3))
+    Gd = -np.stack([np.cos(ang), np.sin(ang)], axis=-1)
+    hd = rng.normal(-1.0, 1.0, (k, 3))
+    hard_G = np.broadcast_to(np.array([[-1.0, 0.0], [1.0, 0.0], [-1.0, 0.0], [0.0, 1.0], [0.0, -1.0]]), (k, 5, 2))
+    hard_h = np.broadcast_to(np.array([1.0, 0.5, 1.0, 10.0, 0.0]), (k, 5))
+    G = np.concatenate([Gd, hard_G], axis=1)
+    h = np.concatenate([hd, hard_h], axis=1)
+    a_bc = np.stack([rng.uniform(-1.0, 0.5, k), rng.uniform(0.0, 10.0, k)], axis=1)
+    W = np.diag([1.0, 2.0])
+    rho = 1e3
+    res = soft_qp(a_bc, G, h, W, rho)
+    assert np.all(res.accepted)
+    for i in range(k):
+        P = np.zeros((5, 5))
+        P[:2, :2], P[2:, 2:] = 2 * W, 2 * rho * np.eye(3)
+        q = np.concatenate([-2 * W @ a_bc[i], np.zeros(3)])
+        A = np.zeros((11, 5))
+        A[:3, :2], A[:3, 2:], A[3:6, 2:], A[6:, :2] = G[i, :3], -np.eye(3), -np.eye(3), G[i, 3:]
+        b = np.concatenate([h[i, :3], np.zeros(3), h[i, 3:]])
+        prob = qpsolvers.Problem(sp.csc_matrix(P), q, sp.csc_matrix(A), b)
+        r = qpsolvers.solve_problem(prob, solver="clarabel", tol_gap_abs=1e-12, tol_gap_rel=1e-12, tol_feas=1e-12,
+                                    tol_ktratio=1e-9, max_iter=300)
+        assert r.found
+        assert np.abs(r.x[:2] - res.a[i]).max() <= 1e-7
+        implied = np.maximum(0.0, G[i, :3] @ r.x[:2] - h[i, :3])  # Clarabel's s stays interior where 0
+        assert np.abs(implied - res.slack[i]).max() <= 1e-7

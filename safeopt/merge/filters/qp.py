@@ -17,7 +17,8 @@ The rows sit in fixed slots (absent vehicles and inactive rules are zero rows ``
 solver of :mod:`safeopt.merge.filters.qp_solver` solves all n at once and certifies each answer; an
 action is applied only if its certificate passes at :data:`ACCEPT_TOL` (1e-9, scaled). Otherwise, in
 this order: (1) a soft QP with one slack per distance row (bounds and gap row stay hard), penalty
-``soft_penalty * |s|^2``, solved with daqp and re-certified by safeopt; (2) the emergency action
+``soft_penalty * |s|^2``, solved exactly (:func:`soft_qp`) and certified from its own KKT conditions;
+(2) the emergency action
 (a_x = 0: abort the lateral move; a_y braked by ``emergency_brake`` within the bounds). Every fallback
 is counted in :attr:`QPSafetyFilter.counts`.
 """
@@ -46,6 +47,8 @@ __all__ = [
     "QPSafetyFilter",
     "build_constraints",
     "qp_filter_factory",
+    "soft_qp",
+    "SoftQPResult",
     "OTHERS",
     "ROW_NAMES",
     "SIDES",
@@ -95,6 +98,12 @@ class QPFilterConfig:
         rho of the soft QP's slack term ``rho |s|^2``.
     emergency_brake:
         How much the emergency action lowers a_y below the reference (previous action or ego.vy), ft/frame.
+    halfplane:
+        ``"face"``: each distance row is a face of the vehicle's inflated box (the face that a_bc's next
+        position meets best), its barrier margin h the separation from that face; ``"tangent"``: the
+        Euclidean tangent of the d-inflated box at the projection of a_bc's next position (oblique at
+        corners: a weaker distance row), its barrier margin h the closest-point distance (a stricter
+        rate when the ego approaches a corner diagonally). Both guarantee the distance.
     """
 
     d_safe: float = 4.0
@@ -108,6 +117,7 @@ class QPFilterConfig:
     weight: tuple[float, float] = (1.0, 1.0)
     soft_penalty: float = 1e6
     emergency_brake: float = 0.25
+    halfplane: str = "face"
 
     def __post_init__(self) -> None:
         def positive(name: str, v: float) -> None:
@@ -119,6 +129,8 @@ class QPFilterConfig:
             raise ModelError(f"QPFilterConfig.gamma must lie in (0, 1], got {self.gamma!r}")
         for name in ("gap_min", "gap_zone", "soft_penalty", "emergency_brake"):
             positive(name, getattr(self, name))
+        if self.halfplane not in ("face", "tangent"):
+            raise ModelError(f"QPFilterConfig.halfplane must be 'face' or 'tangent', got {self.halfplane!r}")
         if not np.isfinite(self.lane_line_x):
             raise ModelError("QPFilterConfig.lane_line_x must be finite")
         for name in ("ax_bounds", "ay_bounds"):
@@ -136,20 +148,23 @@ class QPFilterConfig:
 class QPConstraints:
     """The rows of n filter QPs ``G a <= h`` and what each distance row means.
 
-    ``G`` (n, 8, 2), ``h`` (n, 8) in the slot order :data:`ROW_NAMES`; ``side`` (n, 3) int index
-    into :data:`SIDES` of each distance row (-1 where the vehicle is absent); ``margin_now`` (n, 3)
-    the current separation on that side (ft, the vehicle at its current position); ``margin_offset``
-    (n, 3) the separation at the next frame for a = 0 (the vehicle at its predicted position), so that
-    the next separation is ``margin_offset + sigma_side . a``; ``required`` (n, 3) the right-hand side
-    ``d_safe + max(0, (1 - gamma)(margin_now - d_safe))``; ``present`` (n, 3) bool; ``gap_active`` (n,)
-    bool; ``lo``, ``hi`` (n, 2) the bounds on a.
+    ``G`` (n, 8, 2), ``h`` (n, 8) in the slot order :data:`ROW_NAMES`. Distance row r (vehicle
+    :data:`OTHERS`[r]) reads ``normal . a >= required - offset``: ``normal`` (n, 3, 2) the unit
+    outward normal of the separating half-plane, ``offset`` (n, 3) the separation it measures for
+    a = 0 (ft), so that ``offset + normal . a`` is a lower bound on the closest-point distance at the
+    next frame; ``side`` (n, 3) the kind of half-plane: 0-3 an inflated box face (:data:`SIDES`),
+    4 the Euclidean tangent at a corner, -1 vehicle absent; ``distance_now`` (n, 3) the current
+    closest-point distance, ft; ``required`` (n, 3) = ``d_safe + max(0, (1 - gamma)(distance_now -
+    d_safe))`` (constraints 1 and 2 in one row); ``present`` (n, 3); ``gap_active`` (n,) bool;
+    ``lo``, ``hi`` (n, 2) the bounds on a.
     """
 
     G: np.ndarray
     h: np.ndarray
+    normal: np.ndarray
+    offset: np.ndarray
     side: np.ndarray
-    margin_now: np.ndarray
-    margin_offset: np.ndarray
+    distance_now: np.ndarray
     required: np.ndarray
     present: np.ndarray
     gap_active: np.ndarray
@@ -157,10 +172,13 @@ class QPConstraints:
     hi: np.ndarray
 
     def margins(self, a: np.ndarray) -> np.ndarray:
-        """(n, 3) next-frame separation on each distance row's side for actions a (n, 2), ft; inf if absent."""
-        sig = _SIGMA[np.maximum(self.side, 0)]
-        m = self.margin_offset + (sig * a[:, None, :]).sum(axis=2)
+        """(n, 3) the distance rows' separations at the next frame for actions a (n, 2), ft (inf if absent)."""
+        m = self.offset + (self.normal * a[:, None, :]).sum(axis=2)
         return np.where(self.present, m, np.inf)
+
+    def take(self, idx) -> QPConstraints:
+        """The constraints of the merges at integer indices or a boolean mask."""
+        return QPConstraints(*(getattr(self, f)[idx] for f in QPConstraints.__dataclass_fields__))
 
 
 def _check_scene(scene: Scene, a_bc: np.ndarray) -> np.ndarray:
@@ -184,12 +202,32 @@ def _check_scene(scene: Scene, a_bc: np.ndarray) -> np.ndarray:
     return a_bc
 
 
+def _minkowski_box(ego: VehicleBatch, o: VehicleBatch, dx, dy):
+    """(n, 4) the box [x_lo, x_hi, y_lo, y_hi] of ego front-centre positions whose box meets o's box
+    shifted by (dx, dy): the closest-point distance of the two boxes is the distance from the ego's
+    front centre to this box (docs/qp_filter.md)."""
+    half = 0.5 * (o.width + ego.width)
+    X, Y = o.x + dx, o.y + dy
+    return np.stack([X - half, X + half, Y - o.length, Y + ego.length], axis=1)
+
+
+def _point_box_distance(px, py, B) -> np.ndarray:
+    return np.hypot(np.maximum(0.0, np.maximum(B[:, 0] - px, px - B[:, 1])),
+                    np.maximum(0.0, np.maximum(B[:, 2] - py, py - B[:, 3])))
+
+
 def build_constraints(scene: Scene, a_bc: np.ndarray, config: QPFilterConfig,
                       prev_action: np.ndarray | None = None) -> QPConstraints:
     """The rows of the filter QP for the n merges of ``scene`` (docs/qp_filter.md, constraints 1-4).
 
-    ``a_bc`` (n, 2) ft/frame chooses each distance row's side: the side on which a_bc's next
-    position satisfies its requirement best (so that a safe a_bc is never changed).
+    Distance rows (``config.halfplane``): with B the Minkowski box of the vehicle at its predicted
+    next position (constant velocity), either the face of B inflated by d on which a_bc's next
+    position meets its requirement best, or the tangent of the d-inflated B at the projection of
+    p_ref = ego + a_bc onto B (a face again when p_ref lies inside B). Either half-plane excludes
+    every point closer than d to B, so meeting it guarantees the distance, and a safe a_bc meets
+    the selected one (it is never changed). The barrier condition h(x + a) >= (1 - gamma) h(x)
+    raises the right-hand side to ``d + max(0, (1 - gamma)(h_now))`` with h_now the current face
+    separation (face) or closest-point distance (tangent) minus d. ``a_bc`` (n, 2) ft/frame;
     ``prev_action`` (n, 2) or None feeds the optional rate limits.
     """
     a_bc = _check_scene(scene, a_bc)
@@ -198,42 +236,59 @@ def build_constraints(scene: Scene, a_bc: np.ndarray, config: QPFilterConfig,
     d, g = config.d_safe, config.gamma
     G = np.zeros((n, 8, 2))
     h = np.ones((n, 8))
+    normal = np.zeros((n, 3, 2))
+    offset = np.full((n, 3), np.inf)
     side = np.full((n, 3), -1)
-    m_now = np.full((n, 3), np.inf)
-    m_off = np.full((n, 3), np.inf)
+    dist_now = np.full((n, 3), np.inf)
     req = np.full((n, 3), d)
     present = np.zeros((n, 3), bool)
     rows = np.arange(n)
+    px, py = ego.x, ego.y
+    rx, ry = px + a_bc[:, 0], py + a_bc[:, 1]  # p_ref, the ego's next position under a_bc
+    tangent = config.halfplane == "tangent"
     for r, name in enumerate(OTHERS):
         o: VehicleBatch = getattr(scene, name)
-        half = 0.5 * (o.width + ego.width)
-
-        def seps(ox, oy, o=o, half=half):  # (n, 4) separations of the ego's CURRENT box per side
-            return np.stack([ox - half - ego.x, ego.x - (ox + half), (oy - o.length) - ego.y,
-                             (ego.y - ego.length) - oy], axis=1)
-
-        now = seps(o.x, o.y)
-        nxt = seps(o.x + o.vx, o.y + o.vy)  # other at its predicted position, ego not yet moved
-        required = d + np.maximum(0.0, (1.0 - g) * (now - d))
-        score = nxt + a_bc @ _SIGMA.T - required  # how well a_bc's next position meets each side
-        s = np.argmax(score, axis=1)
         p = o.present
-        side[:, r] = np.where(p, s, -1)
-        m_now[:, r] = np.where(p, now[rows, s], np.inf)
-        m_off[:, r] = np.where(p, nxt[rows, s], np.inf)
-        req[:, r] = np.where(p, required[rows, s], d)
+        B_now = _minkowski_box(ego, o, 0.0, 0.0)
+        B = _minkowski_box(ego, o, o.vx, o.vy)  # at the predicted next position
+        now = _point_box_distance(px, py, B_now)
+        # face half-planes: separation of the ego's front centre from each face of B (now and next)
+        face_now = np.stack([B_now[:, 0] - px, px - B_now[:, 1], B_now[:, 2] - py, py - B_now[:, 3]], axis=1)
+        face_nxt = np.stack([B[:, 0] - px, px - B[:, 1], B[:, 2] - py, py - B[:, 3]], axis=1)
+        face_req = d + np.maximum(0.0, (1.0 - g) * (face_now - d))
+        s = np.argmax(face_nxt + a_bc @ _SIGMA.T - face_req, axis=1)  # the face a_bc meets best
+        nx, ny = _SIGMA[s, 0], _SIGMA[s, 1]
+        off, required, kind = face_nxt[rows, s], face_req[rows, s], s
+        if tangent:  # Euclidean tangent at the projection of p_ref onto B, where p_ref is outside B
+            qx, qy = np.clip(rx, B[:, 0], B[:, 1]), np.clip(ry, B[:, 2], B[:, 3])
+            dxr, dyr = rx - qx, ry - qy
+            dref = np.hypot(dxr, dyr)
+            outside = dref > 1e-9
+            safe_d = np.where(outside, dref, 1.0)
+            tx, ty = dxr / safe_d, dyr / safe_d
+            nx, ny = np.where(outside, tx, nx), np.where(outside, ty, ny)
+            off = np.where(outside, tx * (px - qx) + ty * (py - qy), off)
+            required = np.where(outside, d + np.maximum(0.0, (1.0 - g) * (now - d)), required)
+            corner = outside & (np.abs(tx) > 1e-12) & (np.abs(ty) > 1e-12)
+            axis_side = np.select([tx < -0.5, tx > 0.5, ty < -0.5], [0, 1, 2], 3)
+            kind = np.where(corner, 4, np.where(outside, axis_side, kind))
+        normal[:, r] = np.where(p[:, None], np.stack([nx, ny], axis=1), 0.0)
+        offset[:, r] = np.where(p, off, np.inf)
+        side[:, r] = np.where(p, kind, -1)
+        dist_now[:, r] = np.where(p, now, np.inf)
+        req[:, r] = np.where(p, required, d)
         present[:, r] = p
-        # sigma_s . a >= required - nxt   <=>   -sigma_s . a <= nxt - required
-        G[:, r] = np.where(p[:, None], -_SIGMA[s], 0.0)
-        h[:, r] = np.where(p, nxt[rows, s] - required[rows, s], 1.0)
-    # gap rule
+        # normal . a >= required - off   <=>   -normal . a <= off - required
+        G[:, r] = -normal[:, r]
+        h[:, r] = np.where(p, off - required, 1.0)
+    # gap rule (constraint 3)
     front, back = scene.front, scene.back
     gap = np.where(front.present & back.present, front.rear - back.y, np.inf)
     near = (ego.x - 0.5 * ego.width) - config.lane_line_x < config.gap_zone
     gap_active = (gap < config.gap_min) & near & (scene.lane != 5)
     G[:, 3, 0] = np.where(gap_active, -1.0, 0.0)
     h[:, 3] = np.where(gap_active, 0.0, 1.0)
-    # bounds (optionally intersected with rate limits around the previous action)
+    # bounds (constraint 4), optionally intersected with rate limits around the previous action
     lo = np.broadcast_to(np.array([config.ax_bounds[0], config.ay_bounds[0]]), (n, 2)).copy()
     hi = np.broadcast_to(np.array([config.ax_bounds[1], config.ay_bounds[1]]), (n, 2)).copy()
     if config.rate_limit is not None and prev_action is not None:
@@ -253,54 +308,88 @@ def build_constraints(scene: Scene, a_bc: np.ndarray, config: QPFilterConfig,
     h[:, 6] = hi[:, 1]
     G[:, 7] = (0.0, -1.0)
     h[:, 7] = -lo[:, 1]
-    return QPConstraints(G, h, side, m_now, m_off, req, present, gap_active, lo, hi)
+    return QPConstraints(G, h, normal, offset, side, dist_now, req, present, gap_active, lo, hi)
 
 
 # ----------------------------------------------------------------------------------------------------
 # fallbacks
 # ----------------------------------------------------------------------------------------------------
-def _soft_qp(a_bc: np.ndarray, G: np.ndarray, h: np.ndarray, W: np.ndarray, rho: float):
-    """Soft QP with one slack per distance row (rows 0-2); rows 3-7 stay hard. Solved with daqp,
-    then certified here. Returns (a (2,), slack (3,), accepted, residual)."""
-    import qpsolvers
+_N_SOFT = 3  # rows 0-2 (the distance rows) carry a slack in the soft QP
+_PATTERNS = np.array([[(k >> i) & 1 for i in range(_N_SOFT)] for k in range(2**_N_SOFT)], bool)
+_PATTERNS = _PATTERNS[np.argsort(_PATTERNS.sum(axis=1), kind="stable")]  # fewest slack rows first
 
-    # x = (a_x, a_y, s_0, s_1, s_2):  G_d a - s <= h_d, -s <= 0, G_hard a <= h_hard
-    P = np.zeros((5, 5))
-    P[:2, :2] = 2.0 * W
-    P[2:, 2:] = 2.0 * rho * np.eye(3)
-    q = np.zeros(5)
-    q[:2] = -2.0 * W @ a_bc
-    A = np.zeros((11, 5))
-    b = np.zeros(11)
-    A[:3, :2] = G[:3]
-    A[:3, 2:] = -np.eye(3)
-    b[:3] = h[:3]
-    A[3:6, 2:] = -np.eye(3)
-    A[6:, :2] = G[3:]
-    b[6:] = h[3:]
-    try:
-        sol = qpsolvers.solve_problem(qpsolvers.Problem(P, q, A, b), solver="daqp")
-    except Exception:  # a backend failure is a failed fallback, handled by the emergency action
-        return None, None, False, np.inf
-    if not sol.found or sol.x is None or sol.z is None:
-        return None, None, False, np.inf
-    x, lam = np.asarray(sol.x, float), np.asarray(sol.z, float)
-    # safeopt's own certificate of the soft QP (same scalings as qp2_residuals)
-    slack = b - A @ x
-    gn = np.linalg.norm(A, axis=1)  # every row has a slack or a bound entry: gn > 0 except zero rows
+
+@dataclass(frozen=True)
+class SoftQPResult:
+    """The soft QP of k merges: ``a`` (k, 2), ``slack`` (k, 3) of the distance rows, ft/frame;
+    ``multipliers`` (k, 8) (rows 0-2: ``2 rho s``; rows 3-7: the hard rows'); the scaled residuals
+    ``max_violation``, ``stationarity``, ``complementarity`` (k,) of its KKT conditions in (a, s);
+    ``accepted`` (k,) bool (all at most :data:`ACCEPT_TOL`)."""
+
+    a: np.ndarray
+    slack: np.ndarray
+    multipliers: np.ndarray
+    max_violation: np.ndarray
+    stationarity: np.ndarray
+    complementarity: np.ndarray
+    accepted: np.ndarray
+
+
+def soft_qp(a_bc: np.ndarray, G: np.ndarray, h: np.ndarray, W: np.ndarray, rho: float) -> SoftQPResult:
+    """Exact soft QP: ``min (a - a_bc)^T W (a - a_bc) + rho |s|^2`` s.t. ``G_i a <= h_i + s_i``, s >= 0
+    on the distance rows (0-2) and ``G_j a <= h_j`` on the hard rows (3-7: gap rule, bounds).
+
+    Eliminating s (s_i = max(0, G_i a - h_i)) leaves a convex piecewise quadratic in a. On the region
+    where a pattern S of rows is violated it is the quadratic ``(a - c_S)^T W_S (a - c_S) + const``,
+    ``W_S = W + rho sum_S g_i g_i^T``: for each of the 8 patterns the exact solver minimises it over
+    that region (rows in S reversed, rows outside S and the hard rows kept), and the best pattern is
+    the global optimum. Its KKT conditions in (a, s) are then checked here from scratch.
+    ``a_bc`` (k, 2), ``G`` (k, 8, 2), ``h`` (k, 8), ``W`` (2, 2).
+    """
+    k = a_bc.shape[0]
+    P = _PATTERNS.shape[0]
+    gs, hs = G[:, :_N_SOFT], h[:, :_N_SOFT]
+    # (k, P) problems
+    S = np.broadcast_to(_PATTERNS, (k, P, _N_SOFT))
+    WS = W[None, None] + rho * np.einsum("kps,ksi,ksj->kpij", S.astype(float), gs, gs)
+    rhs = (W @ a_bc.T).T[:, None, :] + rho * np.einsum("kps,ksi,ks->kpi", S.astype(float), gs, hs)
+    c = np.linalg.solve(WS, rhs[..., None])[..., 0]
+    sign = np.where(S, -1.0, 1.0)
+    Gp = np.concatenate([gs[:, None] * sign[..., None], np.broadcast_to(G[:, None, _N_SOFT:], (k, P, 5, 2))], axis=2)
+    hp = np.concatenate([hs[:, None] * sign, np.broadcast_to(h[:, None, _N_SOFT:], (k, P, 5))], axis=2)
+    sol = solve_qp2_batch(c.reshape(-1, 2), Gp.reshape(-1, 8, 2), hp.reshape(-1, 8), W=WS.reshape(-1, 2, 2))
+    a_all = sol.a.reshape(k, P, 2)
+    s_all = np.maximum(0.0, np.einsum("kpsd,kpd->kps", np.broadcast_to(gs[:, None], (k, P, _N_SOFT, 2)), a_all)
+                       - hs[:, None])
+    d = a_all - a_bc[:, None]
+    obj = np.einsum("kpi,ij,kpj->kp", d, W, d) + rho * (s_all**2).sum(axis=2)
+    obj = np.where((sol.status == QP_OPTIMAL).reshape(k, P), obj, np.inf)
+    best = np.argmin(obj, axis=1)
+    rows = np.arange(k)
+    a = a_all[rows, best]
+    s = s_all[rows, best]
+    lam_hard = sol.multipliers.reshape(k, P, 8)[rows, best, _N_SOFT:]
+    lam = np.concatenate([2.0 * rho * s, lam_hard], axis=1)
+    found = np.isfinite(obj[rows, best])
+    # KKT of the soft QP in (a, s), scaled as qp2_residuals
+    gn = np.linalg.norm(G, axis=2)
     safe = np.where(gn > 0.0, gn, 1.0)
-    R = max(1.0, float(np.abs(x).max()), float(np.abs(a_bc).max()),
-            float(np.where(gn > 0.0, np.abs(b) / safe, 0.0).max()))
-    viol = max(0.0, float(np.where(gn > 0.0, -slack / safe, -b).max())) / R
-    grad = P @ x + q
-    D = max(1.0, float(np.abs(grad).max()), float((np.abs(lam) * gn).sum()))
-    stat = (float(np.abs(grad + A.T @ lam).max()) + max(0.0, -float(lam.min()))) / D
-    comp = float((np.abs(lam) * np.abs(slack)).max()) / (D * R)
-    res = max(viol, stat, comp)
-    return x[:2], np.maximum(x[2:], 0.0), bool(res <= ACCEPT_TOL), res
+    slack_rows = h - np.einsum("kmd,kd->km", G, a)
+    slack_rows[:, :_N_SOFT] += s
+    R = np.maximum.reduce([np.ones(k), np.abs(a).max(axis=1), np.abs(a_bc).max(axis=1),
+                           np.where(gn > 0.0, np.abs(h) / safe, 0.0).max(axis=1)])
+    viol = np.maximum(0.0, np.where(gn > 0.0, -slack_rows / safe, -h).max(axis=1)) / R
+    grad = 2.0 * (a - a_bc) @ W.T
+    r_a = grad + np.einsum("kmd,km->kd", G, lam)
+    r_s = 2.0 * rho * s - lam[:, :_N_SOFT]  # the s >= 0 multipliers are 0 (lam = 2 rho s exactly)
+    D = np.maximum.reduce([np.ones(k), np.abs(grad).max(axis=1), (lam * gn).sum(axis=1)])
+    stat = (np.maximum(np.abs(r_a).max(axis=1), np.abs(r_s).max(axis=1)) + np.maximum(0.0, -lam.min(axis=1))) / D
+    comp = (lam * np.abs(slack_rows)).max(axis=1) / (D * R)
+    accepted = found & (viol <= ACCEPT_TOL) & (stat <= ACCEPT_TOL) & (comp <= ACCEPT_TOL)
+    return SoftQPResult(a, s, lam, viol, stat, comp, accepted)
 
 
-def _emergency(scene: Scene, cons: QPConstraints, ref_y: np.ndarray, brake: float) -> np.ndarray:
+def _emergency(cons: QPConstraints, ref_y: np.ndarray, brake: float) -> np.ndarray:
     """(k, 2) abort the lateral move (a_x = 0) and brake by ``brake`` below ``ref_y``, within the bounds."""
     ax = np.clip(0.0, cons.lo[:, 0], cons.hi[:, 0])
     ay = np.clip(ref_y - brake, cons.lo[:, 1], cons.hi[:, 1])
@@ -316,8 +405,9 @@ class QPSafetyFilter:
     ``filter(scene, a_bc)`` returns a :class:`~safeopt.merge.scene.FilterOutput` whose ``info`` holds,
     per merge: ``mode`` (:data:`MODE_PASSED`, :data:`MODE_CORRECTED`, :data:`MODE_SOFT`,
     :data:`MODE_EMERGENCY`), ``multipliers`` and ``active`` (n, 8) of the rows :data:`ROW_NAMES`,
-    ``max_violation``, ``stationarity``, ``complementarity`` (n,) (the certificate; for soft-QP steps
-    the soft QP's residual sits in ``max_violation``), ``slack`` (n, 3) of the distance rows (soft QP),
+    ``max_violation``, ``stationarity``, ``complementarity`` (n,) (the certificate: of the exact QP,
+    or of the soft QP where it was needed; the soft QP's multipliers replace the QP's there),
+    ``slack`` (n, 3) of the distance rows (soft QP),
     ``side`` (n, 3), ``margins_bc`` / ``margins`` (n, 3) next separations with a_bc / with the action,
     ``required`` (n, 3), ``infeasibility`` (n,) (the hard QP's smallest uniform relaxation), and
     ``solve_time`` (n,) the wall time of the call divided over its n merges, s.
@@ -348,24 +438,21 @@ class QPSafetyFilter:
         action = np.where(ok[:, None], sol.a, a_bc)
         mode = np.where(ok, np.where(np.all(sol.a == a_bc, axis=1), MODE_PASSED, MODE_CORRECTED), MODE_SOFT)
         mv, st, co = sol.max_violation.copy(), sol.stationarity.copy(), sol.complementarity.copy()
+        lam = np.where(ok[:, None], sol.multipliers, 0.0)
         slack = np.zeros((n, 3))
         bad = np.flatnonzero(~ok)
-        emergency = []
-        for k in bad:
-            a, s, accepted, res = _soft_qp(a_bc[k], cons.G[k], cons.h[k], self.W, self.config.soft_penalty)
-            if accepted:
-                action[k], slack[k] = a, s
-                mv[k], st[k], co[k] = res, 0.0, 0.0
-            else:
-                emergency.append(k)
-        if emergency:
-            e = np.asarray(emergency)
-            ref = scene.ego.vy[e]
-            if prev is not None:
-                ref = np.where(np.isfinite(prev[e, 1]), prev[e, 1], ref)
-            sub = QPConstraints(*(getattr(cons, f)[e] for f in QPConstraints.__dataclass_fields__))
-            action[e] = _emergency(scene.take(e), sub, ref, self.config.emergency_brake)
-            mode[e] = MODE_EMERGENCY
+        if bad.size:
+            soft = soft_qp(a_bc[bad], cons.G[bad], cons.h[bad], self.W, self.config.soft_penalty)
+            good, e = bad[soft.accepted], bad[~soft.accepted]
+            action[good], slack[good], lam[good] = soft.a[soft.accepted], soft.slack[soft.accepted], \
+                soft.multipliers[soft.accepted]
+            mv[bad], st[bad], co[bad] = soft.max_violation, soft.stationarity, soft.complementarity
+            if e.size:
+                ref = scene.ego.vy[e]
+                if prev is not None:
+                    ref = np.where(np.isfinite(prev[e, 1]), prev[e, 1], ref)
+                action[e] = _emergency(cons.take(e), ref, self.config.emergency_brake)
+                mode[e] = MODE_EMERGENCY
         status = np.choose(mode, [STATUS_PASSED, STATUS_CORRECTED, STATUS_FALLBACK, STATUS_FALLBACK]).astype(np.int8)
         modified = np.any(action != a_bc, axis=1)
         self._prev = action.copy()
@@ -376,7 +463,7 @@ class QPSafetyFilter:
         elapsed = time.perf_counter() - t0
         info = {
             "mode": mode.astype(np.int8),
-            "multipliers": np.where(ok[:, None], sol.multipliers, 0.0),
+            "multipliers": lam,
             "active": sol.active & ok[:, None],
             "max_violation": mv,
             "stationarity": st,

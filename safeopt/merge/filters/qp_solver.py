@@ -58,8 +58,8 @@ ACCEPT_TOL = 1e-9
 
 # Candidate-selection tolerances (unit rows, the z-space of the docstring), relative to the problem's
 # length scale; far below ACCEPT_TOL so that selection never decides acceptance.
-_SEL_FEAS = 1e-11
-_SEL_DUAL = 1e-11
+_SEL_FEAS = 1e-13
+_SEL_DUAL = 1e-13
 _DET_EPS = 1e-14
 
 
