@@ -15,6 +15,8 @@ from safeopt.imitation.features import (
     state_features,
 )
 from safeopt.imitation.l1 import distribution_matching, imitate_l1, inner_maximiser
+from safeopt.imitation.lpal import lpal
+from safeopt.imitation.max_margin import max_margin, project_onto_hull
 from safeopt.imitation.maxent import maxent_irl, soft_policy
 from safeopt.imitation.results import (
     BCResult,
@@ -49,8 +51,11 @@ __all__ = [
     "identity_features",
     "imitate_l1",
     "inner_maximiser",
+    "lpal",
+    "max_margin",
     "maxent_irl",
     "policy_value",
+    "project_onto_hull",
     "random_features",
     "sample_trajectories",
     "soft_policy",

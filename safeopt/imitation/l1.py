@@ -166,7 +166,7 @@ def imitate_l1(
     tie_obj = float("nan")
     if tie_break != "none":
         slack = face_slack(first.objective, b_eq, face_tol)
-        fixed, x_fixed = optimal_face(lp1, first)
+        fixed, x_fixed, tight = optimal_face(lp1, first)
         kw = dict(slack=slack, backend=backend, tol=tol, what=what + " (tie-break)", hint=_INFEASIBLE_HINT)
         if tie_break == "shortest":
             c2 = np.concatenate([np.ones(n), np.zeros(2 * k)])
@@ -234,7 +234,7 @@ def distribution_matching(
     x = first.x
     tie_obj = first.objective / fl.scale
     if tie_break == "shortest":
-        fixed, x_fixed = optimal_face(lp1, first)
+        fixed, x_fixed, tight = optimal_face(lp1, first)
         c2 = np.concatenate([np.ones(n), -np.ones(supp.size)])  # sum(mu) - sum(mu_hat)
         x, sol2 = solve_on_face(lp1, first.objective, fixed, x_fixed, c2,
                                 slack=face_slack(first.objective, fl.b_eq, face_tol), backend=backend,

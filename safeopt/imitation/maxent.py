@@ -29,7 +29,6 @@ import warnings
 from collections.abc import Iterable
 
 import numpy as np
-import scipy.optimize as so
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 from scipy.special import logsumexp
@@ -101,6 +100,7 @@ def soft_policy(mdp: MDP, R, *, tol: float = 1e-10, max_iter: int = 200) -> tupl
         Q = R + g * (mdp.P @ V).reshape(S, A)
         V_new = logsumexp(Q, axis=1)
         pi = np.exp(Q - V_new[:, None])
+        pi /= pi.sum(axis=1, keepdims=True)  # exact normalisation despite rounding in logsumexp
         if mdp.is_episodic:
             V_new[mdp.terminal] = 0.0
         if np.max(np.abs(V_new - V)) <= tol * max(1.0, np.max(np.abs(V))):
@@ -127,6 +127,7 @@ def finite_horizon_soft_policy(mdp: MDP, R, horizon: int) -> tuple[np.ndarray, n
         Q = R + mdp.gamma * (mdp.P @ V).reshape(S, A)
         V = logsumexp(Q, axis=1)
         pi[t] = np.exp(Q - V[:, None])
+        pi[t] /= pi[t].sum(axis=1, keepdims=True)
         if mdp.is_episodic:
             V[mdp.terminal] = 0.0
     return pi, V
@@ -152,6 +153,64 @@ def _forward_counts(mdp: MDP, pi_t: np.ndarray) -> tuple[np.ndarray, float]:
     return mu, steps
 
 
+def _lbfgs_ascent(fg, w0: np.ndarray, *, grad_tol: float, max_iter: int, callback, memory: int = 20):
+    """Maximise a concave ``f`` by L-BFGS with a backtracking (Armijo) line search.
+
+    ``fg(w) -> (f, grad)``; ``f = -inf`` marks a point where ``f`` is undefined (divergent soft values),
+    which the line search treats as a failed step. Stops when ``||grad||_inf <= grad_tol``. Returns
+    ``(w, iterations, message)``.
+    """
+    w = w0.copy()
+    f, g = fg(w)
+    callback(w)
+    s_hist: list[np.ndarray] = []
+    y_hist: list[np.ndarray] = []
+    for it in range(max_iter):
+        if np.max(np.abs(g)) <= grad_tol:
+            return w, it, "gradient tolerance reached"
+        # two-loop recursion on h = -f: direction p = -H grad h = H g
+        q = g.copy()
+        alphas = []
+        for s_, y_ in zip(reversed(s_hist), reversed(y_hist)):
+            a = (s_ @ q) / (y_ @ s_)
+            alphas.append(a)
+            q -= a * y_
+        if s_hist:
+            q *= (s_hist[-1] @ y_hist[-1]) / (y_hist[-1] @ y_hist[-1])
+        else:
+            q /= max(1.0, float(np.max(np.abs(g))))
+        for (s_, y_), a in zip(zip(s_hist, y_hist), reversed(alphas)):
+            q += (a - (y_ @ q) / (y_ @ s_)) * s_
+        p = q
+        slope = float(g @ p)
+        if slope <= 0:  # not an ascent direction (lost curvature): restart from the gradient
+            s_hist.clear()
+            y_hist.clear()
+            p = g / max(1.0, float(np.max(np.abs(g))))
+            slope = float(g @ p)
+        step = 1.0
+        for _ in range(60):
+            w_new = w + step * p
+            f_new, g_new = fg(w_new)
+            if np.isfinite(f_new) and f_new >= f + 1e-4 * step * slope:
+                break
+            step *= 0.5
+        else:
+            return w, it, "line search failed (no ascent step found)"
+        s_vec, y_vec = w_new - w, g - g_new  # y for the convex h = -f
+        if y_vec @ s_vec > 1e-12 * max(1.0, float(s_vec @ s_vec)):
+            s_hist.append(s_vec)
+            y_hist.append(y_vec)
+            if len(s_hist) > memory:
+                s_hist.pop(0)
+                y_hist.pop(0)
+        w, f, g = w_new, f_new, g_new
+        callback(w)
+    if np.max(np.abs(g)) <= grad_tol:
+        return w, max_iter, "gradient tolerance reached"
+    return w, max_iter, "max_iter reached"
+
+
 def maxent_irl(
     mdp: MDP,
     demos: Iterable[Trajectory],
@@ -160,10 +219,14 @@ def maxent_irl(
     horizon: int | None = None,
     l2: float = 0.0,
     grad_tol: float = 1e-6,
-    max_iter: int = 1000,
+    max_iter: int = 200,
     w0=None,
 ) -> MaxEntResult:
-    """Maximum-entropy IRL (Algorithm 6) by L-BFGS on the concave dual (see the module docstring).
+    """Maximum-entropy IRL (Algorithm 6) by L-BFGS ascent on the concave dual (see the module docstring).
+
+    The gradient steps of Algorithm 6 use eq. 3.40; L-BFGS uses the same gradient with curvature
+    information and a backtracking line search (which also steps back from rewards whose soft value
+    diverges).
 
     Parameters
     ----------
@@ -237,32 +300,31 @@ def maxent_irl(
     duals: list[float] = []
     logliks: list[float] = []
 
-    def fun(w):
-        dual, grad, *_ = solve(w)
-        return -dual, -grad
-
-    def record(w):
-        dual, _, _, _, _, ll = solve(np.asarray(w, dtype=float))
-        duals.append(dual)
-        logliks.append(ll)
+    def fg(w):
+        try:
+            dual, grad, *_ = solve(w)
+        except ModelError:
+            return -np.inf, None  # the soft value diverges here: the line search steps back
+        return dual, grad
 
     w_init = np.zeros(k) if w0 is None else np.asarray(w0, dtype=float)
     if w_init.shape != (k,):
         raise ModelError(f"w0 must have shape ({k},); got {w_init.shape}.")
-    record(w_init)
-    opt = so.minimize(
-        fun, w_init, jac=True, method="L-BFGS-B", callback=record,
-        options={"gtol": grad_tol, "maxiter": max_iter, "ftol": 0.0, "maxcor": 20},
-    )
-    w = np.asarray(opt.x, dtype=float)
+    solve(w_init)  # raises a clear ModelError if the soft value diverges at the start
+
+    def record(w):
+        dual, _, _, _, _, ll = solve(w)
+        duals.append(dual)
+        logliks.append(ll)
+
+    w, iterations, message = _lbfgs_ascent(fg, w_init, grad_tol=grad_tol, max_iter=max_iter, callback=record)
     dual, grad, pi, mu, steps, _ = solve(w)
     gnorm = float(np.max(np.abs(grad)))
     converged = gnorm <= grad_tol
     if not converged:
         warnings.warn(
-            f"maxent_irl stopped after {opt.nit} iterations with ||grad||_inf = {gnorm:.3g} > grad_tol = "
-            f"{grad_tol:g} ({opt.message}); the weights may be unbounded (add l2 > 0) or need more "
-            "iterations.",
+            f"maxent_irl stopped after {iterations} iterations with ||grad||_inf = {gnorm:.3g} > grad_tol = "
+            f"{grad_tol:g} ({message}); the weights may be unbounded (add l2 > 0) or need more iterations.",
             UserWarning,
             stacklevel=2,
         )
@@ -271,7 +333,7 @@ def maxent_irl(
         mu=mu,
         policy=pi,
         objective=dual,
-        certificate={"gradient_inf_norm": gnorm, "grad_tol": grad_tol, "lbfgs_message": str(opt.message)},
+        certificate={"gradient_inf_norm": gnorm, "grad_tol": grad_tol, "message": message},
         bound=None,
         episode_length=steps,
         wall_time=time.perf_counter() - t0,
@@ -281,5 +343,5 @@ def maxent_irl(
         dual_history=np.array(duals),
         gradient_norm=gnorm,
         converged=converged,
-        iterations=int(opt.nit),
+        iterations=int(iterations),
     )

@@ -92,16 +92,18 @@ def face_slack(optimum_scaled: float, rhs_scaled: np.ndarray, face_tol: float) -
     return float(face_tol * (1.0 + abs(optimum_scaled) + float(np.mean(np.abs(rhs_scaled)))))
 
 
-def optimal_face(lp: LinearProgram, sol: LPSolution) -> tuple[np.ndarray, np.ndarray]:
-    """Variables that complementary slackness pins to a bound on the whole optimal face of ``lp``.
+def optimal_face(lp: LinearProgram, sol: LPSolution) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """What complementary slackness pins on the whole optimal face of ``lp``.
 
-    For ANY optimal dual ``(y, r)``, every optimal ``x`` has ``(x_j - lb_j) r_j = 0`` where ``r_j > 0``
-    and ``(ub_j - x_j) r_j = 0`` where ``r_j < 0``; with those variables fixed, every feasible point is
-    optimal (its objective equals the dual objective). A variable counts as pinned when its reduced cost
-    clearly dominates its distance to the bound (``|r_j| > max(1e-9, distance)``, the interior-point
-    indicator); ambiguous variables stay free, which only enlarges the set searched.
+    For ANY optimal dual ``(y, r)``, every optimal ``x`` has ``(x_j - lb_j) r_j = 0`` where ``r_j > 0``,
+    ``(ub_j - x_j) r_j = 0`` where ``r_j < 0`` and ``(b_ub - A_ub x)_i y_ub_i = 0``; with those variables
+    fixed and those rows made equalities, every feasible point is optimal (its objective equals the dual
+    objective). A variable (row) counts as pinned when its dual clearly dominates its distance to the
+    bound (``|dual| > max(1e-9, distance)``, the interior-point indicator); ambiguous ones stay free,
+    which only enlarges the set searched.
 
-    Returns ``(fixed, x_fixed)``: a boolean ``(n,)`` mask and the ``(n,)`` bound values (where fixed).
+    Returns ``(fixed, x_fixed, tight)``: a boolean ``(n,)`` mask, the ``(n,)`` bound values (where fixed)
+    and a boolean ``(m_ub,)`` mask of the inequality rows that hold with equality on the face.
     """
     x, r = sol.x, sol.reduced_costs
     to_lb = np.isfinite(lp.lb) & (r > np.maximum(1e-9, x - lp.lb))
@@ -109,20 +111,24 @@ def optimal_face(lp: LinearProgram, sol: LPSolution) -> tuple[np.ndarray, np.nda
     x_fixed = np.zeros(lp.n)
     x_fixed[to_lb] = lp.lb[to_lb]
     x_fixed[to_ub] = lp.ub[to_ub]
-    return to_lb | to_ub, x_fixed
+    tight = sol.y_ub > np.maximum(1e-9, lp.b_ub - lp.A_ub @ x) if lp.m_ub else np.zeros(0, dtype=bool)
+    return to_lb | to_ub, x_fixed, tight
 
 
-def restrict(lp: LinearProgram, fixed: np.ndarray, x_fixed: np.ndarray, c=None) -> LinearProgram:
+def restrict(lp: LinearProgram, fixed: np.ndarray, x_fixed: np.ndarray, c=None, tight=None) -> LinearProgram:
     """``lp`` (or its constraints with objective ``c``) over the free variables, the fixed ones moved to
-    the right-hand sides."""
+    the right-hand sides and the ``tight`` inequality rows turned into equalities."""
     free = ~fixed
     c = lp.c if c is None else np.asarray(c, dtype=float)
     xf = np.where(fixed, x_fixed, 0.0)
+    tight = np.zeros(lp.m_ub, dtype=bool) if tight is None else tight
+    A_eq = sp.vstack([lp.A_eq, lp.A_ub[tight]], format="csr")[:, free]
+    b_eq = np.concatenate([lp.b_eq, lp.b_ub[tight]]) - sp.vstack([lp.A_eq, lp.A_ub[tight]]) @ xf
     kw = {}
-    if lp.m_eq:
-        kw.update(A_eq=lp.A_eq[:, free], b_eq=lp.b_eq - lp.A_eq @ xf)
-    if lp.m_ub:
-        kw.update(A_ub=lp.A_ub[:, free], b_ub=lp.b_ub - lp.A_ub @ xf)
+    if A_eq.shape[0]:
+        kw.update(A_eq=A_eq, b_eq=b_eq)
+    if (~tight).any():
+        kw.update(A_ub=lp.A_ub[~tight][:, free], b_ub=lp.b_ub[~tight] - lp.A_ub[~tight] @ xf)
     return LinearProgram(c[free], lb=lp.lb[free], ub=lp.ub[free], **kw)
 
 
@@ -133,6 +139,7 @@ def solve_on_face(
     x_fixed: np.ndarray,
     c2: np.ndarray,
     *,
+    tight: np.ndarray | None = None,
     slack: float,
     backend: str,
     tol: float,
@@ -143,13 +150,13 @@ def solve_on_face(
     """The tie-break LP: minimise ``c2 . x`` over the optimal face of ``lp``; returns ``(x, solution)``.
 
     ``lp.c`` is the first objective (in ``lp``'s variables) and ``optimum`` its optimal value; the face is
-    given by the pinned variables ``fixed``/``x_fixed`` (:func:`optimal_face`), which yields a
+    given by the pinned variables ``fixed``/``x_fixed`` and ``tight`` rows (:func:`optimal_face`), which yields a
     well-conditioned LP in fewer variables. The answer is accepted only if ``lp.c . x <= optimum +
     slack``; otherwise (a misclassified variable) the slab ``lp.c . x <= optimum + slack`` is solved
     over all variables instead.
     """
     cap = optimum + slack
-    sol = certified_solve(restrict(lp, fixed, x_fixed, c2), backend=backend, tol=tol, what=what, hint=hint,
+    sol = certified_solve(restrict(lp, fixed, x_fixed, c2, tight), backend=backend, tol=tol, what=what, hint=hint,
                           **options)
     x = np.where(fixed, x_fixed, 0.0)
     x[~fixed] = sol.x

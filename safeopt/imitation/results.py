@@ -116,9 +116,10 @@ class MaxMarginResult(ImitationResult):
     ``policy`` is the stationary policy of the mixed occupancy ``mu = sum_i lambda_i mu_i``
     (Theorem 3.1.2), which has the mixed feature expectations. ``objective`` and ``bound`` are
     ``||v_hat - sum_i lambda_i v_i||_2``: by eq. 3.31 every reward ``w . phi`` with ``||w||_2 <= 1``
-    has ``|J_w(pi) - J_w(expert, empirical)| <= bound``. ``margins`` is the history of ``t^(i)`` and
-    ``reward_weights`` ``(n - 1, k)`` the ``w^(i)`` of each iteration; ``converged`` says whether
-    ``t <= eps`` was reached within ``max_iter``.
+    has ``|J_w(pi) - J_w(expert, empirical)| <= bound``. ``margins`` is the history of ``t^(i)``,
+    ``lower_bound`` the best certified lower bound on the distance from ``v_hat`` to the achievable
+    feature expectations, ``reward_weights`` ``(n - 1, k)`` the ``w^(i)`` of each iteration;
+    ``converged`` says whether the stopping rule held within ``max_iter``.
     """
 
     weights: np.ndarray
@@ -126,6 +127,7 @@ class MaxMarginResult(ImitationResult):
     feature_expectations: np.ndarray
     v_hat: np.ndarray
     margins: np.ndarray
+    lower_bound: float
     reward_weights: np.ndarray
     converged: bool
 
