@@ -12,6 +12,8 @@ features (for example :func:`~safeopt.imitation.features.state_features` with ``
 positive features reward long episodes, and the LP is unbounded when an improper policy exists.
 
 Ties among optimal ``mu`` are resolved as in :func:`safeopt.imitation.l1.imitate_l1` (``tie_break``).
+LPAL's max-min optimum binds only a few features, so even at the minimal episode length several
+policies may remain (the episode length is then solver-independent, the value nearly so).
 """
 
 from __future__ import annotations

@@ -90,9 +90,10 @@ class Trajectory:
 def check_trajectories(mdp: MDP, trajectories: Iterable[Trajectory]) -> list[Trajectory]:
     """Validate demonstrations against ``mdp`` and return them as a list.
 
-    Checks that there is at least one trajectory, that every state and action index is in range, that
-    no action is taken in a terminal state, and (SSP) that each trajectory either ended in a terminal
-    state (``terminated=True``) or says it was cut off (``truncated=True``).
+    Checks that there is at least one trajectory and that every state and action index is in range;
+    for an SSP also that no action is taken in a terminal state and that each trajectory either ended in
+    a terminal state (``terminated=True``) or says it was cut off (``truncated=True``). (In a discounted
+    MDP terminal states are ordinary absorbing states and episodes never end.)
 
     Raises
     ------
@@ -118,7 +119,7 @@ def check_trajectories(mdp: MDP, trajectories: Iterable[Trajectory]) -> list[Tra
                 f"trajectory {i}: actions[{t}] = {tr.actions[t]} is out of range; the MDP has {A} actions "
                 f"(indices 0..{A - 1})."
             )
-        term = mdp.terminal[tr.states[:-1]]
+        term = mdp.terminal[tr.states[:-1]] if mdp.is_episodic else np.zeros(0, dtype=bool)
         if term.any():
             t = int(np.argmax(term))
             raise DataError(

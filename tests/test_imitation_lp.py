@@ -1,0 +1,226 @@
+"""The imitation LPs: imitate_l1, distribution_matching and LPAL (optima, tie-break, certificates, errors)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import scipy.sparse as sp
+
+from safeopt.envs import GridWorld
+from safeopt.errors import InfeasibleError, ModelError
+from safeopt.imitation import (
+    distribution_matching,
+    empirical_occupancy,
+    identity_features,
+    imitate_l1,
+    lpal,
+    random_features,
+    sample_trajectories,
+    state_features,
+)
+from safeopt.mdp import MDP, expected_episode_length, is_proper, occupancy, value_iteration
+from safeopt.testing import random_mdp, random_policy
+
+
+def _problem(seed, *, episodic, S=15, A=3, n=40):
+    rng = np.random.default_rng(seed)
+    if episodic:
+        mdp = random_mdp(rng, S, A, gamma=1.0, n_terminal=2, reward_range=(-1.0, -0.1))
+    else:
+        mdp = random_mdp(rng, S, A, gamma=0.9)
+    expert = random_policy(rng, S, A)
+    demos = sample_trajectories(mdp, expert, n, rng=rng, max_steps=None if episodic else 200)
+    return mdp, expert, empirical_occupancy(mdp, demos), rng
+
+
+@pytest.fixture(scope="module")
+def degenerate_gridworld():
+    """10x10 gridworld, optimal expert, 16 random features: the l1 optimum is 0 with a large face."""
+    rng = np.random.default_rng(5)
+    grid = GridWorld(10, 10)
+    mdp = grid.to_mdp(grid.random_reward(rng))
+    expert = value_iteration(mdp).policy
+    mu_hat = empirical_occupancy(mdp, sample_trajectories(mdp, expert, 50, rng=rng))
+    return mdp, expert, mu_hat, random_features(rng, mdp, 16)
+
+
+@pytest.mark.parametrize("episodic", [True, False])
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_distribution_matching_equals_l1_with_identity_features(seed, episodic):
+    mdp, _, mu_hat, _ = _problem(seed, episodic=episodic)
+    dm = distribution_matching(mdp, mu_hat)
+    l1 = imitate_l1(mdp, mu_hat, identity_features(mdp))
+    assert dm.l1_optimum == pytest.approx(l1.l1_optimum, rel=1e-6, abs=1e-9)
+    assert dm.objective == pytest.approx(np.abs(dm.mu - mu_hat).sum(), rel=1e-12)
+    assert dm.objective <= dm.l1_optimum + 1e-5 * (1 + mu_hat.sum())
+    for res in (dm, l1):
+        assert all(c["duality_gap"] <= c["tol"] for c in res.certificates)
+        assert all(c["primal_residual"] <= c["tol"] for c in res.certificates)
+        assert res.extraction_error <= 1e-6 * (1 + mu_hat.sum())
+
+
+@pytest.mark.parametrize("backend", ["clarabel", "highs", "highs-ds"])
+def test_backends_agree_on_the_l1_optimum(backend):
+    mdp, _, mu_hat, rng = _problem(7, episodic=True)
+    phi = random_features(rng, mdp, 4)
+    ref = imitate_l1(mdp, mu_hat, phi, backend="clarabel")
+    res = imitate_l1(mdp, mu_hat, phi, backend=backend)
+    assert res.l1_optimum == pytest.approx(ref.l1_optimum, rel=1e-6, abs=1e-8)
+    assert res.certificate["solver"] == backend
+
+
+def test_degenerate_face_two_backends_same_policy_value(degenerate_gridworld):
+    """(c) of the issue: on an instance whose l1 optimum is 0 with a large optimal face, the shortest
+    tie-break gives policies of the same true value from an interior-point and a simplex-type backend."""
+    mdp, _, mu_hat, phi = degenerate_gridworld
+    results = {b: imitate_l1(mdp, mu_hat, phi, backend=b, tie_break="shortest") for b in ("clarabel", "highs")}
+    values = {b: r.value(mdp) for b, r in results.items()}
+    for r in results.values():
+        assert r.l1_optimum == pytest.approx(0.0, abs=1e-7)
+        assert r.tie_break == "shortest"
+        assert is_proper(mdp, r.policy)
+        # (b): the reported episode length is the extracted policy's, from d0
+        assert r.episode_length == pytest.approx(mdp.d0 @ expected_episode_length(mdp, r.policy), rel=1e-8)
+        assert r.tie_break_objective == pytest.approx(r.episode_length, rel=1e-5)
+    assert values["clarabel"] == pytest.approx(values["highs"], rel=1e-5)
+    assert results["clarabel"].episode_length == pytest.approx(results["highs"].episode_length, rel=1e-5)
+
+
+def test_shortest_tie_break_never_lengthens_episodes(degenerate_gridworld):
+    mdp, _, mu_hat, phi = degenerate_gridworld
+    none = imitate_l1(mdp, mu_hat, phi, tie_break="none")
+    short = imitate_l1(mdp, mu_hat, phi, tie_break="shortest")
+    assert short.episode_length <= none.episode_length + 1e-6
+    assert len(none.certificates) == 1 and len(short.certificates) == 2
+
+
+def test_closest_tie_break_discounted_backends_agree():
+    mdp, _, mu_hat, rng = _problem(3, episodic=False, S=20)
+    phi = random_features(rng, mdp, 3)
+    a = imitate_l1(mdp, mu_hat, phi, backend="clarabel")
+    b = imitate_l1(mdp, mu_hat, phi, backend="highs")
+    assert a.tie_break == "closest"
+    assert a.tie_break_objective == pytest.approx(np.abs(a.mu - mu_hat).sum(), rel=1e-4, abs=1e-7)
+    assert a.tie_break_objective == pytest.approx(b.tie_break_objective, rel=1e-5, abs=1e-8)
+    assert a.value(mdp) == pytest.approx(b.value(mdp), rel=1e-4, abs=1e-7)
+
+
+def test_lpal_tie_breaks_and_backends():
+    grid = GridWorld()
+    rng = np.random.default_rng(4)
+    mdp = grid.to_mdp(grid.random_reward(rng))
+    demos = sample_trajectories(mdp, value_iteration(mdp).policy, 100, rng=rng)
+    phi = state_features(mdp, sign=-1)
+    res = {b: lpal(mdp, demos, phi, backend=b) for b in ("clarabel", "highs")}
+    assert res["clarabel"].beta == pytest.approx(res["highs"].beta, abs=1e-7)
+    # the shortest tie-break fixes the episode length; LPAL's max-min face may still hold several
+    # policies of that length, so values agree only approximately (documented in lpal's docstring)
+    assert res["clarabel"].episode_length == pytest.approx(res["highs"].episode_length, rel=1e-5)
+    assert res["clarabel"].value(mdp) == pytest.approx(res["highs"].value(mdp), rel=1e-2)
+    assert res["clarabel"].bound == res["clarabel"].beta
+    discounted = grid.to_mdp(grid.random_reward(rng), gamma=0.95)
+    demos_d = sample_trajectories(discounted, value_iteration(discounted).policy, 50, rng=rng, max_steps=400)
+    closest = lpal(discounted, demos_d, state_features(discounted, sign=-1))
+    assert closest.tie_break == "closest"
+    assert np.all(closest.margins >= closest.beta - 1e-7)
+
+
+def test_episode_length_and_mu_are_consistent():
+    mdp, _, mu_hat, _ = _problem(9, episodic=True)
+    res = distribution_matching(mdp, mu_hat)
+    assert res.episode_length == pytest.approx(occupancy(mdp, res.policy).sum(), rel=1e-8)
+    assert res.mu.shape == (mdp.n_states, mdp.n_actions)
+    assert not res.mu.flags.writeable
+    assert res.adversary.shape == (mdp.n_states * mdp.n_actions,)
+
+
+# ------------------------------------------------------------------------------------------ bad input
+def _small():
+    mdp, _, mu_hat, rng = _problem(0, episodic=True, S=6, A=2, n=10)
+    return mdp, mu_hat, random_features(rng, mdp, 2)
+
+
+def test_mu_hat_wrong_shape():
+    mdp, mu_hat, phi = _small()
+    with pytest.raises(ModelError, match=r"mu_hat must have shape \(S, A\) = \(6, 2\).*reshape"):
+        imitate_l1(mdp, mu_hat.ravel(), phi)
+    with pytest.raises(ModelError, match=r"mu_hat must have shape"):
+        distribution_matching(mdp, mu_hat[:3])
+
+
+def test_mu_hat_negative_or_nan():
+    mdp, mu_hat, phi = _small()
+    bad = mu_hat.copy()
+    bad[1, 0] = -0.5
+    with pytest.raises(ModelError, match=r"mu_hat\[1, 0\] = -0.5 is negative"):
+        imitate_l1(mdp, bad, phi)
+    bad[1, 0] = np.nan
+    with pytest.raises(ModelError, match="is not finite"):
+        distribution_matching(mdp, bad)
+
+
+def test_mu_hat_mass_on_terminal_state():
+    mdp, mu_hat, phi = _small()
+    bad = mu_hat.copy()
+    bad[mdp.terminal.nonzero()[0][0], 0] = 1.0
+    with pytest.raises(ModelError, match="puts mass on terminal state"):
+        imitate_l1(mdp, bad, phi)
+
+
+def test_features_with_nan_or_wrong_shape():
+    mdp, mu_hat, phi = _small()
+    dense = phi.toarray()
+    dense[3, 1] = np.nan
+    with pytest.raises(ModelError, match=r"phi has a non-finite entry at \(s=1, a=1\), feature 1"):
+        imitate_l1(mdp, mu_hat, dense)
+    with pytest.raises(ModelError, match=r"phi has a non-finite entry"):
+        lpal(mdp, mu_hat, sp.csr_matrix(dense))
+    with pytest.raises(ModelError, match=r"phi must have S\*A = 12 rows"):
+        imitate_l1(mdp, mu_hat, np.ones((5, 2)))
+    with pytest.raises(ModelError, match=r"must start with \(6, 2\)"):
+        imitate_l1(mdp, mu_hat, np.ones((6, 3, 2)))
+    with pytest.raises(ModelError, match="no features"):
+        imitate_l1(mdp, mu_hat, np.ones((12, 0)))
+
+
+def test_tie_break_options_are_checked():
+    mdp, mu_hat, phi = _small()
+    with pytest.raises(ModelError, match="tie_break must be one of"):
+        imitate_l1(mdp, mu_hat, phi, tie_break="fastest")
+    disc, _, mu_d, rng = _problem(1, episodic=False, S=6, A=2)
+    with pytest.raises(ModelError, match="constant .* in a discounted MDP"):
+        distribution_matching(disc, mu_d, tie_break="shortest")
+
+
+def _trap_mdp():
+    """s0 -> s1 or terminal s2; s1 can only loop forever (action 0) or, in the LPAL variant, leave."""
+    P = np.zeros((3, 2, 3))
+    P[0, 0, 1] = 1.0
+    P[0, 1, 2] = 1.0
+    P[1, :, 1] = 1.0
+    P[2, :, 2] = 1.0
+    return P
+
+
+def test_infeasible_flow_polytope():
+    P = _trap_mdp()
+    mdp = MDP.from_dense(P, np.full((3, 2), -1.0) * [[1], [1], [0]], [0.5, 0.5, 0.0], 1.0, [False, False, True])
+    mu_hat = np.zeros((3, 2))
+    mu_hat[0, 1] = 1.0
+    with pytest.raises(InfeasibleError, match="flow polytope is empty"):
+        distribution_matching(mdp, mu_hat)
+    with pytest.raises(InfeasibleError, match="flow polytope is empty"):
+        imitate_l1(mdp, mu_hat, identity_features(mdp))
+
+
+def test_lpal_unbounded_with_reward_features_and_an_improper_policy():
+    P = _trap_mdp()
+    P[1, 1, 1], P[1, 1, 2] = 0.0, 1.0  # s1: action 0 loops forever, action 1 terminates
+    mdp = MDP.from_dense(P, np.full((3, 2), -1.0) * [[1], [1], [0]], [1.0, 0.0, 0.0], 1.0, [False, False, True])
+    mu_hat = np.zeros((3, 2))
+    mu_hat[0, 1] = 1.0
+    visits_s1 = state_features(mdp)[:, [1]]  # reward for each visit to s1, where a policy can loop forever
+    with pytest.raises(InfeasibleError, match="unbounded.*cost features"):
+        lpal(mdp, mu_hat, visits_s1)
+    res = lpal(mdp, mu_hat, state_features(mdp, sign=-1))  # costs: bounded, and the loop is avoided
+    assert is_proper(mdp, res.policy) or res.mu[1].sum() == pytest.approx(0.0, abs=1e-9)
