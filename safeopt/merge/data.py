@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import hashlib
 import os
+import tempfile
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -42,6 +43,8 @@ __all__ = [
     "verify_checksums",
     "read_processed_csv",
     "load_merges",
+    "SOURCES",
+    "fetch_data",
 ]
 
 #: A merge is complete when the ego's front centre is left of this Local_X (inside lane 5), ft.
@@ -78,6 +81,15 @@ PROCESSED_COLUMNS: tuple[str, ...] = (
     "Vehicle_ID", "Frame_ID", "Local_X", "Local_Y", "v_Length", "v_Width", "v_Class", "v_Vel", "v_Acc",
     "Lane_ID", "Preceeding", "Space_Hdwy", "yielding_pos_X", "yielding_pos_Y", "yielding_vel",
     "yielding_acc", "front_pos_X", "front_pos_Y", "front_vel", "front_acc", "front_gap",
+)
+
+#: Public origin of the processed files (the thesis's repository), pinned commits first; every
+#: download is checked against :data:`CHECKSUMS`, so a moved branch can never slip in other bytes.
+SOURCES: tuple[str, ...] = (
+    "https://raw.githubusercontent.com/edales3/safe-BC/7c54a8183a64c226df587afe053c0308172e7077/BC/{name}",
+    "https://raw.githubusercontent.com/edales3/safe-BC/2fb34ed51ecd2944d146dd7bd3f09c1653f20813/Simulator/{name}",
+    "https://raw.githubusercontent.com/edales3/safe-BC/main/BC/{name}",
+    "https://raw.githubusercontent.com/edales3/safe-BC/master/BC/{name}",
 )
 
 HOW_TO_GET = (
@@ -418,3 +430,54 @@ def load_merges(path: str | os.PathLike | None = None, *, verify: bool = True,
                 )
         merges.extend(found)
     return merges
+
+
+def fetch_data(dest: str | os.PathLike | None = None, *, sources: Sequence[str] = SOURCES, force: bool = False,
+               timeout_s: float = 60.0, log=None) -> Path:
+    """Download the processed files into ``dest`` (default: the user cache) and verify their sha256.
+
+    Each file is tried from every URL template of ``sources`` in turn (``{name}`` is the file name;
+    ``file://`` URLs work too), written to a temporary file in ``dest`` and moved into place only if
+    its checksum matches :data:`CHECKSUMS`; a file already present with the right checksum is kept
+    unless ``force``. ``log``: optional callable taking a progress line.
+
+    Raises
+    ------
+    DataError
+        If some file could not be obtained with the right checksum from any source (the message lists
+        what each source gave); nothing that failed its checksum is left in ``dest``.
+    """
+    import urllib.error
+    import urllib.request
+
+    folder = Path(dest) if dest is not None else cache_dir()
+    folder.mkdir(parents=True, exist_ok=True)
+    say = log or (lambda line: None)
+    for name, expected in CHECKSUMS.items():
+        target = folder / name
+        if target.is_file() and not force and sha256(target) == expected:
+            say(f"{name}: present, checksum ok")
+            continue
+        problems = []
+        for template in sources:
+            url = template.format(name=name)
+            fd, tmp = tempfile.mkstemp(dir=folder, prefix=f".{name}.", suffix=".part")
+            try:
+                with os.fdopen(fd, "wb") as fh, urllib.request.urlopen(url, timeout=timeout_s) as resp:  # noqa: S310
+                    for chunk in iter(lambda: resp.read(1 << 20), b""):
+                        fh.write(chunk)
+                got = sha256(Path(tmp))
+                if got != expected:
+                    problems.append(f"{url}: sha256 {got} != {expected}")
+                    continue
+                os.replace(tmp, target)
+                say(f"{name}: downloaded from {url}, checksum ok")
+                break
+            except (urllib.error.URLError, OSError, ValueError) as exc:
+                problems.append(f"{url}: {exc}")
+            finally:
+                if os.path.exists(tmp):
+                    os.unlink(tmp)
+        else:
+            raise DataError(f"could not fetch {name} with a valid checksum: " + "; ".join(problems))
+    return folder

@@ -15,9 +15,10 @@ Definitions (every distance in ft, between the closest points of the boxes of
 - unsafe maneuvers, two definitions: ``unsafe_distance`` (min distance < 3.3 ft, the thesis's
   delta_emergency) and ``unsafe_ttc`` (min TTC < 1.5 s); ``*_new`` variants count only episodes
   that were not already below the threshold at frame 0 (a conflict the policy created).
-- ``collided``: the boxes overlap at some frame (a pair overlapping from frame 0 on counts only
-  after it first separated); for simulated policies this is the "collided" outcome, for the
-  recorded human row it reports the recording as it is (position noise, assumed sizes).
+- ``collided`` (and ``collided_front|back|leader``): the boxes overlap at some frame (a pair
+  overlapping from frame 0 on counts only after it first separated); for simulated policies this
+  is the "collided" outcome, for the recorded human row it reports the recording as it is
+  (position noise, assumed sizes).
 - filter: ``filter_steps`` (modified steps), ``filter_share`` (of the steps), ``activated``
   (at least one), ``mean_correction`` / ``max_correction`` of ||a_filtered - a_BC|| over the
   modified steps (ft/frame).
@@ -104,11 +105,12 @@ def episode_metrics(rollout: Rollout) -> pd.DataFrame:
         _scatter(drac(_flat(r.others["back"], valid), ego), valid, 0.0),
     ])
     # a pair overlapping from frame 0 on counts as a collision only after it first separated
-    collided = np.zeros(n, bool)
+    collided_with = {}
     for s in SLOTS:
         ov = overlap[s]
         separated = np.cumsum(~ov, axis=1) > 0
-        collided |= np.any(ov & separated & valid, axis=1)
+        collided_with[s] = np.any(ov & separated & valid, axis=1)
+    collided = np.logical_or.reduce([collided_with[s] for s in SLOTS])
     d_all = np.minimum.reduce([dist[s] for s in SLOTS])
     t_all = np.minimum.reduce([ttc[s] for s in SLOTS])
     H = r.modified.shape[1]
@@ -138,6 +140,9 @@ def episode_metrics(rollout: Rollout) -> pd.DataFrame:
         "steps": r.steps,
         "start_conflict": r.start_conflict,
         "collided": collided,
+        "collided_front": collided_with["front"],
+        "collided_back": collided_with["back"],
+        "collided_leader": collided_with["leader"],
         "min_distance_ft": min_d,
         "min_dist_front_ft": dist["front"].min(1),
         "min_dist_back_ft": dist["back"].min(1),
@@ -192,9 +197,9 @@ def summarize(episodes: pd.DataFrame, *, subsets: dict[str, Sequence[str]] | Non
                 "failed_gore": int((g.reason == "gore").sum()),
                 "failed_traffic_end": int((g.reason == "traffic_end").sum()),
                 "collided": int(g.collided.sum()),
-                "collided_front": int((g.reason == "collision_front").sum()),
-                "collided_back": int((g.reason == "collision_back").sum()),
-                "collided_leader": int((g.reason == "collision_leader").sum()),
+                "collided_front": int(g.collided_front.sum()),
+                "collided_back": int(g.collided_back.sum()),
+                "collided_leader": int(g.collided_leader.sum()),
                 "start_conflict": int(g.start_conflict.sum()),
                 "unsafe_distance": int(g.unsafe_distance.sum()),
                 "unsafe_distance_new": int(g.unsafe_distance_new.sum()),

@@ -1,0 +1,206 @@
+"""``safeopt merge``: the chapter-5 experiment on the real NGSIM US-101 merges.
+
+Trains the thesis's BC network (or loads it from ``--out`` when its config and the data match),
+then runs all merges for the recorded human drivers, BC alone and BC + the rule-based safety filter
+(thesis eqs. 5.3-5.5), with replayed and with reactive (IDM) traffic. Writes into ``--out``:
+``episodes.csv``, ``summary.csv``, ``summary.md`` (every aggregate over all merges and over the
+held-out test merges alone, beside the thesis's figures), ``bc_state.pt`` + ``bc_config.json`` (the
+network), figures (``activation_bars.png``, ``comparison_bars_all.png``, ``comparison_bars_test.png``,
+``scene_<merge>.png``, ``scene_<merge>.gif``) and, with ``--save-trajectories``, ``trajectories.csv``.
+
+The data is found via ``--data``, ``SAFEOPT_DATA``, the user cache (``safeopt data fetch``), or
+``../shared/ngsim/us101-merges`` beside the repository or the working folder.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import tempfile
+from pathlib import Path
+
+FULL_EPOCHS = 85
+QUICK_EPOCHS = 10
+
+
+def register(sub) -> None:
+    p = sub.add_parser("merge", help="BC + safety filters on the 280 real NGSIM merges (thesis chapter 5)",
+                       description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--out", type=Path, default=Path("results/merge"), help="output folder (default: results/merge)")
+    p.add_argument("--data", type=Path, default=None, help="folder with df1.csv, df2.csv, df3.csv")
+    p.add_argument("--epochs", type=int, default=None, help=f"BC training epochs (default {FULL_EPOCHS})")
+    p.add_argument("--seed", type=int, default=0, help="seed of the split and the training (default 0)")
+    p.add_argument("--retrain", action="store_true", help="train even if --out holds a matching network")
+    p.add_argument("--traffic", nargs="+", choices=("replay", "reactive"), default=["replay", "reactive"])
+    p.add_argument("--quick", action="store_true", help=f"{QUICK_EPOCHS} epochs and every 2nd merge (smoke run)")
+    p.add_argument("--max-merges", type=int, default=None, metavar="N",
+                   help="simulate only N merges spread over the three files (a smoke run; training uses all)")
+    p.add_argument("--save-trajectories", action="store_true", help="also write trajectories.csv (per step)")
+    p.add_argument("--merge-id", default=None, help="merge drawn in the scene figures (default: a test merge "
+                   "on which the filter acted most)")
+    p.add_argument("--no-figures", action="store_true", help="skip the figures")
+    p.add_argument("--no-progress", action="store_true", help="no progress bars")
+    p.set_defaults(func=run)
+
+
+def data_fallbacks() -> list[Path]:
+    """``../shared/ngsim/us101-merges`` beside the repository root and beside the working folder."""
+    rel = Path("shared") / "ngsim" / "us101-merges"
+    return [Path(__file__).resolve().parents[2].parent / rel, Path.cwd().resolve().parent / rel]
+
+
+def _atomic(path: Path, write) -> None:
+    """``write(tmp)`` into a temporary file beside ``path``, then move it into place (mode 0666 & ~umask)."""
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=path.suffix)
+    os.close(fd)
+    try:
+        write(tmp)
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o666 & ~umask)
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+
+
+def _write_text(path: Path, text: str) -> None:
+    _atomic(path, lambda tmp: Path(tmp).write_text(text))
+
+
+def _train_or_load(merges, folder: Path, config, *, retrain: bool, checksums: dict, progress: bool):
+    import json
+
+    from safeopt.errors import DataError
+    from safeopt.merge.bc import CONFIG_FILE, load_bc, save_bc, train_bc
+
+    cfg_path = folder / CONFIG_FILE
+    if not retrain and cfg_path.is_file():
+        try:
+            cached = load_bc(folder)
+            meta = json.loads(cfg_path.read_text())
+            if cached.config == config and meta.get("data_checksums") == checksums:
+                print(f"BC network: loaded from {folder} (same config and data)")
+                return cached
+        except DataError as exc:
+            print(f"BC network: cached copy unusable ({exc}); training again")
+    result = train_bc(merges, config, progress=progress)
+    save_bc(result, folder, data_checksums=checksums)
+    print(f"BC network: trained in {result.train_seconds:.1f} s (best epoch {result.best_epoch}); saved in {folder}")
+    return result
+
+
+def run(args) -> int:
+    import dataclasses
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from safeopt.merge import report
+    from safeopt.merge.bc import BCConfig
+    from safeopt.merge.data import CHECKSUMS, load_merges, locate_data, sha256
+    from safeopt.merge.experiment import run_comparison
+    from safeopt.merge.filters.rule import RuleBasedFilter, RuleFilterParams
+    from safeopt.merge.metrics import DRAC_CONFLICT_FT_S2, UNSAFE_DISTANCE_FT, UNSAFE_TTC_S
+    from safeopt.merge.sim import IDMParams
+
+    out: Path = args.out
+    out.mkdir(parents=True, exist_ok=True)
+    progress = not args.no_progress
+    folder = locate_data(args.data, extra=data_fallbacks())
+    merges = load_merges(folder)
+    checksums = {n: sha256(folder / n) for n in CHECKSUMS if (folder / n).is_file()}
+    print(f"data: {len(merges)} merges from {folder}")
+    epochs = args.epochs or (QUICK_EPOCHS if args.quick else FULL_EPOCHS)
+    config = BCConfig(epochs=epochs, seed=args.seed)
+    bc = _train_or_load(merges, out, config, retrain=args.retrain, checksums=checksums, progress=progress)
+    for side in ("train", "validation", "test"):
+        e = bc.errors[side]
+        print(f"  {side:10s} RMSE step_x {e['step_x']['rmse']:.4f}, step_y {e['step_y']['rmse']:.4f} ft/frame")
+    sim_merges = merges[::2] if args.quick else merges
+    if args.max_merges:
+        step = max(1, len(sim_merges) // args.max_merges)
+        sim_merges = sim_merges[::step][: args.max_merges]
+    rule = RuleFilterParams()
+    res = run_comparison(sim_merges, bc.policy, test_ids=bc.split.test, filters={"rule": RuleBasedFilter(rule)},
+                         traffics=tuple(args.traffic), progress=progress)
+    n_test = int(res.episodes[res.episodes.policy == "human"].test_merge.sum())
+    notes = [
+        f"{len(sim_merges)} merges simulated" + (" (a subset: --quick or --max-merges)"
+                                                  if len(sim_merges) < len(merges) else "") + f"; {epochs} epochs"
+        + f"; {n_test} of them are held-out test merges (split by merge, seed {args.seed}).",
+        "merged: ego front centre left of Local_X 57.15 ft; failed: reached the gore (Local_Y 1344.5 ft) or the "
+        "traffic ended (the recording, extended 20 frames = 2 s at constant velocity); collided: boxes overlap "
+        "(front, back or own-lane leader; others 15 ft x 6 ft; leader from Preceeding/Space_Hdwy).",
+        f"unsafe_distance: closest-point distance to any car < {UNSAFE_DISTANCE_FT} ft at some frame; "
+        f"unsafe_ttc: constant-velocity TTC < {UNSAFE_TTC_S} s (only pairs whose boxes would overlap in both axes "
+        "within 10 s; velocities from Savitzky-Golay-smoothed positions, human and simulated alike).",
+        f"DRAC conflicts: deceleration to avoid a crash > 3.4 m/s^2 = {DRAC_CONFLICT_FT_S2:.2f} ft/s^2.",
+        "activations: merges with at least one step modified by the filter; modified_steps_pct: share of steps.",
+        "human row: the recording as it is (traffic 'recorded'); its overlaps come partly from position noise and "
+        "assumed sizes of the other cars; its outcome is 'merged' by construction of the data.",
+        f"rule filter parameters: {dataclasses.asdict(rule)}.",
+        f"reactive traffic: IDM {dataclasses.asdict(IDMParams())} (Treiber, Hennecke & Helbing 2000, Table I; "
+        "desired speed = the car's speed when it starts reacting).",
+        "the processed files hold the front/back cars relative to the HUMAN's position: a policy that is "
+        "elsewhere still sees (and is checked against) the human's front/back cars.",
+    ]
+    _atomic(out / "episodes.csv", lambda tmp: res.episodes.to_csv(tmp, index=False))
+    _atomic(out / "summary.csv", lambda tmp: res.summary.to_csv(tmp, index=False))
+    _write_text(out / "summary.md", report.summary_markdown(res.summary, bc_errors=bc.errors,
+                                                            sim_seconds=res.sim_seconds, notes=notes))
+    if args.save_trajectories:
+        import pandas as pd
+
+        traj = pd.concat([report.trajectories_frame(r) for r in res.rollouts.values()], ignore_index=True)
+        _atomic(out / "trajectories.csv", lambda tmp: traj.to_csv(tmp, index=False))
+    if not args.no_figures:
+        def save(fig, name):
+            _atomic(out / name, lambda tmp: fig.savefig(tmp, dpi=110))
+            plt.close(fig)
+
+        save(report.activation_bars(res.summary), "activation_bars.png")
+        for sub in ("all", "test"):
+            save(report.comparison_bars(res.summary, subset=sub), f"comparison_bars_{sub}.png")
+        traffic = args.traffic[0]
+        mid = args.merge_id or report.pick_showcase_merge(res.episodes, policy="bc+rule", traffic=traffic,
+                                                          test_ids=bc.split.test)
+        ro = res.rollouts[("bc+rule", traffic)]
+        if mid not in ro.merge_ids:
+            from safeopt.errors import DataError
+
+            raise DataError(f"--merge-id {mid!r} is not among the simulated merges (e.g. {ro.merge_ids[0]!r})")
+        i = ro.merge_ids.index(mid)
+        tag = mid.replace(":", "_")
+        save(report.scene_snapshot(ro, i), f"scene_{tag}.png")
+        fig, anim = report.scene_animation(ro, i, stride=2)
+        from matplotlib.animation import PillowWriter
+
+        _atomic(out / f"scene_{tag}.gif", lambda tmp: anim.save(tmp, writer=PillowWriter(fps=5)))
+        plt.close(fig)
+    cols = ["subset", "policy", "traffic", "merged", "failed", "collided", "unsafe_distance", "unsafe_ttc",
+            "activations"]
+    print(res.summary[cols].to_string(index=False))
+    print(f"results in {out}/ (summary.md, summary.csv, episodes.csv)")
+    return 0
+
+
+def reproduce_stage(out_dir: Path, *, quick: bool) -> None:
+    """Stage of ``safeopt reproduce``: the chapter-5 comparison into ``out_dir/merge`` if the data is found."""
+    from safeopt.errors import DataError
+    from safeopt.merge.data import locate_data
+
+    try:
+        folder = locate_data(None, extra=data_fallbacks())
+    except DataError as exc:
+        print(f"merging stage skipped: the NGSIM data is missing. {exc}")
+        print("Run `safeopt data fetch` (or set SAFEOPT_DATA to a folder holding df1.csv, df2.csv, df3.csv).")
+        return
+    args = argparse.Namespace(
+        out=Path(out_dir) / "merge", data=folder, epochs=None, seed=0, retrain=False,
+        traffic=["replay", "reactive"], quick=quick, max_merges=None, save_trajectories=False, merge_id=None,
+        no_figures=False, no_progress=True,
+    )
+    run(args)

@@ -1,0 +1,73 @@
+"""The chapter-5 comparison: human drivers, BC alone and BC + safety filter, in both traffic modes.
+
+Pure (no files): takes the merges and a trained policy, returns every rollout and the per-episode
+metrics; :mod:`safeopt.cli.merge` writes them.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, replace
+
+import pandas as pd
+
+from safeopt.merge.data import Merge
+from safeopt.merge.metrics import episode_metrics, summarize
+from safeopt.merge.scene import SafetyFilter
+from safeopt.merge.sim import Rollout, SimConfig, human_rollout, recorded_traffic, simulate
+
+__all__ = ["ComparisonResult", "run_comparison", "THESIS_REFERENCE"]
+
+#: What the thesis reports over the 280 merges (section 5.2.5), for the side-by-side table.
+THESIS_REFERENCE = {
+    "filter activations": "35 of 280 (12.5%)",
+    "BC + filter: crashes": "0",
+    "BC + filter: unsafe merges": "0",
+    "BC + filter: failed merges": "3",
+    "human drivers: unsafe maneuvers": "6 (not defined numerically in the thesis)",
+}
+
+
+@dataclass(frozen=True, eq=False)
+class ComparisonResult:
+    """``rollouts[(policy, traffic)]``; ``episodes``: one row per (policy, traffic, merge);
+    ``summary``: :func:`~safeopt.merge.metrics.summarize` over the subsets "all" and "test"."""
+
+    rollouts: dict
+    episodes: pd.DataFrame
+    summary: pd.DataFrame
+    sim_seconds: dict
+
+
+def run_comparison(
+    merges: Sequence[Merge],
+    policy: Callable,
+    *,
+    test_ids: Sequence[str],
+    filters: Mapping[str, SafetyFilter],
+    traffics: Sequence[str] = ("replay", "reactive"),
+    extra_frames: int = 20,
+    progress: bool = False,
+    policy_name: str = "bc",
+) -> ComparisonResult:
+    """Run the human row, ``policy`` alone and ``policy`` + each filter in each traffic mode.
+
+    Policies are named ``"human"``, ``policy_name`` and ``f"{policy_name}+{filter name}"``; the
+    human row's traffic is "recorded". Aggregates are over all merges and over ``test_ids`` alone.
+    """
+    rec = recorded_traffic(merges, extra_frames=extra_frames)
+    rollouts: dict[tuple[str, str], Rollout] = {("human", "recorded"): human_rollout(rec)}
+    seconds = {}
+    for traffic in traffics:
+        config = SimConfig(traffic=traffic, extra_frames=extra_frames)
+        runs = [(policy_name, None)] + [(f"{policy_name}+{k}", f) for k, f in filters.items()]
+        for name, flt in runs:
+            ro = simulate(rec, policy, safety_filter=flt, config=config, progress=progress, name=f"{name} {traffic}")
+            rollouts[(name, traffic)] = replace(ro, policy=name)
+            seconds[(name, traffic)] = ro.wall_seconds
+    episodes = pd.concat([episode_metrics(r) for r in rollouts.values()], ignore_index=True)
+    test = set(test_ids)
+    episodes["test_merge"] = episodes.merge_id.isin(test)
+    all_ids = [m.merge_id for m in merges]
+    summary = summarize(episodes, subsets={"all": all_ids, "test": [i for i in all_ids if i in test]})
+    return ComparisonResult(rollouts=rollouts, episodes=episodes, summary=summary, sim_seconds=seconds)

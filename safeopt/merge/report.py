@@ -1,0 +1,205 @@
+"""Tables and figures of the chapter-5 comparison (built here, written by :mod:`safeopt.cli.merge`).
+
+Figures follow the published simulator's drawing (Local_Y along the road, Local_X downwards, lane
+lines every 12 ft, the ramp edge and the Cahuenga gore): the controlled car in blue, the human's
+recorded car as a light-blue shadow (thesis Figure 16), the other cars in yellow.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+
+from safeopt.merge.data import GORE_Y_FT, MERGE_X_FT
+from safeopt.merge.experiment import THESIS_REFERENCE
+from safeopt.merge.sim import SLOTS, Rollout
+
+__all__ = [
+    "SUMMARY_COLUMNS",
+    "summary_markdown",
+    "trajectories_frame",
+    "activation_bars",
+    "comparison_bars",
+    "scene_snapshot",
+    "scene_animation",
+    "pick_showcase_merge",
+]
+
+#: Columns of summary.md's main table (summary.csv holds every column).
+SUMMARY_COLUMNS = (
+    "policy", "traffic", "episodes", "merged", "failed", "collided", "collided_front", "collided_back",
+    "collided_leader", "unsafe_distance", "unsafe_ttc", "activations", "activations_pct", "modified_steps_pct",
+    "min_distance_p5_ft", "min_distance_p25_ft", "min_distance_p50_ft", "min_ttc_p5_s", "min_ttc_p25_s",
+    "min_ttc_p50_s",
+)
+
+
+def _md_table(df: pd.DataFrame) -> str:
+    def fmt(v):
+        if isinstance(v, (float, np.floating)):
+            return "inf" if np.isinf(v) else f"{v:.2f}"
+        return str(v)
+
+    head = "| " + " | ".join(df.columns) + " |"
+    rule = "|" + "|".join("---" for _ in df.columns) + "|"
+    body = ["| " + " | ".join(fmt(v) for v in row) + " |" for row in df.itertuples(index=False)]
+    return "\n".join([head, rule, *body])
+
+
+def summary_markdown(summary: pd.DataFrame, *, bc_errors: dict, sim_seconds: dict, notes: list[str]) -> str:
+    """summary.md: the table per subset ("all", "test"), the BC test error, timings, the thesis's
+    figures and the definitions."""
+    lines = ["# Chapter 5: merging on the NGSIM US-101 on-ramp", ""]
+    for sub, title in (("all", "All merges"), ("test", "Held-out test merges only (never seen in training)")):
+        part = summary[summary.subset == sub]
+        if part.empty:
+            continue
+        lines += [f"## {title} ({int(part.episodes.iloc[0])} merges)", "", _md_table(part[list(SUMMARY_COLUMNS)]), ""]
+    lines += ["## The thesis's figures (section 5.2.5, 280 merges, replayed traffic)", ""]
+    lines += [f"- {k}: {v}" for k, v in THESIS_REFERENCE.items()]
+    lines += ["", "## BC network error per output (ft/frame, by-merge split)", ""]
+    err = pd.DataFrame([{"split": s, "output": o, "rmse": v["rmse"], "mae": v["mae"]}
+                        for s, outs in bc_errors.items() for o, v in outs.items()])
+    lines += [_md_table(err), "", "## Simulation time (s, all merges of a run at once)", ""]
+    lines += [f"- {p} / {t}: {s:.2f}" for (p, t), s in sim_seconds.items()]
+    lines += ["", "## Definitions and notes", ""] + [f"- {n}" for n in notes] + [""]
+    return "\n".join(lines)
+
+
+def trajectories_frame(rollout: Rollout) -> pd.DataFrame:
+    """Per step of every episode: the ego's position and size, the raw and filtered action, the
+    filter status, and the front/back/leader vehicles' positions (front) and sizes."""
+    r = rollout
+    n, H1 = r.ego_x.shape
+    ii, tt = np.nonzero(np.arange(H1)[None, :] <= r.steps[:, None])
+    H = r.action.shape[1]
+    ts = np.minimum(tt, H - 1)
+    has_action = tt < r.steps[ii]
+    data = {
+        "policy": r.policy, "traffic": r.traffic, "merge_id": np.asarray(r.merge_ids)[ii], "step": tt,
+        "ego_x": r.ego_x[ii, tt], "ego_y": r.ego_y[ii, tt],
+        "ego_length": r.ego_length[ii], "ego_width": r.ego_width[ii],
+        "a_bc_x": np.where(has_action, r.action_bc[ii, ts, 0], np.nan),
+        "a_bc_y": np.where(has_action, r.action_bc[ii, ts, 1], np.nan),
+        "a_x": np.where(has_action, r.action[ii, ts, 0], np.nan),
+        "a_y": np.where(has_action, r.action[ii, ts, 1], np.nan),
+        "filter_status": np.where(has_action, r.status[ii, ts], -1),
+    }
+    for s in SLOTS:
+        for f in ("x", "y", "length", "width", "present"):
+            data[f"{s}_{f}"] = r.others[s][f][ii, tt]
+    return pd.DataFrame(data)
+
+
+def activation_bars(summary: pd.DataFrame):
+    """Bar chart: share of merges on which each filter acted, per traffic mode and subset, with the
+    thesis's 12.5 %."""
+    import matplotlib.pyplot as plt
+
+    part = summary[summary.policy.str.contains(r"\+")]
+    fig, ax = plt.subplots(figsize=(7, 3.5))
+    labels = [f"{p}\n{t} / {s}" for p, t, s in zip(part.policy, part.traffic, part.subset)]
+    ax.bar(labels, part.activations_pct, color="tab:blue")
+    for k, (v, c) in enumerate(zip(part.activations_pct, part.activations)):
+        ax.text(k, v, f"{int(c)}", ha="center", va="bottom")
+    ax.axhline(12.5, color="tab:red", ls="--", label="thesis: 35 of 280 (12.5%)")
+    ax.set_ylabel("merges with >= 1 filtered step (%)")
+    ax.legend()
+    fig.tight_layout()
+    return fig
+
+
+def comparison_bars(summary: pd.DataFrame, *, subset: str = "all"):
+    """Grouped bars per policy of merged / failed / collided / unsafe (both definitions), one panel
+    per traffic mode (the human row in every panel)."""
+    import matplotlib.pyplot as plt
+
+    part = summary[summary.subset == subset]
+    human = part[part.policy == "human"]
+    modes = [t for t in part.traffic.unique() if t != "recorded"]
+    metrics = ("merged", "failed", "collided", "unsafe_distance", "unsafe_ttc")
+    fig, axes = plt.subplots(1, max(len(modes), 1), figsize=(6 * max(len(modes), 1), 3.8), squeeze=False)
+    for ax, mode in zip(axes[0], modes):
+        rows = pd.concat([human, part[part.traffic == mode]])
+        width = 0.8 / len(rows)
+        for k, row in enumerate(rows.itertuples(index=False)):
+            vals = [getattr(row, m) for m in metrics]
+            ax.bar(np.arange(len(metrics)) + k * width, vals, width, label=row.policy)
+        ax.set_xticks(np.arange(len(metrics)) + 0.4 - width / 2, metrics, rotation=15)
+        ax.set_title(f"{mode} traffic ({subset}: {int(rows.episodes.iloc[0])} merges)")
+        ax.set_ylabel("merges")
+        ax.legend()
+    fig.tight_layout()
+    return fig
+
+
+def _draw_road(ax) -> None:
+    kw = {"color": "black", "ls": "-.", "lw": 0.6}
+    for k in range(1, 5):
+        ax.plot([195, 1405], [12 * k, 12 * k], **kw)
+    ax.plot([470, 1405], [60, 60], **kw)
+    ax.plot([195, 540], [60, 60], color="tab:blue", lw=1)
+    ax.plot([370.5, 540], [82 - 12, 72 - 12], color="c", lw=1)
+    ax.plot([370.5, 540], [82, 72], color="c", lw=1)
+    ax.plot([540, 1405], [72, 72], color="tab:blue", lw=1)
+    ax.plot([GORE_Y_FT, GORE_Y_FT], [60, 72], color="red", lw=1.5)
+    ax.axhline(MERGE_X_FT, color="tab:green", lw=0.5, ls=":")
+
+
+def _box(ax, x, y, length, width, **kw) -> None:
+    from matplotlib.patches import Rectangle
+
+    ax.add_patch(Rectangle((y - length, x - width / 2), length, width, **kw))
+
+
+def _draw_frame(ax, r: Rollout, i: int, t: int, window_ft: float = 250.0) -> None:
+    ax.clear()
+    _draw_road(ax)
+    t = int(min(t, r.steps[i]))
+    for s in SLOTS:
+        o = r.others[s]
+        if o["present"][i, t]:
+            _box(ax, o["x"][i, t], o["y"][i, t], o["length"][i, t], o["width"][i, t], fc="gold", ec="k", lw=0.5)
+    if t < r.human_x.shape[1] and np.isfinite(r.human_x[i, t]):
+        _box(ax, r.human_x[i, t], r.human_y[i, t], r.ego_length[i], r.ego_width[i],
+             fc=(0, 1, 1, 0.35), ec=(0, 0, 0, 0.6), lw=0.5, label="human (recorded)")
+    _box(ax, r.ego_x[i, t], r.ego_y[i, t], r.ego_length[i], r.ego_width[i], fc=(0, 0.6, 1), ec="k", lw=0.5,
+         label=r.policy)
+    y0 = r.ego_y[i, t]
+    ax.set_xlim(y0 - window_ft / 2, y0 + window_ft / 2)
+    ax.set_ylim(80, 40)
+    ax.set_xlabel("Local_Y (ft)")
+    ax.set_ylabel("Local_X (ft)")
+    ax.set_title(f"{r.merge_ids[i]} {r.policy} / {r.traffic}: frame {t} ({r.outcome[i]}, {r.reason[i]})")
+    ax.legend(loc="upper left", fontsize=7)
+
+
+def scene_snapshot(rollout: Rollout, i: int, t: int | None = None):
+    """One frame of episode ``i`` (default: the frame of its smallest distance to another car)."""
+    import matplotlib.pyplot as plt
+
+    if t is None:
+        t = int(rollout.steps[i]) // 2
+    fig, ax = plt.subplots(figsize=(9, 2.8))
+    _draw_frame(ax, rollout, i, t)
+    fig.tight_layout()
+    return fig
+
+
+def scene_animation(rollout: Rollout, i: int, *, stride: int = 2):
+    """A matplotlib animation of episode ``i`` (every ``stride``-th frame), for a GIF."""
+    import matplotlib.pyplot as plt
+    from matplotlib.animation import FuncAnimation
+
+    fig, ax = plt.subplots(figsize=(9, 2.8))
+    frames = list(range(0, int(rollout.steps[i]) + 1, stride))
+    anim = FuncAnimation(fig, lambda t: _draw_frame(ax, rollout, i, t), frames=frames, interval=100 * stride)
+    return fig, anim
+
+
+def pick_showcase_merge(episodes: pd.DataFrame, *, policy: str, traffic: str, test_ids) -> str:
+    """The test merge on which ``policy`` modified the most steps (else the first test merge)."""
+    part = episodes[(episodes.policy == policy) & (episodes.traffic == traffic) & episodes.merge_id.isin(set(test_ids))]
+    if part.empty:
+        return str(episodes.merge_id.iloc[0])
+    return str(part.sort_values("filter_steps", ascending=False).merge_id.iloc[0])

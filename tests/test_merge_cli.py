@@ -1,0 +1,105 @@
+"""`safeopt merge` and `safeopt data` end to end on a small run, and the reproduce stage's data lookup."""
+
+import argparse
+import json
+import os
+from pathlib import Path
+
+import pandas as pd
+import pytest
+
+from safeopt.cli import data as data_cli
+from safeopt.cli import merge as merge_cli
+from safeopt.errors import DataError
+
+DATA_DIR = Path(__file__).resolve().parents[1].parent / "shared/ngsim/us101-merges"
+
+
+def parse(argv):
+    p = argparse.ArgumentParser()
+    sub = p.add_subparsers(dest="command")
+    merge_cli.register(sub)
+    data_cli.register(sub)
+    return p.parse_args(argv)
+
+
+def test_merge_command_writes_every_output(tmp_path, capsys):
+    out = tmp_path / "m"
+    args = parse(["merge", "--out", str(out), "--data", str(DATA_DIR), "--epochs", "2", "--max-merges", "9",
+                  "--traffic", "replay", "--save-trajectories", "--no-progress"])
+    assert args.func(args) == 0
+    for name in ("episodes.csv", "summary.csv", "summary.md", "trajectories.csv", "bc_state.pt", "bc_config.json",
+                 "activation_bars.png", "comparison_bars_all.png", "comparison_bars_test.png"):
+        assert (out / name).is_file(), name
+    assert list(out.glob("scene_*.gif")) and list(out.glob("scene_*.png"))
+    umask = os.umask(0)
+    os.umask(umask)
+    assert os.stat(out / "summary.md").st_mode & 0o777 == 0o666 & ~umask  # not mkstemp's 0600
+    ep = pd.read_csv(out / "episodes.csv")
+    needed = {"merge_id", "policy", "traffic", "outcome", "steps", "min_distance_ft", "min_ttc_s", "max_drac",
+              "filter_steps", "mean_correction"}
+    assert needed <= set(ep.columns)
+    assert set(zip(ep.policy, ep.traffic)) == {("human", "recorded"), ("bc", "replay"), ("bc+rule", "replay")}
+    assert ep.groupby("policy").size().tolist() == [9, 9, 9]
+    summary = pd.read_csv(out / "summary.csv")
+    assert set(summary.subset) <= {"all", "test"} and "all" in set(summary.subset)
+    md = (out / "summary.md").read_text()
+    assert "35 of 280 (12.5%)" in md and "Held-out test merges" in md
+    traj = pd.read_csv(out / "trajectories.csv")
+    assert {"ego_x", "ego_y", "a_bc_x", "a_x", "front_x", "back_length"} <= set(traj.columns)
+    assert "BC network: trained" in capsys.readouterr().out
+    # a second run with the same config and data reuses the saved network
+    assert args.func(args) == 0
+    assert "loaded from" in capsys.readouterr().out
+    meta = json.loads((out / "bc_config.json").read_text())
+    assert meta["config"]["epochs"] == 2 and set(meta["data_checksums"]) >= {"df1.csv", "df2.csv", "df3.csv"}
+
+
+def test_unknown_merge_id_is_an_error(tmp_path):
+    args = parse(["merge", "--out", str(tmp_path), "--data", str(DATA_DIR), "--epochs", "1", "--max-merges", "3",
+                  "--traffic", "replay", "--no-progress", "--merge-id", "df9:1"])
+    with pytest.raises(DataError, match="--merge-id 'df9:1' is not among the simulated merges"):
+        args.func(args)
+
+
+def test_reproduce_stage_finds_the_shared_data_or_says_how_to_get_it(monkeypatch, tmp_path, capsys):
+    seen = []
+    monkeypatch.setattr(merge_cli, "run", lambda args: seen.append(args) or 0)
+    monkeypatch.delenv("SAFEOPT_DATA", raising=False)
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "cache"))
+    merge_cli.reproduce_stage(tmp_path, quick=True)
+    assert seen and seen[0].data == DATA_DIR and seen[0].quick and seen[0].out == tmp_path / "merge"
+    monkeypatch.setattr(merge_cli, "data_fallbacks", lambda: [])
+    merge_cli.reproduce_stage(tmp_path, quick=True)
+    text = capsys.readouterr().out
+    assert len(seen) == 1 and "data is missing" in text and "safeopt data fetch" in text and "SAFEOPT_DATA" in text
+
+
+def test_data_where_verify_and_fetch_from_a_local_mirror(tmp_path, capsys, monkeypatch):
+    args = parse(["data", "where", "--data", str(DATA_DIR)])
+    assert args.func(args) == 0 and str(DATA_DIR) in capsys.readouterr().out
+    args = parse(["data", "verify", "--data", str(DATA_DIR)])
+    assert args.func(args) == 0 and "280 merges" in capsys.readouterr().out
+    from safeopt.merge import data as data_mod
+
+    mirror = DATA_DIR.resolve().as_uri() + "/{name}"
+    dest = tmp_path / "cache"
+    got = data_mod.fetch_data(dest, sources=("file:///nonexistent/{name}", mirror), log=print)
+    assert got == dest and sorted(p.name for p in dest.iterdir()) == sorted(data_mod.CHECKSUMS)
+    data_mod.verify_checksums(dest)
+    capsys.readouterr()
+    data_mod.fetch_data(dest, sources=("file:///nonexistent/{name}",), log=print)  # valid files are kept
+    assert capsys.readouterr().out.count("present, checksum ok") == len(data_mod.CHECKSUMS)
+
+
+def test_fetch_never_keeps_a_file_that_fails_its_checksum(tmp_path):
+    from safeopt.merge import data as data_mod
+
+    bad = tmp_path / "bad"
+    bad.mkdir()
+    for name in data_mod.CHECKSUMS:
+        (bad / name).write_bytes(b"tampered")
+    dest = tmp_path / "dest"
+    with pytest.raises(DataError, match="could not fetch df1.csv with a valid checksum: .*sha256"):
+        data_mod.fetch_data(dest, sources=(bad.as_uri() + "/{name}",))
+    assert list(dest.iterdir()) == []
