@@ -343,7 +343,8 @@ def soft_qp(a_bc: np.ndarray, G: np.ndarray, h: np.ndarray, W: np.ndarray, rho: 
     where a pattern S of rows is violated it is the quadratic ``(a - c_S)^T W_S (a - c_S) + const``,
     ``W_S = W + rho sum_S g_i g_i^T``: for each of the 8 patterns the exact solver minimises it over
     that region (rows in S reversed, rows outside S and the hard rows kept), and the best pattern is
-    the global optimum. Its KKT conditions in (a, s) are then checked here from scratch.
+    the global optimum: the one whose optimum carries no multiplier on a distance row (a KKT point of
+    the soft QP). Its KKT conditions in (a, s) are then checked here from scratch.
     ``a_bc`` (k, 2), ``G`` (k, 8, 2), ``h`` (k, 8), ``W`` (2, 2).
     """
     k = a_bc.shape[0]
@@ -363,12 +364,23 @@ def soft_qp(a_bc: np.ndarray, G: np.ndarray, h: np.ndarray, W: np.ndarray, rho: 
                        - hs[:, None])
     d = a_all - a_bc[:, None]
     obj = np.einsum("kpi,ij,kpj->kp", d, W, d) + rho * (s_all**2).sum(axis=2)
-    obj = np.where((sol.status == QP_OPTIMAL).reshape(k, P), obj, np.inf)
-    best = np.argmin(obj, axis=1)
+    # the right pattern is the one whose optimum is a KKT point of the soft QP: no distance row may
+    # carry a multiplier in the pattern QP (a row outside S that binds means its slack should be > 0;
+    # a reversed row in S that binds means its slack should be 0); rounding alone cannot tell patterns
+    # apart by objective when a slack is ~1e-9
+    lam_p = sol.multipliers.reshape(k, P, 8)
+    gn_p = np.linalg.norm(Gp, axis=3)
+    scale_p = np.maximum(1.0, (lam_p * gn_p).sum(axis=2))
+    kkt_p = (lam_p[..., :_N_SOFT] * gn_p[..., :_N_SOFT]).max(axis=2) <= 1e-10 * scale_p
+    optimal = (sol.status == QP_OPTIMAL).reshape(k, P)
+    obj = np.where(optimal, obj, np.inf)
+    best = np.argmin(np.where(kkt_p, obj, np.inf), axis=1)
+    none_kkt = ~np.any(kkt_p & optimal, axis=1)
+    best = np.where(none_kkt, np.argmin(obj, axis=1), best)  # then the certificate below says so
     rows = np.arange(k)
     a = a_all[rows, best]
     s = s_all[rows, best]
-    lam_hard = sol.multipliers.reshape(k, P, 8)[rows, best, _N_SOFT:]
+    lam_hard = lam_p[rows, best, _N_SOFT:]
     lam = np.concatenate([2.0 * rho * s, lam_hard], axis=1)
     found = np.isfinite(obj[rows, best])
     # KKT of the soft QP in (a, s), scaled as qp2_residuals
