@@ -10,6 +10,7 @@ from __future__ import annotations
 import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
+from scipy.sparse.csgraph import breadth_first_order
 
 from safeopt.errors import ModelError
 from safeopt.mdp.model import MDP
@@ -26,20 +27,25 @@ __all__ = [
 
 
 def backward_reachable(G: sp.csr_matrix, target: np.ndarray) -> np.ndarray:
-    """States that can reach ``target`` in the directed graph ``G`` (``G[s, t] > 0``: an edge s -> t).
+    """States that can reach ``target`` in the directed graph ``G`` (``G[s, t] != 0``: an edge s -> t).
 
-    ``G`` is a sparse ``(S, S)`` matrix, ``target`` a boolean mask ``(S,)``. Breadth-first, one sparse
-    product per layer (no loop over states). Returns a boolean mask ``(S,)`` that includes ``target``.
+    ``G`` is a sparse ``(S, S)`` matrix, ``target`` a boolean mask ``(S,)``. One breadth-first search
+    (scipy.sparse.csgraph, in C) on the reversed graph from a super-source joined to every target
+    state. Returns a boolean mask ``(S,)`` that includes ``target``.
     """
-    reach = np.asarray(target, dtype=bool).copy()
-    frontier = reach.copy()
-    E = (G != 0).tocsr().astype(np.float64)
-    while frontier.any():
-        new = (E @ frontier.astype(np.float64)) > 0  # s with an edge into the frontier
-        new &= ~reach
-        reach |= new
-        frontier = new
-    return reach
+    target = np.asarray(target, dtype=bool)
+    S = G.shape[0]
+    if not target.any():
+        return target.copy()
+    rev = (G != 0).T.tocoo()  # edge t -> s for every edge s -> t
+    src = np.flatnonzero(target)
+    rows = np.concatenate([rev.row, np.full(src.size, S)])
+    cols = np.concatenate([rev.col, src])
+    H = sp.csr_matrix((np.ones(rows.size, dtype=np.int8), (rows, cols)), shape=(S + 1, S + 1))
+    order = breadth_first_order(H, S, directed=True, return_predecessors=False)
+    reach = np.zeros(S + 1, dtype=bool)
+    reach[order] = True
+    return reach[:S]
 
 
 def improper_states(mdp: MDP, policy) -> np.ndarray:
