@@ -50,30 +50,25 @@ for f in "${files[@]}"; do
   coqc -q -Q . Safeopt "$f" || fail "coqc failed on proofs/$f"
 done
 
-# Print Assumptions on every named result, each into its own file (Redirect writes NAME.out).
-audit=Audit__.v
-{
-  printf 'From Safeopt Require'
-  for f in "${files[@]}"; do printf ' %s' "${f%.v}"; done
-  printf '.\n'
-} > "$audit"
+# Print Assumptions on every named result. One Print Assumptions of a tuple of all of them is as
+# strict as one per result (the union of their axioms) and ~50x faster; only if it fails are the results
+# audited one by one, to name the culprits.
 names=()
 for f in "${files[@]}"; do
   mod="${f%.v}"
   while read -r thm; do
     names+=("$mod.$thm")
-    printf 'Redirect "pa__%s__%s" Print Assumptions Safeopt.%s.%s.\n' "$mod" "$thm" "$mod" "$thm" >> "$audit"
   done < <(grep -oE '^[[:space:]]*(Theorem|Lemma|Corollary|Proposition|Fact|Remark)[[:space:]]+[A-Za-z_][A-Za-z0-9_'"'"']*' "$f" \
            | awk '{print $2}')
 done
 [ "${#names[@]}" -gt 0 ] || fail "no theorems found to audit"
-coqc -q -Q . Safeopt "$audit" || fail "Print Assumptions failed"
+require="From Safeopt Require$(for f in "${files[@]}"; do printf ' %s' "${f%.v}"; done)."
 
-bad=0
+# check_axioms FILE LABEL: fail-report every axiom in a Print Assumptions output that is not allowed.
 used=()
-for qual in "${names[@]}"; do
-  out="pa__${qual%%.*}__${qual#*.}.out"
-  [ -f "$out" ] || fail "no Print Assumptions output for $qual"
+check_axioms() {
+  local out="$1" label="$2" line ax a ok status=0
+  [ -f "$out" ] || fail "no Print Assumptions output for $label"
   while IFS= read -r line; do
     case "$line" in
       ""|[[:space:]]*|"Axioms:"|"Closed under the global context") continue ;;
@@ -81,11 +76,31 @@ for qual in "${names[@]}"; do
     ax="${line%% *}"
     ok=0
     for a in "${ALLOWED[@]}"; do [ "$ax" = "$a" ] && ok=1; done
-    if [ "$ok" = 1 ]; then used+=("$ax"); else echo "  $qual depends on: $line" >&2; bad=1; fi
+    if [ "$ok" = 1 ]; then used+=("$ax"); else echo "  $label depends on: $line" >&2; status=1; fi
   done < "$out"
-done
-[ "$bad" = 0 ] || fail "some results depend on more than the axioms of the standard real numbers (above)"
+  return "$status"
+}
+
+{
+  echo "$require"
+  printf 'Definition audit__all := ('
+  sep=""
+  for qual in "${names[@]}"; do printf '%s@Safeopt.%s' "$sep" "$qual"; sep=", "; done
+  printf ').\nRedirect "audit__all" Print Assumptions audit__all.\n'
+} > Audit__.v
+coqc -q -Q . Safeopt Audit__.v || fail "Print Assumptions failed"
+if ! check_axioms audit__all.out "the results" 2>/dev/null; then
+  {
+    echo "$require"
+    for qual in "${names[@]}"; do
+      printf 'Redirect "pa__%s" Print Assumptions Safeopt.%s.\n' "${qual/./__}" "$qual"
+    done
+  } > AuditEach__.v
+  coqc -q -Q . Safeopt AuditEach__.v || fail "Print Assumptions failed"
+  for qual in "${names[@]}"; do check_axioms "pa__${qual/./__}.out" "$qual" || true; done
+  fail "some results depend on more than the axioms of the standard real numbers (above)"
+fi
 
 echo "audited ${#names[@]} results in ${#files[@]} files; axioms used (all allowed):"
-printf '%s\n' "${used[@]}" | sort | uniq -c | sed 's/^/  /'
+printf '%s\n' "${used[@]}" | sort -u | sed 's/^/  /'
 echo "proofs/check.sh: OK ($(( $(date +%s) - start )) s)"
