@@ -32,6 +32,8 @@ def register(sub) -> None:
     p.add_argument("--seed", type=int, default=0, help="seed of the split and the training (default 0)")
     p.add_argument("--retrain", action="store_true", help="train even if --out holds a matching network")
     p.add_argument("--traffic", nargs="+", choices=("replay", "reactive"), default=["replay", "reactive"])
+    p.add_argument("--extra-frames", type=int, default=20, metavar="K",
+                   help="frames the recorded traffic is extended at constant velocity (default 20 = 2 s)")
     p.add_argument("--quick", action="store_true", help=f"{QUICK_EPOCHS} epochs and every 2nd merge (smoke run)")
     p.add_argument("--max-merges", type=int, default=None, metavar="N",
                    help="simulate only N merges spread over the three files (a smoke run; training uses all)")
@@ -125,14 +127,15 @@ def run(args) -> int:
         sim_merges = sim_merges[::step][: args.max_merges]
     rule = RuleFilterParams()
     res = run_comparison(sim_merges, bc.policy, test_ids=bc.split.test, filters={"rule": RuleBasedFilter(rule)},
-                         traffics=tuple(args.traffic), progress=progress)
+                         traffics=tuple(args.traffic), extra_frames=args.extra_frames, progress=progress)
     n_test = int(res.episodes[res.episodes.policy == "human"].test_merge.sum())
     notes = [
         f"{len(sim_merges)} merges simulated" + (" (a subset: --quick or --max-merges)"
                                                   if len(sim_merges) < len(merges) else "") + f"; {epochs} epochs"
         + f"; {n_test} of them are held-out test merges (split by merge, seed {args.seed}).",
         "merged: ego front centre left of Local_X 57.15 ft; failed: reached the gore (Local_Y 1344.5 ft) or the "
-        "traffic ended (the recording, extended 20 frames = 2 s at constant velocity); collided: boxes overlap "
+        "traffic ended (the recording, extended "
+        f"{args.extra_frames} frames at constant velocity); collided: boxes overlap "
         "(front, back or own-lane leader; others 15 ft x 6 ft; leader from Preceeding/Space_Hdwy).",
         f"unsafe_distance: closest-point distance to any car < {UNSAFE_DISTANCE_FT} ft at some frame; "
         f"unsafe_ttc: constant-velocity TTC < {UNSAFE_TTC_S} s (only pairs whose boxes would overlap in both axes "
@@ -200,7 +203,7 @@ def reproduce_stage(out_dir: Path, *, quick: bool) -> None:
         return
     args = argparse.Namespace(
         out=Path(out_dir) / "merge", data=folder, epochs=None, seed=0, retrain=False,
-        traffic=["replay", "reactive"], quick=quick, max_merges=None, save_trajectories=False, merge_id=None,
-        no_figures=False, no_progress=True,
+        traffic=["replay", "reactive"], quick=quick, max_merges=None, extra_frames=20, save_trajectories=False,
+        merge_id=None, no_figures=False, no_progress=True,
     )
     run(args)

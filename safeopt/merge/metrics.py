@@ -24,7 +24,8 @@ Definitions (every distance in ft, between the closest points of the boxes of
   modified steps (ft/frame).
 - comfort (nuPlan's limits, converted to ft): longitudinal acceleration in [-13.29, 7.87] ft/s^2,
   |lateral acceleration| <= 16.04 ft/s^2, |longitudinal jerk| <= 13.55 ft/s^3, from
-  Savitzky-Golay derivatives of the ego's positions (21-frame window).
+  Savitzky-Golay derivatives of the ego's positions (21-frame window); the lateral jerk is reported
+  (``max_abs_lat_jerk``) without a limit (nuPlan sets none).
 """
 
 from __future__ import annotations
@@ -82,6 +83,7 @@ def episode_metrics(rollout: Rollout) -> pd.DataFrame:
     lon_acc = np.full((n, H1), np.nan)
     lat_acc = np.full((n, H1), np.nan)
     lon_jerk = np.full((n, H1), np.nan)
+    lat_jerk = np.full((n, H1), np.nan)
     for i in range(n):
         k = int(r.steps[i]) + 1
         evx[i, :k] = smoothed_velocity(r.ego_x[i, :k])
@@ -89,6 +91,7 @@ def episode_metrics(rollout: Rollout) -> pd.DataFrame:
         lon_acc[i, :k] = smoothed_derivative(r.ego_y[i, :k], 2) / FRAME_S**2
         lat_acc[i, :k] = smoothed_derivative(r.ego_x[i, :k], 2) / FRAME_S**2
         lon_jerk[i, :k] = smoothed_derivative(r.ego_y[i, :k], 3) / FRAME_S**3
+        lat_jerk[i, :k] = smoothed_derivative(r.ego_x[i, :k], 3) / FRAME_S**3
     ego = VehicleBatch(x=r.ego_x[valid], y=r.ego_y[valid], vx=evx[valid], vy=evy[valid],
                        length=np.broadcast_to(r.ego_length[:, None], (n, H1))[valid],
                        width=np.broadcast_to(r.ego_width[:, None], (n, H1))[valid],
@@ -164,6 +167,7 @@ def episode_metrics(rollout: Rollout) -> pd.DataFrame:
         "max_lon_acc": nanmax(lon_acc),
         "max_abs_lat_acc": nanmax(np.abs(lat_acc)),
         "max_abs_lon_jerk": nanmax(np.abs(lon_jerk)),
+        "max_abs_lat_jerk": nanmax(np.abs(lat_jerk)),
     })
     lim = COMFORT_LIMITS
     df["comfort_violation"] = (
