@@ -49,9 +49,9 @@ def project_onto_hull(
     """QP 3.32: ``min ||v_hat - V' lambda||_2`` over the simplex, for ``V`` of shape ``(n, k)``.
 
     ``options`` go to the solver through qpsolvers. Returns ``(lambda, distance, certificate)``.
-    Solved in residual form, ``min 1/2 ||r||^2`` s.t.
-    ``V' lambda + r = v_hat``, ``sum lambda = 1``, ``lambda >= 0`` (plus ``1e-10 ||lambda||^2`` so that
-    solvers needing a definite Hessian apply), in units scaled by ``max(1, max|v_hat|)``; the
+    Solved in residual form, ``min 1/2 ||r||^2`` s.t. ``V' lambda + r = v_hat``, ``sum lambda = 1``,
+    ``lambda >= 0`` (plus ``1e-8 ||nu||^2`` on the equilibrated weights ``nu``, so that solvers needing a
+    definite Hessian apply), in units scaled by ``max(1, max|v_hat|)``; the
     certificate (qpsolvers' primal residual, dual residual and duality gap, each divided by one plus the
     size of the terms it balances) is checked against ``tol``.
 
@@ -77,10 +77,11 @@ def project_onto_hull(
     # and the columns are equilibrated, lambda_i = nu_i / c_i, so that far-away points (policies of very
     # long SSP episodes) do not ruin the conditioning
     c = np.maximum(1.0, np.abs(Vs).max(axis=1))
-    P = np.diag(np.concatenate([np.full(n, 1e-10), np.ones(k)]))
+    P = np.diag(np.concatenate([np.full(n, 1e-8), np.ones(k)]))
     A = np.vstack([np.hstack([(Vs / c[:, None]).T, np.eye(k)]), np.concatenate([1.0 / c, np.zeros(k)])[None, :]])
     b = np.concatenate([vs, [1.0]])
-    lb = np.concatenate([np.zeros(n), np.full(k, -np.inf)])
+    free = -np.inf if solver in qpsolvers.sparse_solvers else -1e30  # dense solvers (daqp) want finite
+    lb = np.concatenate([np.zeros(n), np.full(k, free)])
     if solver in qpsolvers.sparse_solvers:
         P, A = sp.csc_matrix(P), sp.csc_matrix(A)
     problem = qpsolvers.Problem(P=P, q=np.zeros(n + k), A=A, b=b, lb=lb)

@@ -51,24 +51,41 @@ def _entropy(pi: np.ndarray) -> np.ndarray:
         return -np.sum(np.where(pi > 0, pi * np.log(pi), 0.0), axis=1)
 
 
-def soft_policy(mdp: MDP, R, *, tol: float = 1e-10, max_iter: int = 200) -> tuple[np.ndarray, np.ndarray]:
+def soft_policy(
+    mdp: MDP, R, *, tol: float = 1e-10, max_iter: int = 200, max_episode_length: float = 1e7
+) -> tuple[np.ndarray, np.ndarray]:
     """Stationary soft-optimal (maximum causal entropy) policy for reward ``R`` ``(S, A)``.
 
     Soft policy iteration: evaluate the Boltzmann policy's entropy-regularised value exactly, by one
     sparse solve of ``(I - gamma P_pi) V = r_pi + H_pi`` (SSP: on the transient states, ``V = 0`` on
     terminal ones), then improve ``pi = softmax(R + gamma P V)``; stop when the soft Bellman residual
-    ``||logsumexp(R + gamma P V) - V||_inf <= tol``.
+    ``||logsumexp(R + gamma P V) - V||_inf <= tol * max(1, ||V||_inf)``.
 
     Returns ``(pi, V)``: the ``(S, A)`` policy and the ``(S,)`` soft value.
 
     Raises
     ------
     ModelError
-        If the soft value diverges (an SSP where a loop of non-negative reward plus the entropy bonus
-        can be repeated forever): make the rewards more negative, or use a finite ``horizon``.
+        If the soft value diverges: an SSP where a loop of states has reward plus entropy bonus ``>= 0``
+        and can be repeated forever. Such a loop drives the Boltzmann policy towards never terminating
+        while the Bellman residual vanishes, so divergence is detected by the expected episode length of
+        the iterates exceeding ``max_episode_length`` steps (or the value exceeding 1e8).
     SolverError
         If the residual does not fall below ``tol`` in ``max_iter`` improvements.
     """
+    pi, V, _ = _soft_policy_iteration(mdp, R, tol=tol, max_iter=max_iter, max_episode_length=max_episode_length)
+    return pi, V
+
+
+_DIVERGED = (
+    "the soft (maximum-entropy) value diverges for this reward: some loop of states has reward plus entropy "
+    "bonus >= 0 and can be repeated forever. Use more negative rewards (or a negative initial w0), a "
+    "discount gamma < 1, or a finite horizon."
+)
+
+
+def _soft_policy_iteration(mdp: MDP, R, *, tol: float, max_iter: int, max_episode_length: float = 1e7):
+    """Soft policy iteration; returns ``(pi, V, log_pi)`` (see :func:`soft_policy`)."""
     S, A = mdp.n_states, mdp.n_actions
     R = np.asarray(R, dtype=float)
     g = mdp.gamma
@@ -82,29 +99,26 @@ def soft_policy(mdp: MDP, R, *, tol: float = 1e-10, max_iter: int = 200) -> tupl
         M = (eye - g * Ppi[T][:, T]).tocsc()
         V = np.zeros(S)
         with warnings.catch_warnings():
-            warnings.simplefilter("error", spla.MatrixRankWarning)
+            warnings.simplefilter("error")
             try:
-                V[T] = spla.spsolve(M, r[T])
-            except (spla.MatrixRankWarning, RuntimeError) as exc:
-                raise ModelError(
-                    "the soft value is infinite: the Boltzmann policy never terminates from some state. "
-                    "Check that a terminal state is reachable from every state "
-                    "(safeopt.mdp.properness.check_termination_reachable)."
-                ) from exc
+                lu = spla.splu(M)
+                V[T] = lu.solve(r[T])
+                length = lu.solve(np.ones(T.size)) if mdp.is_episodic else None
+            except (RuntimeError, RuntimeWarning) as exc:
+                raise ModelError(_DIVERGED + f" (the evaluation matrix is singular: {exc})") from exc
         if not np.all(np.isfinite(V)) or np.max(np.abs(V)) > _SOFT_VALUE_LIMIT:
-            raise ModelError(
-                "the soft (maximum-entropy) value diverges for this reward: some loop of states has reward "
-                "plus entropy bonus >= 0 and can be repeated forever. Use more negative rewards, a "
-                "discount gamma < 1, or a finite horizon."
-            )
+            raise ModelError(_DIVERGED)
+        if length is not None and (not np.all(np.isfinite(length)) or np.max(length) > max_episode_length):
+            raise ModelError(_DIVERGED + f" (expected episode length above {max_episode_length:g} steps)")
         Q = R + g * (mdp.P @ V).reshape(S, A)
         V_new = logsumexp(Q, axis=1)
-        pi = np.exp(Q - V_new[:, None])
+        log_pi = Q - V_new[:, None]
+        pi = np.exp(log_pi)
         pi /= pi.sum(axis=1, keepdims=True)  # exact normalisation despite rounding in logsumexp
         if mdp.is_episodic:
             V_new[mdp.terminal] = 0.0
         if np.max(np.abs(V_new - V)) <= tol * max(1.0, np.max(np.abs(V))):
-            return pi, V_new
+            return pi, V_new, log_pi
     raise SolverError(
         f"soft policy iteration did not converge in {max_iter} improvements (residual "
         f"{np.max(np.abs(V_new - V)):.3g}); raise max_iter or use a finite horizon.",
@@ -115,6 +129,8 @@ def soft_policy(mdp: MDP, R, *, tol: float = 1e-10, max_iter: int = 200) -> tupl
 
 def finite_horizon_soft_policy(mdp: MDP, R, horizon: int) -> tuple[np.ndarray, np.ndarray]:
     """Backward pass of Algorithm 5 in log space: ``(pi, V0)``, ``pi`` of shape ``(T, S, A)``.
+
+    ``log(pi)`` is ``Q_t - V_t``; memory is ``O(T S A)``.
 
     ``V_T = 0``; ``Q_t = R + gamma P V_{t+1}``, ``V_t = logsumexp_a Q_t``, ``pi_t = exp(Q_t - V_t)``
     (SSP: ``V_t = 0`` on terminal states, where the episode has ended).
@@ -211,6 +227,21 @@ def _lbfgs_ascent(fg, w0: np.ndarray, *, grad_tol: float, max_iter: int, callbac
     return w, max_iter, "max_iter reached"
 
 
+def _default_w0(mdp: MDP, Phi: sp.csr_matrix) -> np.ndarray:
+    """Zeros when discounted; for an SSP the least-squares ``w`` with ``Phi w ~ -(1 + log A)`` on the
+    transient pairs (a cost per step above the largest entropy bonus ``log A``, under which soft values
+    stay finite), or zeros if that fit is poor."""
+    k = Phi.shape[1]
+    if not mdp.is_episodic:
+        return np.zeros(k)
+    F = Phi[mdp.transient_pairs]
+    target = np.full(F.shape[0], -(1.0 + np.log(mdp.n_actions)))
+    w = spla.lsqr(F, target, atol=1e-10, btol=1e-10)[0]
+    if np.max(np.abs(F @ w - target)) <= 0.5:  # every step still costs more than log A + 0.5
+        return w
+    return np.zeros(k)
+
+
 def maxent_irl(
     mdp: MDP,
     demos: Iterable[Trajectory],
@@ -246,7 +277,9 @@ def maxent_irl(
         Maximum number of L-BFGS iterations; if reached first, ``converged`` is False and a
         ``UserWarning`` says so.
     w0:
-        Initial weights ``(k,)`` (default zeros, the uniform-policy reward).
+        Initial weights ``(k,)``. Default: zeros when discounted; for an SSP the least-squares fit of a
+        cost per step above the entropy bonus, ``Phi w0 ~ -(1 + log A)`` (zero reward makes the entropy
+        bonus favour never-ending episodes), or zeros if the features cannot express it.
     """
     t0 = time.perf_counter()
     trajs = check_trajectories(mdp, demos)
@@ -281,16 +314,17 @@ def maxent_irl(
         if mdp.is_episodic:
             R[mdp.terminal] = 0.0
         if horizon is None:
-            pi, V = soft_policy(mdp, R)
+            pi, V, log_pi = _soft_policy_iteration(mdp, R, tol=1e-10, max_iter=200)
             from safeopt.mdp.occupancy import occupancy
 
             mu = occupancy(mdp, pi)
             steps = float(mu.sum()) if mdp.is_episodic else 1.0 / (1.0 - mdp.gamma)
-            loglik = float(np.log(pi[s_dem, a_dem]).sum() / len(trajs))
+            loglik = float(log_pi[s_dem, a_dem].sum() / len(trajs))
         else:
             pi, V = finite_horizon_soft_policy(mdp, R, horizon)
             mu, steps = _forward_counts(mdp, pi)
-            loglik = float(np.log(pi[t_dem, s_dem, a_dem]).sum() / len(trajs))
+            with np.errstate(divide="ignore"):
+                loglik = float(np.log(pi[t_dem, s_dem, a_dem]).sum() / len(trajs))
         dual = float(w @ v_hat - c * mdp.d0 @ V - 0.5 * l2 * w @ w)
         grad = v_hat - np.asarray(Phi.T @ mu.ravel()).ravel() - l2 * w
         cache.clear()
@@ -307,7 +341,7 @@ def maxent_irl(
             return -np.inf, None  # the soft value diverges here: the line search steps back
         return dual, grad
 
-    w_init = np.zeros(k) if w0 is None else np.asarray(w0, dtype=float)
+    w_init = _default_w0(mdp, Phi) if w0 is None else np.asarray(w0, dtype=float)
     if w_init.shape != (k,):
         raise ModelError(f"w0 must have shape ({k},); got {w_init.shape}.")
     solve(w_init)  # raises a clear ModelError if the soft value diverges at the start
