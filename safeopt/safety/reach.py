@@ -238,7 +238,7 @@ def _max_total(mdp: MDP, region: np.ndarray, allowed: np.ndarray, reward: np.nda
 
 
 def _optimality_bound(mdp: MDP, x: np.ndarray, maybe: np.ndarray, *, maximise: bool,
-                      near: float = 1e-9) -> float:
+                      near: float = 1e-9) -> np.ndarray:
     """Certified bound on the distance from ``x`` to the optimum (Pmax: from above, Pmin: from below).
 
     Let ``g(s, a)`` be the loss of action ``a`` against ``x(s)`` as computed (``x(s) - Q_a`` for max,
@@ -249,26 +249,42 @@ def _optimality_bound(mdp: MDP, x: np.ndarray, maybe: np.ndarray, *, maximise: b
     fixed point is unique after the precomputation). ``w`` is the best such vector over the
     near-optimal actions (``g <= near``), from policy iteration, raised by ``c * u`` to absorb the
     residual ``c`` of that solve (``u``: longest-stay certificate); the other actions are checked.
-    Returns ``max(w)^+`` or ``inf`` when no finite certificate is found.
+    "Near-optimal" is relative, ``g <= near * x(s)``, so that states where every action has a tiny
+    value do not let the certificate range over all policies.
+    Returns the per-state bound ``min(w(s)^+, trivial(s))`` ``(S,)``, with the trivial bound ``1 - x(s)``
+    (max) or ``x(s)`` (min) alone where no certificate is found (for Pmax close to 1 on large grids,
+    double precision cannot certify more: the stays exceed ``1/eps``).
     """
     S, A = mdp.n_states, mdp.n_actions
+    # the trivial bound from 0 <= P <= 1: Pmax(s) - x(s) <= 1 - x(s), x(s) - Pmin(s) <= x(s)
+    trivial = np.where(maybe, (1.0 - x) if maximise else x, 0.0)
     Qsa = (mdp.P @ x).reshape(S, A)
     g = (x[:, None] - Qsa) if maximise else (Qsa - x[:, None])
     k = float(np.diff(mdp.P.indptr).max(initial=1)) + 2.0
     rho = -g + k * _EPS * ((abs(mdp.P) @ np.abs(x)).reshape(S, A) + np.abs(x)[:, None])
-    for allowed in (g <= near, np.ones((S, A), dtype=bool)):
-        if end_component_states(mdp, maybe, allowed=allowed).any():
-            continue
-        w_hat, c_w = _max_total(mdp, maybe, allowed, rho)
-        t_hat, c_t = _max_total(mdp, maybe, allowed, np.ones((S, A)))
-        if c_t >= 1.0:
-            continue
-        u = np.where(maybe, np.maximum(t_hat, 1.0) / (1.0 - c_t), 0.0)  # P_a u <= u - 1 on allowed pairs
-        w = w_hat + c_w * u
-        slack = w[:, None] - rho - (mdp.P @ w).reshape(S, A)
-        if np.all(slack[maybe] >= 0.0):
-            return float(max(w[maybe].max(initial=0.0), 0.0))
-    return float("inf")
+    # near-optimal relative to the value itself; the best action of each state always counts
+    allowed = (g <= near * np.abs(x)[:, None]) | (g <= g.min(axis=1, keepdims=True))
+    if end_component_states(mdp, maybe, allowed=allowed).any():
+        return trivial
+    w_hat, c_w = _max_total(mdp, maybe, allowed, rho, max_iter=100)
+
+    def certified(w: np.ndarray) -> bool:  # w >= rho + P_a w on maybe, with the check's own rounding
+        Pw = (mdp.P @ w).reshape(S, A)
+        slack = w[:, None] - rho - Pw
+        allowance = k * _EPS * (np.abs(w)[:, None] + (abs(mdp.P) @ np.abs(w)).reshape(S, A) + np.abs(rho))
+        return bool(np.all((slack - allowance)[maybe] >= 0.0))
+
+    # The residual c_w of the solve is absorbed by inflating w (cheap; it suffices unless the expected
+    # stays are beyond ~1/eps), else by c_w times a longest-stay certificate.
+    w = np.where(maybe, np.where(w_hat >= 0.0, 1.01 * w_hat, w_hat / 1.01), 0.0)
+    if certified(w):
+        return np.minimum(trivial, np.maximum(w, 0.0))
+    t_hat, c_t = _max_total(mdp, maybe, allowed, np.ones((S, A)), max_iter=50)
+    if c_t < 1.0:
+        w = w_hat + 2.0 * c_w * np.where(maybe, np.maximum(t_hat, 1.0) / (1.0 - c_t), 0.0)
+        if certified(w):
+            return np.minimum(trivial, np.maximum(w, 0.0))
+    return trivial
 
 
 # ---------------------------------------------------------------------------------------- optimisation
@@ -280,6 +296,8 @@ def _optimise(mdp: MDP, F: np.ndarray, *, maximise: bool, max_iter: int = 10_000
     else:
         zero = avoid_forever_states(mdp, F)
     maybe = ~zero & ~F  # terminal states are always in `zero`
+    if maximise and maybe.any() and not end_component_states(mdp, maybe).any():
+        return _max_by_complement(mdp, F, zero, maybe)
     policy = np.zeros(S, dtype=int)
     if not maximise:
         # On Pmin = 0 states take an action that stays in the avoiding set (it exists by construction).
@@ -308,5 +326,31 @@ def _optimise(mdp: MDP, F: np.ndarray, *, maximise: bool, max_iter: int = 10_000
         policy[switch] = best[switch]
     bellman = float(np.abs(np.where(maybe, Qsa[states, best] - x, 0.0)).max(initial=0.0))
     # One side: x is the exact value of `policy` up to bound_eval. The other: the optimality certificate.
-    bound = bound_eval + (_optimality_bound(mdp, x, maybe, maximise=maximise) if maybe.any() else 0.0)
+    opt_gap = _optimality_bound(mdp, x, maybe, maximise=maximise) if maybe.any() else np.zeros(S)
+    bound = bound_eval + float(opt_gap.max(initial=0.0))
     return ReachResult(x, "max" if maximise else "min", policy, max(bellman, residual), bound, k, F)
+
+
+def _max_by_complement(mdp: MDP, F: np.ndarray, zero: np.ndarray, maybe: np.ndarray) -> ReachResult:
+    """Pmax through its complement, when every policy leaves ``maybe`` with probability 1.
+
+    Then each run from ``maybe`` ends in ``F`` or in ``zero`` (``Pmax = 0`` there), so
+    ``Pmax_F = 1 - Pmin(reach zero before F)``. The complement is small where ``Pmax`` is close to 1,
+    so it keeps the relative precision that ``1 - tiny`` loses in floating point, and the Pmin
+    certificate applies to it. Computed on the MDP with ``F`` made terminal and ``zero`` absorbing.
+    """
+    S, A = mdp.n_states, mdp.n_actions
+    if not zero.any():  # every run from `maybe` enters F
+        x = np.where(F | maybe, 1.0, 0.0)
+        return ReachResult(x, "max", np.zeros(S, dtype=int), 0.0, 0.0, 1, F)
+    absorb = F | zero
+    rows = (np.flatnonzero(absorb)[:, None] * A + np.arange(A)[None, :]).ravel()
+    keep = np.ones(S * A, dtype=bool)
+    keep[rows] = False
+    P = sp.csr_matrix(mdp.P.multiply(keep[:, None]))
+    P = (P + sp.csr_matrix((np.ones(rows.size), (rows, rows // A)), shape=(S * A, S))).tocsr()
+    d0 = np.where(F, 0.0, 1.0)
+    dual = MDP(P, np.zeros((S, A)), d0 / d0.sum(), 1.0, F)
+    r = _optimise(dual, zero, maximise=False)
+    x = np.where(maybe, np.clip(1.0 - r.probability, 0.0, 1.0), F.astype(float))
+    return ReachResult(x, "max", r.policy, r.residual, r.bound, r.iterations, F)
