@@ -194,3 +194,30 @@ def test_one_step_unsafe_subset_of_reach():
             reach = unsafe_states(mdp, F, delta, definition="reach")
             assert np.all(one.mask <= reach.mask)
             assert np.all(one.probability <= reach.probability + 1e-12)  # min_a P(F|s,a) <= Pmin(s)
+
+
+def test_switching_on_a_set_closed_under_the_pmin_policy_is_no_less_safe():
+    """Theorem 6b (proofs/switching_policy.md): pi_safe attaining Pmin, U closed under pi_safe."""
+    rng = np.random.default_rng(14)
+    tested = 0
+    for _ in range(20):
+        mdp = _ssp(rng, S=12, A=3)
+        F = random_forbidden(rng, mdp, 2)
+        pmin = reach_probability(mdp, F, mode="min")
+        pi_il = random_policy(rng, mdp.n_states, mdp.n_actions, concentration=0.3)
+        # U: the states reachable under the Pmin policy from a random seed set (closed by construction)
+        Ppi = mdp.transition_under(pmin.policy)
+        U = rng.random(mdp.n_states) < 0.3
+        while True:
+            grown = U | ((Ppi.T @ (U & ~F).astype(float)) > 0)
+            if np.array_equal(grown, U):
+                break
+            U = grown
+        U &= ~mdp.terminal
+        if not (U & ~F).any():
+            continue
+        x_il = reach_probability(mdp, F, policy=pi_il).probability
+        x_sw = reach_probability(mdp, F, policy=switching_policy(pi_il, pmin.policy, U)).probability
+        assert np.all(x_sw <= x_il + 1e-9)
+        tested += 1
+    assert tested >= 10
