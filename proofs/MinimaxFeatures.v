@@ -69,3 +69,35 @@ Proof.
   rewrite (dot_comm k w (featT n Phi mu_IL)), (dot_comm k w (featT n Phi mu_exp)).
   apply distribution_matching_value_bound with (mu_hat := featT n Phi mu_hat); assumption.
 Qed.
+
+(** ** Identity features: the minimax problem is distribution matching (remark after eq. 4.9) *)
+
+Definition identity_features : nat -> nat -> R := fun i j => if Nat.eqb i j then 1 else 0.
+
+Lemma sum_delta_out : forall n j (mu : nat -> R), (n <= j)%nat ->
+  sum n (fun i => identity_features i j * mu i) = 0.
+Proof.
+  induction n as [|n IH]; intros j mu Hj; simpl; [reflexivity|].
+  rewrite IH by lia. unfold identity_features.
+  destruct (Nat.eqb n j) eqn:E; [apply Nat.eqb_eq in E; lia | ring].
+Qed.
+
+Lemma featT_identity : forall n (mu : nat -> R) j, (j < n)%nat -> featT n identity_features mu j = mu j.
+Proof.
+  induction n as [|n IH]; intros mu j Hj; [lia|]. unfold featT in *. simpl.
+  destruct (Nat.eq_dec j n) as [->|Hne].
+  - rewrite sum_delta_out by lia. unfold identity_features. rewrite Nat.eqb_refl. ring.
+  - rewrite IH by lia. unfold identity_features.
+    destruct (Nat.eqb n j) eqn:E; [apply Nat.eqb_eq in E; lia | ring].
+Qed.
+
+(** With [Phi = I] the objective is [||mu - mu_hat||_1] and [J_w(mu) = mu . w]: Theorem 3 is Theorem 2. *)
+Theorem identity_features_is_distribution_matching : forall n (mu mu_hat w : nat -> R),
+  norm1 n (featT n identity_features (vsub mu mu_hat)) = norm1 n (vsub mu mu_hat) /\
+  J n n identity_features w mu = dot n mu w.
+Proof.
+  intros n mu mu_hat w. split.
+  - unfold norm1. apply sum_ext. intros j Hj. rewrite featT_identity by exact Hj. reflexivity.
+  - rewrite J_as_features, dot_comm. unfold dot. apply sum_ext. intros j Hj.
+    rewrite featT_identity by exact Hj. reflexivity.
+Qed.

@@ -101,3 +101,61 @@ Proof.
     + unfold p at 2. rewrite EU. rewrite (Hfi t Ht EF). unfold row. apply sum_le. intros j Hj.
       apply Rmult_le_compat_l; [apply HQi; assumption | apply Hp_le; exact Hj].
 Qed.
+
+(** ** The counterexample of proofs/switching_policy.md, machine-checked
+
+    Transient states 0 = s0, 1 = s1, 2 = f (forbidden); the terminal state g is left out (rows sum to
+    less than 1).  [pi_IL] plays d in s0 (f w.p. 1/2, g w.p. 1/2) and h in s1 (f w.p. 1); [pi_safe]
+    plays c in s0 (f w.p. 1/10, s1 w.p. 9/10) and e in s1 (g w.p. 1); f goes to g.  Switching on
+    U = {s0} fails w.p. 1 within 3 steps, while pure imitation never exceeds 1/2 and [pi_safe] alone
+    never exceeds 1/10; the one-step improvement condition fails at s0. *)
+
+Definition cex_Q_IL (s j : nat) : R :=
+  match s, j with
+  | 0%nat, 2%nat => 1 / 2
+  | 1%nat, 2%nat => 1
+  | _, _ => 0
+  end.
+
+Definition cex_Q_safe (s j : nat) : R :=
+  match s, j with
+  | 0%nat, 1%nat => 9 / 10
+  | 0%nat, 2%nat => 1 / 10
+  | _, _ => 0
+  end.
+
+Definition cex_F (s : nat) : bool := Nat.eqb s 2.
+Definition cex_U (s : nat) : bool := Nat.eqb s 0.
+Definition cex_p_IL (s : nat) : R := match s with 0%nat => 1 / 2 | _ => 1 end.
+Definition cex_p_safe (s : nat) : R := match s with 0%nat => 1 / 10 | 1%nat => 0 | _ => 1 end.
+
+Lemma cex_nonneg_IL : nonneg_matrix 3 cex_Q_IL.
+Proof.
+  intros i j Hi Hj. destruct i as [|[|[|i]]]; destruct j as [|[|[|j]]]; unfold cex_Q_IL; try lra; lia.
+Qed.
+
+Lemma cex_nonneg_safe : nonneg_matrix 3 cex_Q_safe.
+Proof.
+  intros i j Hi Hj. destruct i as [|[|[|i]]]; destruct j as [|[|[|j]]]; unfold cex_Q_safe; try lra; lia.
+Qed.
+
+Theorem switching_counterexample :
+  (forall T, hit 3 cex_Q_IL cex_F T 0 <= 1 / 2) /\
+  (forall T, hit 3 cex_Q_safe cex_F T 0 <= 1 / 10) /\
+  hit 3 (switch cex_U cex_Q_safe cex_Q_IL) cex_F 3 0 = 1 /\
+  row 3 cex_Q_safe cex_p_IL 0 > cex_p_IL 0.
+Proof.
+  split; [|split; [|split]].
+  - intros T. apply (hit_le_supersolution 3 cex_Q_IL cex_F cex_p_IL cex_nonneg_IL); [| | |lia].
+    + intros s Hs. destruct s as [|s]; cbv [cex_p_IL]; lra.
+    + intros s Hs EF. destruct s as [|[|[|s]]]; cbv [cex_p_IL]; [discriminate EF | discriminate EF | lra | lia].
+    + intros s Hs EF. destruct s as [|[|[|s]]]; [| | discriminate | lia];
+        cbv [row sum cex_Q_IL cex_p_IL]; lra.
+  - intros T. apply (hit_le_supersolution 3 cex_Q_safe cex_F cex_p_safe cex_nonneg_safe); [| | |lia].
+    + intros s Hs. destruct s as [|[|s]]; cbv [cex_p_safe]; lra.
+    + intros s Hs EF. destruct s as [|[|[|s]]]; cbv [cex_p_safe]; [discriminate EF | discriminate EF | lra | lia].
+    + intros s Hs EF. destruct s as [|[|[|s]]]; [| | discriminate | lia];
+        cbv [row sum cex_Q_safe cex_p_safe]; lra.
+  - cbv [hit sum switch cex_U cex_F cex_Q_safe cex_Q_IL Nat.eqb]. lra.
+  - cbv [row sum cex_Q_safe cex_p_IL]. lra.
+Qed.
