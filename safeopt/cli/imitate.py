@@ -1,0 +1,103 @@
+"""``safeopt imitate``: every imitation method on the gridworld with 10, 100 and 1000 demonstrations.
+
+On the N x N gridworld (thesis section 4.3, episodic) with a seeded random ground-truth reward, the
+optimal expert's demonstrations are imitated by distribution matching, the l1 minimax LP (one-hot state
+and 16 random features), LPAL, max-margin, MaxEnt IRL and tabular behavioural cloning. Each returned
+policy is evaluated exactly. Prints a table (value error vs the expert, occupancy l1 error, episode
+length, solve time, certificate gap) and writes ``imitation.csv``, ``imitation.md`` and
+``imitation_value_error.png`` (value error against the number of demonstrations, one line per method)
+into ``--out``.
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+#: Value errors below this are drawn at it on the log axis (an exact copy of the expert has error 0).
+_FLOOR = 1e-4
+
+
+def register(sub) -> None:
+    p = sub.add_parser("imitate", help="compare the imitation methods on the gridworld (10/100/1000 demos)",
+                       description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--n-demos", type=int, nargs="+", default=[10, 100, 1000], metavar="N",
+                   help="numbers of demonstrations (default: 10 100 1000)")
+    p.add_argument("--size", type=int, default=5, help="grid size N (N x N, default 5)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the reward, features and demonstrations")
+    p.add_argument("--backend", default="clarabel", help="LP backend (default clarabel)")
+    p.add_argument("--methods", nargs="+", default=None, metavar="METHOD",
+                   help="subset of methods (default: all; see the table's method column)")
+    p.add_argument("--out", type=Path, default=Path("results"), help="output folder (default ./results)")
+    p.set_defaults(func=run)
+
+
+def format_table(rows, columns) -> str:
+    """A Markdown table of ``rows`` (dicts)."""
+
+    def fmt(v):
+        if isinstance(v, float):
+            if v != v:
+                return "-"
+            return f"{v:.3e}" if (v != 0 and (abs(v) < 1e-3 or abs(v) >= 1e5)) else f"{v:.4f}"
+        return str(v)
+
+    lines = ["| " + " | ".join(columns) + " |", "|" + "---|" * len(columns)]
+    lines += ["| " + " | ".join(fmt(r[c]) for c in columns) + " |" for r in rows]
+    return "\n".join(lines)
+
+
+def write_outputs(rows, context, out: Path) -> list[Path]:
+    """CSV, Markdown and the value-error figure, written atomically."""
+    import csv
+    import io
+
+    from safeopt.files import write_text_atomic
+    from safeopt.imitation.experiment import COLUMNS
+    from safeopt.plots.grid import new_figure, save_figure
+
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, fieldnames=list(COLUMNS))
+    w.writeheader()
+    w.writerows(rows)
+    paths = [write_text_atomic(out / "imitation.csv", buf.getvalue())]
+    grid = context["grid"]
+    md = (f"# Imitation on the {grid.n_rows}x{grid.n_cols} gridworld\n\n"
+          f"Expert value J = d0 . V = {context['J_expert']:.6f}. value_error = |J(pi) - J(expert)| by exact "
+          "policy evaluation; occupancy_l1 = ||mu_pi - mu_expert||_1; episode_length from d0; certificate = "
+          "largest scaled duality gap of the method's LPs/QP (MaxEnt: final ||grad||_inf).\n\n"
+          + format_table(rows, COLUMNS) + "\n")
+    paths.append(write_text_atomic(out / "imitation.md", md))
+    fig, axes = new_figure(1, size=6.0)
+    ax = axes[0]
+    methods = list(dict.fromkeys(r["method"] for r in rows))
+    for m in methods:
+        pts = sorted((r["n_demos"], r["value_error"]) for r in rows if r["method"] == m)
+        ax.plot([p[0] for p in pts], [max(p[1], _FLOOR) for p in pts], marker="o", label=m)
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set_xlabel("number of demonstrations")
+    ax.set_ylabel(f"|J(pi) - J(expert)|  (values below {_FLOOR:g} drawn at {_FLOOR:g})")
+    ax.set_title(f"value error vs demonstrations ({grid.n_rows}x{grid.n_cols} gridworld)")
+    ax.legend(fontsize=8)
+    ax.grid(True, which="both", alpha=0.3)
+    paths.append(save_figure(fig, out / "imitation_value_error.png"))
+    return paths
+
+
+def run(args) -> int:
+    from safeopt.imitation.experiment import COLUMNS, METHODS, imitation_table
+
+    rows, context = imitation_table(args.n_demos, size=args.size, seed=args.seed, backend=args.backend,
+                                    methods=args.methods or METHODS)
+    print(f"expert value J = {context['J_expert']:.6f}")
+    print(format_table(rows, COLUMNS))
+    for p in write_outputs(rows, context, args.out):
+        print(f"wrote {p}")
+    return 0
+
+
+def reproduce_stage(out_dir: Path, *, quick: bool) -> None:
+    """The imitation stage of ``safeopt reproduce``."""
+    n_demos = [10, 100] if quick else [10, 100, 1000]
+    run(argparse.Namespace(n_demos=n_demos, size=5, seed=0, backend="clarabel", methods=None, out=out_dir))
