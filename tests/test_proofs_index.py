@@ -108,6 +108,22 @@ def test_coq_file_exists_is_compiled_and_declares_the_named_results(row):
 
 
 @pytest.mark.parametrize("row", ROWS, ids=ROW_IDS)
+def test_coq_names_in_the_written_proof_are_declared(row):
+    written = _single_link(row.written, ".md", row.ident)
+    coq = _single_link(row.coq, ".v", row.ident)
+    header = written.read_text(encoding="utf-8").split("**Coq:**", 1)
+    assert len(header) == 2, f"{written.name} has no **Coq:** line naming its Coq results"
+    paragraph = header[1].split("\n\n", 1)[0].split("**Numerical test", 1)[0]
+    names = [n for n in _BACKTICKED.findall(paragraph) if not n.endswith(".v")]
+    assert names, f"{written.name}: the **Coq:** line names no result"
+    source = coq.read_text(encoding="utf-8")
+    for name in names:
+        assert re.search(_DECLARATION.format(re.escape(name)), source, re.MULTILINE), (
+            f"{written.name} names {name}, which is not declared in {coq.name}"
+        )
+
+
+@pytest.mark.parametrize("row", ROWS, ids=ROW_IDS)
 def test_named_tests_exist(row):
     for path, name in _test_refs(row):
         test_file = ROOT / path
