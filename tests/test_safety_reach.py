@@ -4,6 +4,8 @@ import itertools
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from safety_models import end_component_mdp, random_forbidden, storm_reach
 
 from safeopt.envs.gridworld import GridWorld
@@ -153,3 +155,28 @@ def test_bad_input_is_rejected_with_a_message():
         reach_probability(mdp, F, policy=np.zeros(24, dtype=int))
     with pytest.raises(ModelError, match="policy must be deterministic with shape"):
         reach_probability(mdp, F, policy=np.full((25, 4), 0.25))
+
+
+def test_discounted_mdp_without_terminal_states_matches_storm():
+    rng = np.random.default_rng(5)
+    for _ in range(4):
+        mdp = random_mdp(rng, 12, 3, gamma=0.9, branching=2)
+        F = random_forbidden(rng, mdp, 2)
+        storm = storm_reach(mdp, F)
+        for mode in ("min", "max"):
+            err = np.max(np.abs(reach_probability(mdp, F, mode=mode).probability - storm[mode]))
+            assert err <= 1e-6, (mode, err)
+
+
+@settings(max_examples=25, deadline=None)
+@given(seed=st.integers(0, 2**31 - 1), ec=st.booleans())
+def test_every_policy_lies_between_pmin_and_pmax(seed, ec):
+    rng = np.random.default_rng(seed)
+    mdp = end_component_mdp(rng, 9, 3) if ec else random_mdp(rng, 9, 3, gamma=1.0, n_terminal=1)
+    F = random_forbidden(rng, mdp, 1 + seed % 2)
+    lo = reach_probability(mdp, F, mode="min")
+    hi = reach_probability(mdp, F, mode="max")
+    for _ in range(3):
+        x = reach_probability(mdp, F, policy=random_policy(rng, 9, 3, concentration=0.5)).probability
+        assert np.all(lo.probability <= x + lo.bound + 1e-12)
+        assert np.all(x <= hi.probability + hi.bound + 1e-12)
