@@ -1,0 +1,190 @@
+"""How fast and how exact is the QP filter's solver, against the solvers a user would reach for?
+
+Question: per-step latency (median, p99) and a 25,000-step pass of the merge filter's QP (2
+variables, 4 random rows + 4 bounds + 1 padding/contradiction row, random SPD W), for the exact
+solver (scalar Python and vectorised), daqp, quadprog, OSQP and Clarabel through qpsolvers, and
+casadi's conic interface (daqp plugin); each path's disagreement with the exact answer
+(> 1e-6 counts as wrong) and, on infeasible instances, what it reports. Ratios are against
+qpsolvers + OSQP measured in the same run. Then the filter itself on real data: every recorded
+step of the 280 NGSIM merges as one scene (constraints + solve + certificate + fallbacks).
+
+Run:  .venv/bin/python benchmarks/qp_filter.py [--n 2000] [--pass-n 25000] [--full-loops]
+(``--full-loops`` times the slow solvers on all 25,000 instances instead of extrapolating from the
+first 2,500; the targets of issue 6: exact single-step median <= 10 us, vectorised 25,000 <= 0.1 s.)
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+import warnings
+
+import numpy as np
+
+from safeopt.merge.filters.qp_solver import QP_OPTIMAL, random_qp2_instances, solve_qp2, solve_qp2_batch
+
+
+def _qpsolvers_path(solver: str, **opts):
+    import qpsolvers
+
+    def run(a0, G, h, W):
+        prob = qpsolvers.Problem(2.0 * W, -2.0 * W @ a0, G, h)
+        r = qpsolvers.solve_problem(prob, solver=solver, **opts)
+        return r.x if r.found else None
+
+    return run
+
+
+def _casadi_path():
+    import casadi as ca
+
+    H = ca.DM.ones(2, 2).sparsity()
+    cache = {}
+
+    def run(a0, G, h, W):
+        m = G.shape[0]
+        if m not in cache:
+            cache[m] = ca.conic("q", "daqp", {"h": H, "a": ca.DM.ones(m, 2).sparsity()}, {"error_on_fail": False})
+        S = cache[m]
+        r = S(h=2.0 * W, g=-2.0 * W @ a0, a=G, lba=-np.inf * np.ones(m), uba=h)
+        return np.asarray(r["x"]).ravel() if S.stats()["success"] else None
+
+    return run
+
+
+def _time_loop(fn, a0, G, h, W, idx):
+    out, times = [], []
+    for k in idx:
+        t = time.perf_counter()
+        x = fn(a0[k], G[k], h[k], W[k])
+        times.append(time.perf_counter() - t)
+        out.append(x)
+    return out, np.asarray(times)
+
+
+def recorded_step_scene(merges):
+    """Every recorded step of the merges as ONE scene: the ego where the human was (its velocity the
+    human's previous displacement), the front/back/leader vehicles as the simulator replays them
+    (:func:`safeopt.merge.sim.recorded_traffic`); a_bc = the human's next displacement."""
+    from safeopt.merge.scene import Scene, VehicleBatch
+    from safeopt.merge.sim import SLOTS, lane_of, recorded_traffic
+
+    rec = recorded_traffic(merges, extra_frames=0)
+    hx, hy = rec.human_x, rec.human_y
+    ok = np.isfinite(hx[:, 1:]) & np.isfinite(hx[:, :-1])  # steps t -> t + 1 inside the recording
+    i, t = np.nonzero(ok)
+    dx, dy = hx[i, t + 1] - hx[i, t], hy[i, t + 1] - hy[i, t]
+    prev = t > 0
+    vx = np.where(prev, hx[i, t] - hx[i, np.maximum(t - 1, 0)], 0.0)
+    vy = np.where(prev, hy[i, t] - hy[i, np.maximum(t - 1, 0)], 0.1 * rec.ego_speed0[i])
+    n = i.size
+    ego = VehicleBatch(x=hx[i, t], y=hy[i, t], vx=vx, vy=vy, length=rec.ego_length[i], width=rec.ego_width[i],
+                       present=np.ones(n, bool))
+    others = {s: VehicleBatch(**{f: rec.slots[s][f][i, t] for f in ("x", "y", "vx", "vy", "length", "width",
+                                                                       "present")}) for s in SLOTS}
+    scene = Scene(ego=ego, **others, lane=lane_of(hx[i, t], hy[i, t]), frame=t)
+    return scene, np.stack([dx, dy], axis=1)
+
+
+def main(argv=None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--n", type=int, default=2000, help="instances for the per-call latencies")
+    ap.add_argument("--pass-n", type=int, default=25_000, help="instances of the whole pass")
+    ap.add_argument("--full-loops", action="store_true", help="time slow solvers on the whole pass")
+    ap.add_argument("--seed", type=int, default=0)
+    args = ap.parse_args(argv)
+    warnings.simplefilter("ignore")
+    rng = np.random.default_rng(args.seed)
+    a0, G, h, W, infeasible = random_qp2_instances(rng, args.pass_n, infeasible_share=0.1)
+    exact = solve_qp2_batch(a0, G, h, W=W)
+    feas = np.flatnonzero(~infeasible)
+    lat_idx = feas[: args.n]
+    inf_idx = np.flatnonzero(infeasible)[:500]
+
+    paths = {
+        "exact, scalar (Python floats)": lambda a0_, G_, h_, W_: solve_qp2(a0_, G_, h_, W=W_),
+        "daqp (qpsolvers)": _qpsolvers_path("daqp"),
+        "quadprog (qpsolvers)": _qpsolvers_path("quadprog"),
+        "osqp default (qpsolvers)": _qpsolvers_path("osqp"),
+        "osqp eps 1e-9 + polish (qpsolvers)": _qpsolvers_path("osqp", eps_abs=1e-9, eps_rel=1e-9, polish=True),
+        "clarabel (qpsolvers)": _qpsolvers_path("clarabel"),
+        "casadi conic (daqp plugin)": _casadi_path(),
+    }
+    print(f"# QP filter solver benchmark: {args.n} feasible instances for latency, {len(inf_idx)} infeasible, "
+          f"pass of {args.pass_n}")
+    rows = []
+    lat = {}
+    for name, fn in paths.items():
+        res, t = _time_loop(fn, a0, G, h, W, lat_idx)
+        xs = [r.a if hasattr(r, "a") else r for r in res]
+        wrong = sum(1 for x, k in zip(xs, lat_idx) if x is None or np.abs(np.asarray(x) - exact.a[k]).max() > 1e-6)
+        worst = max((np.abs(np.asarray(x) - exact.a[k]).max() for x, k in zip(xs, lat_idx) if x is not None),
+                    default=np.nan)
+        ires, _ = _time_loop(fn, a0, G, h, W, inf_idx)
+        said_ok = sum(1 for r in ires if (r is not None and (not hasattr(r, "status") or r.status == "optimal")))
+        lat[name] = t
+        rows.append((name, np.median(t) * 1e6, np.percentile(t, 99) * 1e6, wrong, worst, said_ok))
+    # vectorised: amortised per instance over the latency set, and the whole pass
+    t = time.perf_counter()
+    solve_qp2_batch(a0[lat_idx], G[lat_idx], h[lat_idx], W=W[lat_idx])
+    vec_per = (time.perf_counter() - t) / len(lat_idx)
+    ref = np.median(lat["osqp default (qpsolvers)"])
+    print(f"\n| path | median us | p99 us | ratio vs qpsolvers+osqp (median) | wrong (>1e-6) of {len(lat_idx)} | "
+          f"max abs diff | infeasible reported solved (of {len(inf_idx)}) |")
+    print("|---|---|---|---|---|---|---|")
+    for name, med, p99, wrong, worst, said_ok in rows:
+        print(f"| {name} | {med:.1f} | {p99:.1f} | {ref * 1e6 / med:.1f}x faster | {wrong} | {worst:.1e} | {said_ok} |")
+    print(f"| exact, vectorised (amortised) | {vec_per * 1e6:.2f} | - | {ref / vec_per:.0f}x faster | 0 (reference) "
+          f"| 0 | 0 |")
+
+    # the whole pass
+    print(f"\n## {args.pass_n}-instance pass (10% infeasible)")
+    reps = []
+    for _ in range(3):
+        t = time.perf_counter()
+        sol = solve_qp2_batch(a0, G, h, W=W)
+        reps.append(time.perf_counter() - t)
+    t_vec = min(reps)
+    n_loop = args.pass_n if args.full_loops else min(2500, args.pass_n)
+    scale = args.pass_n / n_loop
+    loops = {}
+    for name in ("daqp (qpsolvers)", "osqp default (qpsolvers)", "exact, scalar (Python floats)"):
+        _, tt = _time_loop(paths[name], a0, G, h, W, range(n_loop))
+        loops[name] = tt.sum() * scale
+    note = "" if args.full_loops else f" (timed on {n_loop}, scaled x{scale:.0f})"
+    print(f"- exact vectorised: {t_vec:.3f} s (best of 3); status: {np.sum(sol.status == QP_OPTIMAL)} optimal, "
+          f"{np.sum(sol.status != QP_OPTIMAL)} infeasible; all optimal certified at 1e-9: "
+          f"{bool(np.all(sol.accepted()[sol.status == QP_OPTIMAL]))}")
+    for name, tt in loops.items():
+        print(f"- {name} loop: {tt:.2f} s{note}; vectorised exact is {tt / t_vec:.0f}x faster")
+    print(f"- ratio qpsolvers+osqp loop / exact vectorised: {loops['osqp default (qpsolvers)'] / t_vec:.0f}x")
+
+    # the filter on every recorded step of the 280 merges
+    try:
+        from safeopt.merge.data import load_merges
+    except ImportError:  # pragma: no cover
+        return
+    try:
+        merges = load_merges(verify=False)
+    except Exception as err:  # no data here: say so and stop
+        print(f"\n(no NGSIM data for the filter pass: {err})")
+        return
+    from safeopt.merge.filters.qp import QPSafetyFilter
+
+    scene, a_h = recorded_step_scene(merges)
+    filt = QPSafetyFilter()
+    times = []
+    for _ in range(3):
+        filt.reset(scene.n)
+        t = time.perf_counter()
+        out = filt(scene, a_h)
+        times.append(time.perf_counter() - t)
+    modes = np.bincount(out.info["mode"], minlength=4)
+    print(f"\n## The QP filter on all {scene.n} recorded steps of {len(merges)} merges (human actions as a_bc)")
+    print(f"- one vectorised call: {min(times):.3f} s (best of 3), {min(times) / scene.n * 1e6:.1f} us per step")
+    print(f"- passed {modes[0]}, corrected {modes[1]}, soft QP {modes[2]}, emergency {modes[3]}; "
+          f"mean correction over corrected steps {out.correction[out.modified].mean():.3f} ft/frame")
+
+
+if __name__ == "__main__":
+    main()
