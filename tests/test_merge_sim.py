@@ -147,3 +147,5 @@ def test_errors():
         simulate([make_merge()], lambda f: np.zeros((f.shape[0], 3)))
     with pytest.raises(ModelError, match="at least one merge"):
         recorded_traffic([])
+    with pytest.raises(ModelError, match="extended by 5 frames but SimConfig.extra_frames is 20"):
+        simulate(recorded_traffic([make_merge()], extra_frames=5), constant(0.0, 4.0))

@@ -153,6 +153,7 @@ class RecordedTraffic:
     ego_speed0: np.ndarray
     ego_length: np.ndarray
     ego_width: np.ndarray
+    extra_frames: int = 20
 
     @property
     def horizon(self) -> int:
@@ -222,6 +223,7 @@ def recorded_traffic(merges: Sequence[Merge], *, extra_frames: int = 20) -> Reco
         ego_speed0=np.array([m.vel[0] for m in merges]),
         ego_length=np.array([m.length for m in merges]),
         ego_width=np.array([m.width for m in merges]),
+        extra_frames=extra_frames,
     )
 
 
@@ -267,8 +269,9 @@ class Rollout:
         return int(self.steps.shape[0])
 
 
-def _batch(slot: dict, t: int | np.ndarray, rows=slice(None)) -> VehicleBatch:
-    idx = (np.arange(slot["x"].shape[0])[rows], t) if not isinstance(t, int) else (rows, t)
+def _batch(slot: dict, t: int) -> VehicleBatch:
+    """The vehicles of one slot at state t, as a batch over the merges."""
+    idx = (slice(None), t)
     return VehicleBatch(x=slot["x"][idx], y=slot["y"][idx], vx=slot["vx"][idx], vy=slot["vy"][idx],
                         length=slot["length"][idx], width=slot["width"][idx], present=slot["present"][idx])
 
@@ -289,6 +292,10 @@ def simulate(
     """
     t_start = time.perf_counter()
     rec = merges if isinstance(merges, RecordedTraffic) else recorded_traffic(merges, extra_frames=config.extra_frames)
+    if rec.extra_frames != config.extra_frames:
+        raise ModelError(f"the recorded traffic was extended by {rec.extra_frames} frames but SimConfig.extra_frames "
+                         f"is {config.extra_frames}; build it with recorded_traffic(merges, "
+                         f"extra_frames={config.extra_frames})")
     n, H = len(rec.merge_ids), rec.horizon
     reactive = config.traffic == "reactive"
     idm = config.idm
