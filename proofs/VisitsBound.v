@@ -292,6 +292,35 @@ Proof.
     apply (policy_flow_matches_lp_weighted n A P mu pi (fun s' => 1 - ind F s') Hmu Hext s).
 Qed.
 
+(** ** Over all horizons at once
+
+    The failure probability [P(reach F)] is the supremum over [T] of the finite-horizon probabilities
+    (an increasing limit).  Whatever that supremum is, the bound passes to it. *)
+Theorem failure_probability_sup_bound : forall n (Q : nat -> nat -> R) (F : nat -> bool) (d0 x : nat -> R)
+  (p_fail : R),
+  nonneg_matrix n Q -> nonneg_vector n d0 -> nonneg_vector n x ->
+  (forall j, (j < n)%nat -> d0 j + flowT n Q x j <= x j) ->
+  is_lub (fun y => exists T, y = dot n d0 (hit n Q F T)) p_fail ->
+  p_fail <= entries_mass n Q F d0 x /\ entries_mass n Q F d0 x <= mass_on n F x.
+Proof.
+  intros n Q F d0 x p_fail HQ Hd0 Hx Hsup [_ Hleast]. split.
+  - apply Hleast. intros y [T ->]. apply failure_probability_le_entries; assumption.
+  - apply entries_le_visits; assumption.
+Qed.
+
+(** The supremum exists: the finite-horizon probabilities are bounded (by the occupancy's mass). *)
+Lemma failure_probability_sup_exists : forall n (Q : nat -> nat -> R) (F : nat -> bool) (d0 x : nat -> R),
+  nonneg_matrix n Q -> nonneg_vector n d0 -> nonneg_vector n x ->
+  (forall j, (j < n)%nat -> d0 j + flowT n Q x j <= x j) ->
+  exists p_fail, is_lub (fun y => exists T, y = dot n d0 (hit n Q F T)) p_fail.
+Proof.
+  intros n Q F d0 x HQ Hd0 Hx Hsup.
+  destruct (completeness (fun y => exists T, y = dot n d0 (hit n Q F T))) as [l Hl].
+  - exists (mass_on n F x). intros y [T ->]. apply failure_probability_bound; assumption.
+  - exists (dot n d0 (hit n Q F 0)). exists 0%nat. reflexivity.
+  - exists l. exact Hl.
+Qed.
+
 (** ** The trajectory form: Markov's inequality for a count *)
 
 (** Over [m] trajectories with probabilities [p k] (a finite-support law, e.g. the trajectories of
