@@ -87,16 +87,20 @@ class SafetyCertificate:
 
 
 def _expected_counts(mdp: MDP, Ppi: sp.csr_matrix, rhs: np.ndarray, good: np.ndarray):
-    """Solve ``(I - Q) v = rhs`` on the states ``good`` (closed under the chain); ``inf`` elsewhere."""
-    v = np.zeros(mdp.n_states)
+    """Solve ``(I - Q) v_j = rhs[:, j]`` on the states ``good`` (closed under the chain), one LU for all
+    columns ``j``; ``inf`` on the other transient states. Returns ``(v (S, k), max residual)``."""
+    v = np.zeros((mdp.n_states, rhs.shape[1]))
     v[~good & ~mdp.terminal] = np.inf
     idx = np.flatnonzero(good & ~mdp.terminal)
     if idx.size == 0:
         return v, 0.0
     M = (sp.identity(idx.size, format="csc") - Ppi[idx][:, idx]).tocsc()
-    sol = spla.spsolve(M, rhs[idx])
+    lu = spla.splu(M)
+    b = rhs[idx]
+    sol = lu.solve(b)
+    sol = sol + lu.solve(b - M @ sol)  # one step of iterative refinement
     v[idx] = sol
-    return v, float(np.abs(M @ sol - rhs[idx]).max(initial=0.0))
+    return v, float(np.abs(M @ sol - b).max(initial=0.0))
 
 
 def certify_policy(mdp: MDP, policy, forbidden) -> SafetyCertificate:
@@ -115,10 +119,10 @@ def certify_policy(mdp: MDP, policy, forbidden) -> SafetyCertificate:
     good = np.ones(mdp.n_states, dtype=bool)
     good[bad] = False
     fF = F.astype(float)
-    visits, r1 = _expected_counts(mdp, Ppi, fF, good)
     # entries: e(s) = [s in F] + sum_s' P(s'|s) e(s') - [s in F] P(F|s)  (no recount while staying in F)
-    entries, r2 = _expected_counts(mdp, Ppi, fF - fF * np.asarray(Ppi @ fF).ravel(), good)
-    length, r3 = _expected_counts(mdp, Ppi, np.ones(mdp.n_states), good)
+    rhs = np.stack([fF, fF - fF * np.asarray(Ppi @ fF).ravel(), np.ones(mdp.n_states)], axis=1)
+    counts, r_counts = _expected_counts(mdp, Ppi, rhs, good)
+    visits, entries, length = (np.ascontiguousarray(counts[:, j]) for j in range(3))
     x = reach.probability
     inner = ~F & ~mdp.terminal
     d0 = mdp.d0
@@ -141,7 +145,7 @@ def certify_policy(mdp: MDP, policy, forbidden) -> SafetyCertificate:
         episode_length_from_d0=dot(length),
         is_proper=bool(bad.size == 0),
         improper_states=bad,
-        residual=max(reach.residual, r1, r2, r3),
+        residual=max(reach.residual, r_counts),
         bound=reach.bound,
         forbidden=F,
     )

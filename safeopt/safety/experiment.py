@@ -17,7 +17,13 @@ import numpy as np
 
 from safeopt.envs.gridworld import GridWorld
 from safeopt.errors import ModelError
-from safeopt.imitation import coordinate_features, empirical_occupancy, imitate_l1, sample_trajectories
+from safeopt.imitation import (
+    coordinate_features,
+    empirical_occupancy,
+    identity_features,
+    imitate_l1,
+    sample_trajectories,
+)
 from safeopt.mdp.model import MDP
 from safeopt.mdp.planning import policy_evaluation, value_iteration
 from safeopt.mdp.properness import improper_states
@@ -138,7 +144,7 @@ def run_gridworld_experiment(
     demos = sample_trajectories(mdp, expert, n_demos or 2 * n * n, rng=rng)
     mu_hat = empirical_occupancy(mdp, demos)
     if features == "identity":
-        phi = np.eye(mdp.n_states * mdp.n_actions)
+        phi = identity_features(mdp)  # sparse (S*A, S*A)
     elif features == "coordinates":
         phi = coordinate_features(n, n, mdp.n_actions)
     else:
