@@ -16,15 +16,19 @@ Method (the standard one of Baier & Katoen, *Principles of Model Checking*, 10.6
   ``Pmin`` / ``Pmax``. Without the precomputation Pmin would be wrong: a fixed point of the Bellman
   operator need not be the least one when end components exist.
 
-Certified bounds (the ``bound`` field): for a fixed policy ``||x - x_true||_inf <= ||N||_inf * ||r||_inf``
-with ``r`` the residual of the solve and ``N = (I - Q)^{-1}`` (``||N||_inf`` = the longest expected stay
-in ``M``, obtained from a second solve with the same factorisation). For Pmin/Pmax the returned ``x`` is
-additionally within ``c * ||u||_inf`` of the optimum, where ``c`` is its Bellman residual and ``u >= 1``
-a certified upper bound on the longest expected stay in ``M`` over all policies (Knaster-Tarski: a
-super-fixed point bounds the least fixed point from above, a sub-fixed point bounds the unique one from
-below). ``u`` is finite when no policy can stay in ``M`` forever, which always holds for Pmin after the
-precomputation; for Pmax with end components inside ``M`` the values are still exact (policy iteration
-with strict improvement converges to the least fixed point) but ``bound`` is ``inf``.
+Pmax through its complement: when no policy can stay in ``M`` forever, ``Pmax = 1 - Pmin(reach the
+Pmax = 0 set before F)``, computed on the complement so that values close to 1 keep their precision.
+
+Certified bounds (the ``bound`` field, on ``||probability - exact||_inf``): for a fixed policy
+``|x - x_true| <= ||r||_inf N 1`` with ``r`` the residual of the solve and ``N = (I - Q)^{-1} >= 0``
+(``N 1``, the expected stay in ``M``, from a second solve with the same factorisation). For Pmin/Pmax
+the other side comes from a vector ``w`` with ``w >= rho + P_a w`` on ``M`` for every action, ``rho``
+the (rounding-inflated) Bellman violation of ``x``: then ``x + w`` is a super-fixed point of the max
+operator (an upper bound on Pmax by Knaster-Tarski) and ``x - w`` a sub-fixed point of the min operator
+(a lower bound on Pmin, its unique fixed point after the precomputation). ``w`` is computed over the
+near-optimal actions and then checked on every pair; where no such ``w`` is found (expected stays
+beyond ``1/eps``, e.g. grids of 50 x 50 and more, or Pmax with end components in ``M``) the bound falls
+back to the trivial ``1 - x`` (max) or ``x`` (min).
 """
 
 from __future__ import annotations
