@@ -103,3 +103,12 @@ def test_fetch_never_keeps_a_file_that_fails_its_checksum(tmp_path):
     with pytest.raises(DataError, match="could not fetch df1.csv with a valid checksum: .*sha256"):
         data_mod.fetch_data(dest, sources=(bad.as_uri() + "/{name}",))
     assert list(dest.iterdir()) == []
+
+
+def test_every_filter_choice_builds_a_safety_filter():
+    from safeopt.merge.scene import SafetyFilter
+
+    for name in merge_cli.FILTERS:
+        flt = merge_cli.make_filter(name)
+        assert isinstance(flt, SafetyFilter) and flt.name
+    assert parse(["merge", "--filters", "rule", "qp"]).filters == ["rule", "qp"]

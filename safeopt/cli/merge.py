@@ -21,6 +21,20 @@ from pathlib import Path
 
 FULL_EPOCHS = 85
 QUICK_EPOCHS = 10
+#: --filters choices: name -> "module:factory" (a factory takes no argument and returns a SafetyFilter).
+FILTERS = {
+    "rule": "safeopt.merge.filters.rule:RuleBasedFilter",
+    "qp": "safeopt.merge.filters.qp:qp_filter_factory",
+    "predictive": "safeopt.merge.filters.predictive:predictive_filter_factory",
+}
+
+
+def make_filter(name: str):
+    """A fresh filter for a ``--filters`` name (imported only when asked for)."""
+    import importlib
+
+    module, factory = FILTERS[name].split(":")
+    return getattr(importlib.import_module(module), factory)()
 
 
 def register(sub) -> None:
@@ -32,6 +46,9 @@ def register(sub) -> None:
     p.add_argument("--seed", type=int, default=0, help="seed of the split and the training (default 0)")
     p.add_argument("--retrain", action="store_true", help="train even if --out holds a matching network")
     p.add_argument("--traffic", nargs="+", choices=("replay", "reactive"), default=["replay", "reactive"])
+    p.add_argument("--filters", nargs="+", choices=tuple(FILTERS), default=["rule"],
+                   help="safety filters to compare (default: rule; qp and predictive come from "
+                   "safeopt.merge.filters.qp / .predictive)")
     p.add_argument("--extra-frames", type=int, default=20, metavar="K",
                    help="frames the recorded traffic is extended at constant velocity (default 20 = 2 s)")
     p.add_argument("--quick", action="store_true", help=f"{QUICK_EPOCHS} epochs and every 2nd merge (smoke run)")
@@ -126,7 +143,8 @@ def run(args) -> int:
         step = max(1, len(sim_merges) // args.max_merges)
         sim_merges = sim_merges[::step][: args.max_merges]
     rule = RuleFilterParams()
-    res = run_comparison(sim_merges, bc.policy, test_ids=bc.split.test, filters={"rule": RuleBasedFilter(rule)},
+    filters = {name: RuleBasedFilter(rule) if name == "rule" else make_filter(name) for name in args.filters}
+    res = run_comparison(sim_merges, bc.policy, test_ids=bc.split.test, filters=filters,
                          traffics=tuple(args.traffic), extra_frames=args.extra_frames, progress=progress)
     n_test = int(res.episodes[res.episodes.policy == "human"].test_merge.sum())
     notes = [
@@ -168,9 +186,10 @@ def run(args) -> int:
         for sub in ("all", "test"):
             save(report.comparison_bars(res.summary, subset=sub), f"comparison_bars_{sub}.png")
         traffic = args.traffic[0]
-        mid = args.merge_id or report.pick_showcase_merge(res.episodes, policy="bc+rule", traffic=traffic,
+        shown = f"bc+{args.filters[0]}"
+        mid = args.merge_id or report.pick_showcase_merge(res.episodes, policy=shown, traffic=traffic,
                                                           test_ids=bc.split.test)
-        ro = res.rollouts[("bc+rule", traffic)]
+        ro = res.rollouts[(shown, traffic)]
         if mid not in ro.merge_ids:
             from safeopt.errors import DataError
 
@@ -203,7 +222,8 @@ def reproduce_stage(out_dir: Path, *, quick: bool) -> None:
         return
     args = argparse.Namespace(
         out=Path(out_dir) / "merge", data=folder, epochs=None, seed=0, retrain=False,
-        traffic=["replay", "reactive"], quick=quick, max_merges=None, extra_frames=20, save_trajectories=False,
+        traffic=["replay", "reactive"], filters=["rule"], quick=quick, max_merges=None, extra_frames=20,
+        save_trajectories=False,
         merge_id=None, no_figures=False, no_progress=True,
     )
     run(args)
