@@ -92,6 +92,7 @@ def main(argv=None) -> None:
     ap.add_argument("--pass-n", type=int, default=25_000, help="instances of the whole pass")
     ap.add_argument("--full-loops", action="store_true", help="time slow solvers on the whole pass")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--data", default=None, help="NGSIM folder (default: SAFEOPT_DATA, the cache, ../shared/...)")
     args = ap.parse_args(argv)
     warnings.simplefilter("ignore")
     rng = np.random.default_rng(args.seed)
@@ -105,8 +106,9 @@ def main(argv=None) -> None:
         "exact, scalar (Python floats)": lambda a0_, G_, h_, W_: solve_qp2(a0_, G_, h_, W=W_),
         "daqp (qpsolvers)": _qpsolvers_path("daqp"),
         "quadprog (qpsolvers)": _qpsolvers_path("quadprog"),
-        "osqp default (qpsolvers)": _qpsolvers_path("osqp"),
-        "osqp eps 1e-9 + polish (qpsolvers)": _qpsolvers_path("osqp", eps_abs=1e-9, eps_rel=1e-9, polish=True),
+        "osqp default (qpsolvers)": _qpsolvers_path("osqp", verbose=False),
+        "osqp eps 1e-9 + polish (qpsolvers)": _qpsolvers_path("osqp", eps_abs=1e-9, eps_rel=1e-9, polish=True,
+                                                             verbose=False),
         "clarabel (qpsolvers)": _qpsolvers_path("clarabel"),
         "casadi conic (daqp plugin)": _casadi_path(),
     }
@@ -145,6 +147,12 @@ def main(argv=None) -> None:
         sol = solve_qp2_batch(a0, G, h, W=W)
         reps.append(time.perf_counter() - t)
     t_vec = min(reps)
+    f_only = np.flatnonzero(~infeasible)
+    reps_f = []
+    for _ in range(3):
+        t = time.perf_counter()
+        solve_qp2_batch(a0[f_only], G[f_only], h[f_only], W=W[f_only])
+        reps_f.append(time.perf_counter() - t)
     n_loop = args.pass_n if args.full_loops else min(2500, args.pass_n)
     scale = args.pass_n / n_loop
     loops = {}
@@ -155,6 +163,8 @@ def main(argv=None) -> None:
     print(f"- exact vectorised: {t_vec:.3f} s (best of 3); status: {np.sum(sol.status == QP_OPTIMAL)} optimal, "
           f"{np.sum(sol.status != QP_OPTIMAL)} infeasible; all optimal certified at 1e-9: "
           f"{bool(np.all(sol.accepted()[sol.status == QP_OPTIMAL]))}")
+    print(f"- exact vectorised, the {f_only.size} feasible instances only: {min(reps_f):.3f} s "
+          f"(scaled to {args.pass_n}: {min(reps_f) * args.pass_n / f_only.size:.3f} s)")
     for name, tt in loops.items():
         print(f"- {name} loop: {tt:.2f} s{note}; vectorised exact is {tt / t_vec:.0f}x faster")
     print(f"- ratio qpsolvers+osqp loop / exact vectorised: {loops['osqp default (qpsolvers)'] / t_vec:.0f}x")
@@ -164,8 +174,13 @@ def main(argv=None) -> None:
         from safeopt.merge.data import load_merges
     except ImportError:  # pragma: no cover
         return
+    import os
+    from pathlib import Path
+
+    shared = Path(__file__).resolve().parents[1].parent / "shared" / "ngsim" / "us101-merges"
+    path = args.data or os.environ.get("SAFEOPT_DATA") or (shared if shared.is_dir() else None)
     try:
-        merges = load_merges(verify=False)
+        merges = load_merges(path, verify=False)
     except Exception as err:  # no data here: say so and stop
         print(f"\n(no NGSIM data for the filter pass: {err})")
         return
