@@ -137,3 +137,11 @@ def test_missing_and_unreadable_file(tmp_path):
     (tmp_path / "empty.csv").write_text("")
     with pytest.raises(DataError, match="not a readable CSV"):
         read_processed_csv(tmp_path / "empty.csv")
+
+
+def test_merge_checks_its_array_shapes(merges):
+    from dataclasses import replace
+
+    m = merges[0]
+    with pytest.raises(DataError, match=r"Merge df1:\d+: back_y has shape \(3,\), expected"):
+        replace(m, back_y=np.zeros(3))

@@ -21,7 +21,7 @@ import hashlib
 import os
 import tempfile
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from pathlib import Path
 
 import numpy as np
@@ -144,6 +144,15 @@ class Merge:
     leader_y: np.ndarray
     leader_present: np.ndarray
     dropped_rows: int = 0
+
+    def __post_init__(self) -> None:
+        T = np.asarray(self.frame).shape[0] if np.ndim(self.frame) == 1 else -1
+        if T < 1:
+            raise DataError(f"Merge {self.merge_id}: frame must be a non-empty 1-D array")
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if isinstance(value, np.ndarray) and value.shape != (T,):
+                raise DataError(f"Merge {self.merge_id}: {f.name} has shape {value.shape}, expected ({T},)")
 
     @property
     def n_frames(self) -> int:
