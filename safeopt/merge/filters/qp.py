@@ -27,11 +27,12 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
+from types import SimpleNamespace
 
 import numpy as np
 
 from safeopt.errors import ModelError
-from safeopt.merge.filters.qp_solver import ACCEPT_TOL, QP_OPTIMAL, solve_qp2_batch
+from safeopt.merge.filters.qp_solver import ACCEPT_TOL, QP_FAILED, QP_OPTIMAL, solve_qp2_batch
 from safeopt.merge.scene import (
     STATUS_CORRECTED,
     STATUS_FALLBACK,
@@ -358,7 +359,18 @@ def soft_qp(a_bc: np.ndarray, G: np.ndarray, h: np.ndarray, W: np.ndarray, rho: 
     sign = np.where(S, -1.0, 1.0)
     Gp = np.concatenate([gs[:, None] * sign[..., None], np.broadcast_to(G[:, None, _N_SOFT:], (k, P, 5, 2))], axis=2)
     hp = np.concatenate([hs[:, None] * sign, np.broadcast_to(h[:, None, _N_SOFT:], (k, P, 5))], axis=2)
-    sol = solve_qp2_batch(c.reshape(-1, 2), Gp.reshape(-1, 8, 2), hp.reshape(-1, 8), W=WS.reshape(-1, 2, 2))
+    # a pattern that puts a slack on an absent vehicle's zero row is void (its region is empty)
+    void = np.any(S & (np.abs(gs).sum(axis=2) == 0.0)[:, None, :], axis=2)
+    live = np.flatnonzero(~void.ravel())
+    part = solve_qp2_batch(c.reshape(-1, 2)[live], Gp.reshape(-1, 8, 2)[live], hp.reshape(-1, 8)[live],
+                           W=WS.reshape(-1, 2, 2)[live], farkas=False)
+    a_flat = np.zeros((k * P, 2))
+    a_flat[live] = part.a
+    lam_flat = np.zeros((k * P, 8))
+    lam_flat[live] = part.multipliers
+    status_flat = np.full(k * P, QP_FAILED, np.int8)
+    status_flat[live] = part.status
+    sol = SimpleNamespace(a=a_flat, multipliers=lam_flat, status=status_flat)
     a_all = sol.a.reshape(k, P, 2)
     s_all = np.maximum(0.0, np.einsum("kpsd,kpd->kps", np.broadcast_to(gs[:, None], (k, P, _N_SOFT, 2)), a_all)
                        - hs[:, None])

@@ -432,7 +432,8 @@ def _enumerate(U, beta, zero, tol_f):
     return z, act, lam, found
 
 
-def solve_qp2_batch(a0, G, h, *, W=None, method: str = "active-set", chunk: int = 8192) -> QPBatchSolution:
+def solve_qp2_batch(a0, G, h, *, W=None, method: str = "active-set", chunk: int = 8192,
+                    farkas: bool = True) -> QPBatchSolution:
     """Solve n two-variable QPs ``min (a - a0)^T W (a - a0) s.t. G a <= h`` exactly, vectorised.
 
     Parameters
@@ -449,6 +450,10 @@ def solve_qp2_batch(a0, G, h, *, W=None, method: str = "active-set", chunk: int 
         iterations go to enumeration) or ``"enumerate"`` (every candidate; the reference).
     chunk:
         Instances per block (bounds the work arrays).
+    farkas:
+        Search a Farkas certificate for instances without a KKT point (status :data:`QP_INFEASIBLE`
+        when found). With False they are left :data:`QP_FAILED` (unclassified), for callers that only
+        use optimal instances.
 
     Returns
     -------
@@ -465,7 +470,7 @@ def solve_qp2_batch(a0, G, h, *, W=None, method: str = "active-set", chunk: int 
         e = np.zeros(0)
         return QPBatchSolution(np.zeros((0, 2)), np.zeros(0, np.int8), np.zeros((0, m)),
                                np.zeros((0, m), bool), e, e, e, e, np.zeros((0, m)), e)
-    parts = [_solve_block(a0[s : s + chunk], G[s : s + chunk], h[s : s + chunk], W[s : s + chunk], method)
+    parts = [_solve_block(a0[s : s + chunk], G[s : s + chunk], h[s : s + chunk], W[s : s + chunk], method, farkas)
              for s in range(0, n, chunk)]
     if len(parts) == 1:
         return parts[0]
@@ -473,7 +478,7 @@ def solve_qp2_batch(a0, G, h, *, W=None, method: str = "active-set", chunk: int 
                              for f in QPBatchSolution.__dataclass_fields__))
 
 
-def _solve_block(a0, G, h, W, method) -> QPBatchSolution:
+def _solve_block(a0, G, h, W, method, want_farkas=True) -> QPBatchSolution:
     n, m = h.shape
     U, beta, scale, zero, (t00, t01, t11) = _transform(a0, G, h, W)
     tol_f = _SEL_FEAS * np.maximum(1.0, np.abs(beta).max(axis=1, initial=0.0))
@@ -505,7 +510,7 @@ def _solve_block(a0, G, h, W, method) -> QPBatchSolution:
     a = np.where(found[:, None], a, a0)
     farkas = np.zeros((n, m))
     infeas = np.zeros(n)
-    if np.any(~found):
+    if want_farkas and np.any(~found):
         nf = np.flatnonzero(~found)
         y_u, t = _farkas_batch(U[nf], beta[nf], zero[nf])
         y = np.where(zero[nf], y_u, y_u / scale[nf])
