@@ -114,12 +114,14 @@ def test_coq_names_in_the_written_proof_are_declared(row):
     header = written.read_text(encoding="utf-8").split("**Coq:**", 1)
     assert len(header) == 2, f"{written.name} has no **Coq:** line naming its Coq results"
     paragraph = header[1].split("\n\n", 1)[0].split("**Numerical test", 1)[0]
-    names = [n for n in _BACKTICKED.findall(paragraph) if not n.endswith(".v")]
+    files = [(written.parent / link).resolve() for link in _LINK.findall(paragraph) if link.endswith(".v")]
+    assert coq in files, f"{written.name}: the **Coq:** line does not link {coq.name}"
+    names = _BACKTICKED.findall(paragraph)
     assert names, f"{written.name}: the **Coq:** line names no result"
-    source = coq.read_text(encoding="utf-8")
+    sources = "\n".join(path.read_text(encoding="utf-8") for path in files if path.is_file())
     for name in names:
-        assert re.search(_DECLARATION.format(re.escape(name)), source, re.MULTILINE), (
-            f"{written.name} names {name}, which is not declared in {coq.name}"
+        assert re.search(_DECLARATION.format(re.escape(name)), sources, re.MULTILINE), (
+            f"{written.name} names {name}, which is not declared in {', '.join(p.name for p in files)}"
         )
 
 
