@@ -81,7 +81,9 @@ class QPFilterConfig:
     d_safe:
         Minimum closest-point distance kept to every present vehicle, ft.
     gamma:
-        Barrier rate in (0, 1]: a margin h may shrink by at most the share gamma per frame.
+        Barrier rate in (0, 1]: a margin h may shrink by at most the share gamma per frame. The
+        default 1/16 makes the one-step time to reach the row's boundary at least 15 frames = 1.5 s,
+        the unsafe-TTC threshold (docs/qp_filter.md, section 3).
     gap_min:
         The target-lane gap (rear of the front car minus front of the back car) below which lateral
         progress is blocked, ft (the thesis's delta_gap = 37 ft).
@@ -108,7 +110,7 @@ class QPFilterConfig:
     """
 
     d_safe: float = 4.0
-    gamma: float = 0.1
+    gamma: float = 0.0625
     gap_min: float = 37.0
     gap_zone: float = 3.0
     lane_line_x: float = 57.15

@@ -560,35 +560,19 @@ def solve_qp2(a0, G, h, *, W=None) -> QPCertificate:
     l21 = w12 / l11
     l22 = math.sqrt(w22 - l21 * l21)
     i11, t01, i22 = 1.0 / l11, -l21 / (l11 * l22), 1.0 / l22
-    # unit rows (ux, uy, beta) in z-space; sc = |c_i|; gn = |g_i|
-    ux, uy, be, sc, gn = [], [], [], [], []
-    bmax = 0.0
-    R = max(1.0, abs(ax0), abs(ay0))
-    for (gx, gy), hi in zip(Gl, hl):
-        cx = gx * i11
-        cy = gx * t01 + gy * i22
-        b = hi - gx * ax0 - gy * ay0
-        cn = math.sqrt(cx * cx + cy * cy)
-        if cn == 0.0:
-            if b < 0.0:
-                return _via_batch(a0, G, h, W)
-            ux.append(0.0)
-            uy.append(0.0)
-            be.append(b)
-            sc.append(1.0)
-            gn.append(0.0)
-            continue
-        r = 1.0 / cn
-        ux.append(cx * r)
-        uy.append(cy * r)
-        be.append(b * r)
-        sc.append(cn)
-        g = math.sqrt(gx * gx + gy * gy)
-        gn.append(g)
-        bmax = max(bmax, abs(b * r))
-        R = max(R, abs(hi) / g)
-    tol = _SEL_FEAS * max(1.0, bmax)
-    rows = list(zip(ux, uy, be)) or [(0.0, 0.0, 0.0)]  # no row: the origin is optimal
+    # unit rows (ux, uy, beta) in z-space; sc = |c_i|
+    sqrt = math.sqrt
+    C = [(gx * i11, gx * t01 + gy * i22, hi - gx * ax0 - gy * ay0) for (gx, gy), hi in zip(Gl, hl)]
+    sc = [sqrt(cx * cx + cy * cy) for cx, cy, _ in C]
+    if 0.0 in sc:
+        if any(b < 0.0 for (_, _, b), c in zip(C, sc) if c == 0.0):
+            return _via_batch(a0, G, h, W)  # a zero row 0 <= b < 0: infeasible, with its certificate
+        sc = [c if c > 0.0 else 1.0 for c in sc]  # zero rows stay (0, 0, b >= 0): never violated
+    rows = [(cx / c, cy / c, b / c) for (cx, cy, b), c in zip(C, sc)] or [(0.0, 0.0, 0.0)]
+    ux = [r[0] for r in rows]
+    uy = [r[1] for r in rows]
+    be = [r[2] for r in rows]
+    tol = _SEL_FEAS * max(1.0, max(map(abs, be)))
     # dual active-set iterations (as _dual_active_set, in floats)
     zx = zy = 0.0
     i1 = i2 = -1
@@ -634,14 +618,13 @@ def solve_qp2(a0, G, h, *, W=None) -> QPCertificate:
         return _via_batch(a0, G, h, W)
     # --- certificate in the original variables (qp2_residuals, in floats) -----------------------------
     ax, ay = ax0 + i11 * zx + t01 * zy, ay0 + i22 * zy
-    R = max(R, abs(ax), abs(ay))
     dx, dy = ax - ax0, ay - ay0
     grx, gry = 2.0 * (w11 * dx + w12 * dy), 2.0 * (w12 * dx + w22 * dy)
-    viol = 0.0
-    for (gx, gy), hi, g in zip(Gl, hl, gn):
-        e = (gx * ax + gy * ay - hi) / g if g > 0.0 else -hi
-        if e > viol:
-            viol = e
+    gn = [sqrt(gx * gx + gy * gy) for gx, gy in Gl]
+    slack = [hi - gx * ax - gy * ay for (gx, gy), hi in zip(Gl, hl)]
+    R = max(1.0, abs(ax0), abs(ay0), abs(ax), abs(ay), max((abs(hi) / g for hi, g in zip(hl, gn) if g > 0.0),
+                                                            default=0.0))
+    viol = max(0.0, max((-sl / g if g > 0.0 else -hi for sl, g, hi in zip(slack, gn, hl)), default=0.0))
     lam = [0.0] * m
     rx, ry, lam_g, comp = grx, gry, 0.0, 0.0
     active = []
@@ -655,7 +638,7 @@ def solve_qp2(a0, G, h, *, W=None) -> QPCertificate:
         rx += gx * lo
         ry += gy * lo
         lam_g += lo * gn[i]
-        comp = max(comp, lo * abs(hl[i] - gx * ax - gy * ay))
+        comp = max(comp, lo * abs(slack[i]))
     D = max(1.0, abs(grx), abs(gry), lam_g)
     return QPCertificate(
         status="optimal",
