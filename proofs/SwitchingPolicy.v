@@ -67,6 +67,22 @@ Proof.
     + rewrite (Hfix t Ht EF). right. reflexivity.
 Qed.
 
+(** Over all horizons: the switching policy's failure probability (the supremum over [T]) is at most
+    the imitation policy's. *)
+Corollary switching_improvement_sup : forall n (Q_safe Q_IL : nat -> nat -> R) (U F : nat -> bool)
+  (p_IL : nat -> R) (s : nat) (p_switch : R),
+  nonneg_matrix n Q_safe -> nonneg_matrix n Q_IL -> nonneg_vector n p_IL ->
+  (forall s, (s < n)%nat -> F s = true -> p_IL s = 1) ->
+  (forall s, (s < n)%nat -> F s = false -> p_IL s = row n Q_IL p_IL s) ->
+  (forall s, (s < n)%nat -> U s = true -> F s = false -> row n Q_safe p_IL s <= p_IL s) ->
+  (s < n)%nat ->
+  is_lub (fun y => exists T, y = hit n (switch U Q_safe Q_IL) F T s) p_switch ->
+  p_switch <= p_IL s.
+Proof.
+  intros n Qs Qi U F p s psw HQs HQi Hp HF Hfix Himp Hs [_ Hleast].
+  apply Hleast. intros y [T ->]. apply switching_improvement; assumption.
+Qed.
+
 (** Switching on a set closed under [pi_safe], where [pi_safe]'s reach probability is nowhere larger
     than the imitation policy's (true when [pi_safe] is the minimal-reach-probability policy). *)
 Theorem switching_closed_pmin : forall n (Q_safe Q_IL : nat -> nat -> R) (U F : nat -> bool)
