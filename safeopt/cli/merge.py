@@ -49,6 +49,9 @@ def register(sub) -> None:
     p.add_argument("--filters", nargs="+", choices=tuple(FILTERS), default=["rule"],
                    help="safety filters to compare (default: rule; qp and predictive come from "
                    "safeopt.merge.filters.qp / .predictive)")
+    p.add_argument("--neighbours", choices=("human", "pool"), default="human",
+                   help="front/back cars: the recorded human's (default) or chosen around the simulated car "
+                   "among every target-lane car of the files (see safeopt.merge.neighbours)")
     p.add_argument("--extra-frames", type=int, default=20, metavar="K",
                    help="frames the recorded traffic is extended at constant velocity (default 20 = 2 s)")
     p.add_argument("--quick", action="store_true", help=f"{QUICK_EPOCHS} epochs and every 2nd merge (smoke run)")
@@ -145,7 +148,8 @@ def run(args) -> int:
     rule = RuleFilterParams()
     filters = {name: RuleBasedFilter(rule) if name == "rule" else make_filter(name) for name in args.filters}
     res = run_comparison(sim_merges, bc.policy, test_ids=bc.split.test, filters=filters,
-                         traffics=tuple(args.traffic), extra_frames=args.extra_frames, progress=progress)
+                         traffics=tuple(args.traffic), extra_frames=args.extra_frames,
+                         neighbours=args.neighbours, progress=progress)
     n_test = int(res.episodes[res.episodes.policy == "human"].test_merge.sum())
     notes = [
         f"{len(sim_merges)} merges simulated" + (" (a subset: --quick or --max-merges)"
@@ -165,8 +169,12 @@ def run(args) -> int:
         f"rule filter parameters: {dataclasses.asdict(rule)}.",
         f"reactive traffic: IDM {dataclasses.asdict(IDMParams())} (Treiber, Hennecke & Helbing 2000, Table I; "
         "desired speed = the car's speed when it starts reacting).",
-        "the processed files hold the front/back cars relative to the HUMAN's position: a policy that is "
-        "elsewhere still sees (and is checked against) the human's front/back cars.",
+        "the processed files hold the front/back cars relative to the HUMAN's position: "
+        + ("with --neighbours human (this run) a policy that is elsewhere still sees, and is checked against, "
+           "the human's front/back cars." if args.neighbours == "human" else
+           "with --neighbours pool (this run) the front/back cars are chosen around the simulated car among "
+           "every target-lane car the files record at that frame (cars that were nobody's neighbour are "
+           "missing)."),
     ]
     _atomic(out / "episodes.csv", lambda tmp: res.episodes.to_csv(tmp, index=False))
     _atomic(out / "summary.csv", lambda tmp: res.summary.to_csv(tmp, index=False))
@@ -223,6 +231,7 @@ def reproduce_stage(out_dir: Path, *, quick: bool) -> None:
     args = argparse.Namespace(
         out=Path(out_dir) / "merge", data=folder, epochs=None, seed=0, retrain=False,
         traffic=["replay", "reactive"], filters=["rule"], quick=quick, max_merges=None, extra_frames=20,
+        neighbours="human",
         save_trajectories=False,
         merge_id=None, no_figures=False, no_progress=True,
     )

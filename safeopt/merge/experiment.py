@@ -47,19 +47,21 @@ def run_comparison(
     filters: Mapping[str, SafetyFilter],
     traffics: Sequence[str] = ("replay", "reactive"),
     extra_frames: int = 20,
+    neighbours: str = "human",
     progress: bool = False,
     policy_name: str = "bc",
 ) -> ComparisonResult:
     """Run the human row, ``policy`` alone and ``policy`` + each filter in each traffic mode.
 
     Policies are named ``"human"``, ``policy_name`` and ``f"{policy_name}+{filter name}"``; the
-    human row's traffic is "recorded". Aggregates are over all merges and over ``test_ids`` alone.
+    human row's traffic is "recorded". ``neighbours``: see :class:`~safeopt.merge.sim.SimConfig`.
+    Aggregates are over all merges and over ``test_ids`` alone.
     """
     rec = recorded_traffic(merges, extra_frames=extra_frames)
     rollouts: dict[tuple[str, str], Rollout] = {("human", "recorded"): human_rollout(rec)}
     seconds = {}
     for traffic in traffics:
-        config = SimConfig(traffic=traffic, extra_frames=extra_frames)
+        config = SimConfig(traffic=traffic, extra_frames=extra_frames, neighbours=neighbours)
         runs = [(policy_name, None)] + [(f"{policy_name}+{k}", f) for k, f in filters.items()]
         for name, flt in runs:
             ro = simulate(rec, policy, safety_filter=flt, config=config, progress=progress, name=f"{name} {traffic}")

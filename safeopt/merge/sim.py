@@ -109,17 +109,23 @@ class SimConfig:
     ``traffic``: "replay" or "reactive"; ``extra_frames``: frames the recorded traffic is extended at
     constant velocity past its last frame (the processed files stop when the human merged, so a
     policy needs at least 1 to merge as late as the human did); ``idm``: :class:`IDMParams`;
-    ``ramp_end_y_ft``: where :func:`lane_of` switches from lane 7 (ramp) to 6 (auxiliary).
+    ``ramp_end_y_ft``: where :func:`lane_of` switches from lane 7 (ramp) to 6 (auxiliary);
+    ``neighbours``: "human" (the front/back cars are the recorded human's, as the processed files hold
+    them) or "pool" (the front/back cars are chosen, at every step, relative to the SIMULATED ego
+    among every target-lane car the files record at that frame: see :mod:`safeopt.merge.neighbours`).
     """
 
     traffic: str = "replay"
     extra_frames: int = 20
     idm: IDMParams = field(default_factory=IDMParams)
     ramp_end_y_ft: float = 640.0
+    neighbours: str = "human"
 
     def __post_init__(self) -> None:
         if self.traffic not in ("replay", "reactive"):
             raise ModelError(f"SimConfig.traffic must be 'replay' or 'reactive', got {self.traffic!r}")
+        if self.neighbours not in ("human", "pool"):
+            raise ModelError(f"SimConfig.neighbours must be 'human' or 'pool', got {self.neighbours!r}")
         if self.extra_frames < 1:
             raise ModelError(f"SimConfig.extra_frames must be >= 1 (the human merges one frame after the "
                              f"recording ends), got {self.extra_frames}")
@@ -154,6 +160,8 @@ class RecordedTraffic:
     ego_length: np.ndarray
     ego_width: np.ndarray
     extra_frames: int = 20
+    source: tuple[str, ...] = ()
+    frame0: np.ndarray | None = None
 
     @property
     def horizon(self) -> int:
@@ -224,6 +232,8 @@ def recorded_traffic(merges: Sequence[Merge], *, extra_frames: int = 20) -> Reco
         ego_length=np.array([m.length for m in merges]),
         ego_width=np.array([m.width for m in merges]),
         extra_frames=extra_frames,
+        source=tuple(m.source for m in merges),
+        frame0=np.array([int(m.frame[0]) for m in merges]),
     )
 
 
@@ -324,6 +334,12 @@ def simulate(
     if safety_filter is not None:
         safety_filter.reset(n)
     rows = np.arange(n)
+    pool = None
+    if config.neighbours == "pool":
+        from safeopt.merge.neighbours import build_pool, refresh_from_pool
+
+        pool = build_pool(rec)
+        refresh_from_pool(pool, rec, others, switched, t=0, ego_y=ey[:, 0])
     loop = range(H + 1)
     if progress:
         from tqdm import tqdm
@@ -392,6 +408,8 @@ def simulate(
         ey[act, t + 1] = ey[act, t] + a[act, 1]
         vel[act] = a[act]
         speed[act, t + 1] = np.hypot(a[act, 0], a[act, 1]) / FRAME_S
+        if pool is not None:
+            refresh_from_pool(pool, rec, others, switched, t=t + 1, ego_y=ey[:, t + 1])
         # 3. reactive traffic: IDM cars move to t + 1, then new switches at t + 1
         if reactive and t + 1 <= H:
             _react(others, switched, v0, rec, idm, ego_x=ex[:, t + 1], ego_y=ey[:, t + 1],
