@@ -15,7 +15,8 @@ distance from p to the box, so the rows are the exact distance constraints (not 
 a plan meets them iff every planned box is at least d from every predicted box.
 
 The filter first checks, in numpy for all merges at once, whether the plan "keep a_bc for N
-frames" is safe (then a_bc passes). The others are solved in ONE stacked NLP per step (blocks of a
+frames" is safe (then a_bc passes; so does an ego already past the merge line or the off-ramp gore,
+whose episode has ended). The others are solved in ONE stacked NLP per step (blocks of a
 fixed size, padded, so that casadi builds each solver once). Every returned plan is re-verified by
 safeopt (bounds to 1e-9, exact distances at every planned frame to ``verify_tol``); an unverified
 plan is never applied: the merge falls back to the previous verified plan shifted by one frame (if
@@ -59,7 +60,9 @@ class PredictiveFilterConfig:
     once each, and a call is padded to the next size); ``recovery``: where a vehicle is already
     closer than ``d_safe``, the plan must reach ``min(d_safe, distance_now + k * recovery)`` at
     frame k (ft/frame), so that a state inside the zone has a plan out of it; ``verify_tol``: tolerance of the distance
-    re-verification (IPOPT's constraint tolerance is 1e-8); ``ipopt``: extra IPOPT options;
+    re-verification (IPOPT's constraint tolerance is 1e-8); ``gore_y``: the off-ramp gore (US-101:
+    1344.5 ft), past which (or past the merge line ``fallback.lane_line_x``) an episode has ended and
+    no plan is computed; ``ipopt``: extra IPOPT options;
     ``fallback``: the QP filter's configuration for the last fallback.
     """
 
@@ -74,6 +77,7 @@ class PredictiveFilterConfig:
     block: int = 16
     recovery: float = 0.5
     verify_tol: float = 1e-6
+    gore_y: float = 1344.5
     ipopt: dict = field(default_factory=dict)
     fallback: QPFilterConfig = field(default_factory=QPFilterConfig)
 
@@ -275,6 +279,10 @@ class PredictiveSafetyFilter:
         dreq = np.minimum(cfg.d_safe, np.maximum(0.0, ramp))
         keep = np.repeat(a_bc[:, None, :], N, axis=1)
         ok_keep, d_keep = self._verified(p0, keep, boxes, dreq)
+        # an ego past the merge line or the gore has ended its episode (the simulator keeps passing
+        # it): no plan is computed for it
+        done = (scene.ego.x < cfg.fallback.lane_line_x) | (scene.ego.y >= cfg.gore_y)
+        ok_keep |= done
         action = a_bc.copy()
         mode = np.full(n, MODE_PASSED)
         plans = keep.copy()
