@@ -16,7 +16,10 @@ At every state t, in this order:
 Traffic (``SimConfig.traffic``):
 
 - ``"replay"`` (the thesis's setting): the front, back and leader vehicles are where they were
-  recorded (relative to the HUMAN's merge: the processed files hold only the human's front/back).
+  recorded. Which cars are the front and back ones is set by ``SimConfig.neighbours``: "human" (the
+  recorded human's, as the processed files hold them) or "pool" (chosen at every step around the
+  simulated car among every target-lane car the files record at that frame,
+  :mod:`safeopt.merge.neighbours`).
 - ``"reactive"``: the front and back vehicles follow their recording until the ego becomes their
   leader (ahead of them, its box overlapping their lane laterally) with a gap below their IDM
   desired gap; from then on they follow IDM (:class:`IDMParams`) along their recorded lateral
