@@ -91,7 +91,8 @@ def test_dual_norm_identity_adversary_of_imitate_l1():
     res = imitate_l1(mdp, empirical_occupancy(mdp, demos), phi)
     beta = feature_matrix(mdp, phi).T @ (res.mu - empirical_occupancy(mdp, demos)).ravel()
     assert np.all(np.abs(res.adversary) <= 1.0)
-    assert res.adversary @ beta == pytest.approx(np.abs(beta).sum(), rel=1e-9, abs=1e-12)
+    # entries of beta at the solver's noise level (<= 1e-9) take the dual's value, which is also optimal
+    assert res.adversary @ beta == pytest.approx(np.abs(beta).sum(), rel=1e-9, abs=1e-8)
     assert res.objective == pytest.approx(np.abs(beta).sum(), rel=1e-12)
 
 

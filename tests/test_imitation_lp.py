@@ -224,3 +224,34 @@ def test_lpal_unbounded_with_reward_features_and_an_improper_policy():
         lpal(mdp, mu_hat, visits_s1)
     res = lpal(mdp, mu_hat, state_features(mdp, sign=-1))  # costs: bounded, and the loop is avoided
     assert is_proper(mdp, res.policy) or res.mu[1].sum() == pytest.approx(0.0, abs=1e-9)
+
+
+# ------------------------------------------------------------------------------------------ the IPM backend
+@pytest.mark.parametrize("episodic", [True, False])
+def test_ipm_backend_matches_clarabel(episodic):
+    mdp, _, mu_hat, rng = _problem(11, episodic=episodic, S=25)
+    phi = random_features(rng, mdp, 5)
+    for fn in (lambda b: distribution_matching(mdp, mu_hat, backend=b),
+               lambda b: imitate_l1(mdp, mu_hat, phi, backend=b)):
+        a, c = fn("ipm"), fn("clarabel")
+        assert a.certificates[0]["solver"] == "ipm"
+        assert a.l1_optimum == pytest.approx(c.l1_optimum, rel=1e-6, abs=1e-8)
+        assert a.tie_break_objective == pytest.approx(c.tie_break_objective, rel=1e-5, abs=1e-8)
+        assert all(cert["duality_gap"] <= 1e-7 for cert in a.certificates)
+
+
+def test_ipm_backend_refuses_what_it_cannot_solve():
+    from safeopt.errors import SolverError
+    from safeopt.imitation.ipm import solve_standard_lp
+    from safeopt.solvers import LinearProgram
+
+    with pytest.raises(SolverError, match="equality rows and bounds only"):
+        solve_standard_lp(LinearProgram([1.0], A_ub=[[1.0]], b_ub=[1.0]))
+    with pytest.raises(SolverError, match="finite lower bounds"):
+        solve_standard_lp(LinearProgram([1.0, 1.0], A_eq=[[1.0, 1.0]], b_eq=[1.0], lb=-np.inf))
+    with pytest.raises(SolverError, match="lb < ub"):
+        solve_standard_lp(LinearProgram([1.0, 1.0], A_eq=[[1.0, 1.0]], b_eq=[1.0], ub=[1.0, 0.0]))
+    with pytest.raises(SolverError, match="ipm"):  # infeasible: x1 + x2 = -1 with x >= 0
+        solve_standard_lp(LinearProgram([1.0, 1.0], A_eq=[[1.0, 1.0]], b_eq=[-1.0]))
+    sol = solve_standard_lp(LinearProgram([1.0, 2.0], A_eq=[[1.0, 1.0]], b_eq=[1.0], ub=[0.5, np.inf]))
+    assert sol.x == pytest.approx([0.5, 0.5], abs=1e-8) and sol.duality_gap <= 1e-7

@@ -25,7 +25,8 @@ def register(sub) -> None:
                    help="numbers of demonstrations (default: 10 100 1000)")
     p.add_argument("--size", type=int, default=5, help="grid size N (N x N, default 5)")
     p.add_argument("--seed", type=int, default=0, help="seed of the reward, features and demonstrations")
-    p.add_argument("--backend", default="clarabel", help="LP backend (default clarabel)")
+    p.add_argument("--backend", default="auto",
+                   help="LP backend: auto (safeopt's IPM, Clarabel fallback), ipm, clarabel, highs, ...")
     p.add_argument("--methods", nargs="+", default=None, metavar="METHOD",
                    help="subset of methods (default: all; see the table's method column)")
     p.add_argument("--out", type=Path, default=Path("results"), help="output folder (default ./results)")
@@ -100,4 +101,4 @@ def run(args) -> int:
 def reproduce_stage(out_dir: Path, *, quick: bool) -> None:
     """The imitation stage of ``safeopt reproduce``."""
     n_demos = [10, 100] if quick else [10, 100, 1000]
-    run(argparse.Namespace(n_demos=n_demos, size=5, seed=0, backend="clarabel", methods=None, out=out_dir))
+    run(argparse.Namespace(n_demos=n_demos, size=5, seed=0, backend="auto", methods=None, out=out_dir))

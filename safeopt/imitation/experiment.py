@@ -66,7 +66,7 @@ def imitation_table(
     *,
     size: int = 5,
     seed: int = 0,
-    backend: str = "clarabel",
+    backend: str = "auto",
     methods: Sequence[str] = METHODS,
 ) -> tuple[list[dict], dict]:
     """Run every method for each number of demonstrations; returns ``(rows, context)``.

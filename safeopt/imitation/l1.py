@@ -107,7 +107,7 @@ def imitate_l1(
     phi,
     *,
     tie_break: str | None = None,
-    backend: str = "clarabel",
+    backend: str = "auto",
     tol: float = DEFAULT_TOL,
     face_tol: float = 1e-6,
     **options,
@@ -125,7 +125,10 @@ def imitate_l1(
         ``"shortest"``, ``"closest"`` or ``"none"``; default ``"shortest"`` for an SSP, ``"closest"``
         when discounted (module docstring).
     backend, tol, options:
-        Passed to :func:`safeopt.solvers.solve_lp`; every LP's certificate is checked against ``tol``.
+        ``"auto"`` (default: safeopt's normal-equation interior-point method, :mod:`safeopt.imitation.ipm`,
+        with Clarabel as fallback), ``"ipm"``, or a backend of :func:`safeopt.solvers.solve_lp`
+        (``"clarabel"``, ``"highs"``, ...) with its ``options``; every LP's certificate is checked against
+        ``tol``.
     face_tol:
         Relative slack of the optimal face searched by the tie-break LP.
 
@@ -203,7 +206,7 @@ def distribution_matching(
     mu_hat,
     *,
     tie_break: str | None = None,
-    backend: str = "clarabel",
+    backend: str = "auto",
     tol: float = DEFAULT_TOL,
     face_tol: float = 1e-6,
     **options,

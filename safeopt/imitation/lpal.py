@@ -62,7 +62,7 @@ def lpal(
     phi,
     *,
     tie_break: str | None = None,
-    backend: str = "clarabel",
+    backend: str = "auto",
     tol: float = DEFAULT_TOL,
     face_tol: float = 1e-6,
     **options,

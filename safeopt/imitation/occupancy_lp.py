@@ -63,10 +63,31 @@ def scaled_flow(mdp: MDP) -> ScaledFlow:
     return ScaledFlow(mdp)
 
 
+#: Backends of the imitation LPs besides those of :func:`safeopt.solvers.solve_lp`.
+IMITATION_BACKENDS = ("auto", "ipm")
+
+
 def certified_solve(lp: LinearProgram, *, backend: str, tol: float, what: str, hint: str, **options) -> LPSolution:
-    """``solve_lp`` with the imitation layer's message on infeasibility (``what`` names the LP,
-    ``hint`` says what to change)."""
+    """Solve ``lp`` and return it only with a verified certificate.
+
+    ``backend``: ``"ipm"`` (:mod:`safeopt.imitation.ipm`, the normal-equation interior-point method),
+    ``"auto"`` (``"ipm"`` for equality-and-bound LPs, falling back to Clarabel if it fails, and Clarabel
+    for LPs with inequality rows or free variables; the certificate's ``solver`` names the backend that
+    produced the answer), or any backend of :func:`safeopt.solvers.solve_lp`. Infeasibility is reported
+    with ``what`` (the LP's name) and ``hint`` (what to change).
+    """
+    from safeopt.imitation.ipm import solve_standard_lp
+
     try:
+        if backend == "ipm":
+            return solve_standard_lp(lp, tol=tol, **options)
+        if backend == "auto":
+            if lp.m_ub == 0 and np.all(np.isfinite(lp.lb)):
+                try:
+                    return solve_standard_lp(lp, tol=tol)
+                except SolverError:
+                    pass  # e.g. an infeasible LP, which only Clarabel can prove
+            return solve_lp(lp, backend="clarabel", tol=tol, **options)
         return solve_lp(lp, backend=backend, tol=tol, **options)
     except InfeasibleError as exc:
         raise InfeasibleError(f"{what}: {exc} {hint}", solver=exc.solver, status=exc.status) from exc
