@@ -247,6 +247,8 @@ class PredictiveSafetyFilter:
         self._qp = QPSafetyFilter(self.config.fallback)
         self._plans: np.ndarray | None = None
         self.counts = {"steps": 0, "passed": 0, "planned": 0, "shifted": 0, "qp": 0, "nlp_calls": 0}
+        self.seconds = 0.0  # wall time spent in calls (solve time per step = seconds / calls)
+        self.calls = 0
 
     def reset(self, n: int) -> None:
         """Start a batch of n episodes: forget the stored plans."""
@@ -339,6 +341,8 @@ class PredictiveSafetyFilter:
             self.counts[key] += int(np.sum(mode == code))
         self.counts["steps"] += n
         elapsed = time.perf_counter() - t0
+        self.seconds += elapsed
+        self.calls += 1
         info = {"mode": mode.astype(np.int8), "min_plan_distance": min_d, "ipopt_status": statuses,
                 "solve_time": np.full(n, elapsed / max(n, 1))}
         if qp_out is not None:

@@ -445,6 +445,8 @@ class QPSafetyFilter:
         self.config = config if config is not None else QPFilterConfig()
         self.W = np.diag(np.asarray(self.config.weight, float))
         self.counts = {"steps": 0, "passed": 0, "corrected": 0, "soft": 0, "emergency": 0}
+        self.seconds = 0.0  # wall time spent in calls (solve time per step = seconds / calls)
+        self.calls = 0
         self._prev: np.ndarray | None = None
 
     def reset(self, n: int) -> None:
@@ -487,6 +489,8 @@ class QPSafetyFilter:
             self.counts[key] += int(np.sum(mode == code))
         self.counts["steps"] += n
         elapsed = time.perf_counter() - t0
+        self.seconds += elapsed
+        self.calls += 1
         info = {
             "mode": mode.astype(np.int8),
             "multipliers": lam,
