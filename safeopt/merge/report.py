@@ -23,6 +23,7 @@ __all__ = [
     "scene_snapshot",
     "scene_animation",
     "pick_showcase_merge",
+    "closest_frame",
 ]
 
 #: Columns of summary.md's main table (summary.csv holds every column).
@@ -46,6 +47,33 @@ def _md_table(df: pd.DataFrame) -> str:
     return "\n".join([head, rule, *body])
 
 
+def _thesis_side_by_side(summary: pd.DataFrame) -> list[str]:
+    """Rows "quantity | thesis | here" for the replayed-traffic run over all merges (where present)."""
+    part = summary[(summary.subset == "all")]
+
+    def row(policy, traffic="replay"):
+        r = part[(part.policy == policy) & (part.traffic == traffic)]
+        return None if r.empty else r.iloc[0]
+
+    f, h = row("bc+rule"), row("human", "recorded")
+    out = ["| quantity | thesis | here |", "|---|---|---|"]
+    if f is not None:
+        out += [
+            f"| filter activations | {THESIS_REFERENCE['filter activations']} | {int(f.activations)} of "
+            f"{int(f.episodes)} ({f.activations_pct:.1f}%) |",
+            f"| BC + filter: crashes | 0 | {int(f.collided)} (front {int(f.collided_front)}, back "
+            f"{int(f.collided_back)}, own-lane leader {int(f.collided_leader)}) |",
+            f"| BC + filter: unsafe merges | 0 | {int(f.unsafe_distance)} (distance < 3.3 ft), {int(f.unsafe_ttc)} "
+            "(TTC < 1.5 s) |",
+            f"| BC + filter: failed merges | 3 | {int(f.failed)} (gore {int(f.failed_gore)}, traffic end "
+            f"{int(f.failed_traffic_end)}) |",
+        ]
+    if h is not None:
+        out.append(f"| human drivers: unsafe maneuvers | 6 (undefined) | {int(h.unsafe_distance)} (distance < 3.3 ft), "
+                   f"{int(h.unsafe_ttc)} (TTC < 1.5 s) |")
+    return out + [""]
+
+
 def summary_markdown(summary: pd.DataFrame, *, bc_errors: dict, sim_seconds: dict, notes: list[str]) -> str:
     """summary.md: the table per subset ("all", "test"), the BC test error, timings, the thesis's
     figures and the definitions."""
@@ -55,8 +83,8 @@ def summary_markdown(summary: pd.DataFrame, *, bc_errors: dict, sim_seconds: dic
         if part.empty:
             continue
         lines += [f"## {title} ({int(part.episodes.iloc[0])} merges)", "", _md_table(part[list(SUMMARY_COLUMNS)]), ""]
-    lines += ["## The thesis's figures (section 5.2.5, 280 merges, replayed traffic)", ""]
-    lines += [f"- {k}: {v}" for k, v in THESIS_REFERENCE.items()]
+    lines += ["## Beside the thesis (section 5.2.5: 280 merges, replayed traffic)", ""]
+    lines += _thesis_side_by_side(summary)
     lines += ["", "## BC network error per output (ft/frame, by-merge split)", ""]
     err = pd.DataFrame([{"split": s, "output": o, "rmse": v["rmse"], "mae": v["mae"]}
                         for s, outs in bc_errors.items() for o, v in outs.items()])
@@ -174,12 +202,29 @@ def _draw_frame(ax, r: Rollout, i: int, t: int, window_ft: float = 250.0) -> Non
     ax.legend(loc="upper left", fontsize=7)
 
 
+def closest_frame(rollout: Rollout, i: int) -> int:
+    """The frame of episode ``i`` at which the ego is closest to another car (box distance)."""
+    from safeopt.merge.geometry import box_distance
+    from safeopt.merge.scene import VehicleBatch
+
+    r = rollout
+    k = int(r.steps[i]) + 1
+    ego = VehicleBatch(x=r.ego_x[i, :k], y=r.ego_y[i, :k], vx=np.zeros(k), vy=np.zeros(k),
+                       length=np.full(k, r.ego_length[i]), width=np.full(k, r.ego_width[i]), present=np.ones(k, bool))
+    d = np.full(k, np.inf)
+    for s in SLOTS:
+        o = r.others[s]
+        other = VehicleBatch(**{f: o[f][i, :k] for f in ("x", "y", "vx", "vy", "length", "width", "present")})
+        d = np.minimum(d, box_distance(ego, other))
+    return int(np.argmin(d)) if np.isfinite(d).any() else k // 2
+
+
 def scene_snapshot(rollout: Rollout, i: int, t: int | None = None):
     """One frame of episode ``i`` (default: the frame of its smallest distance to another car)."""
     import matplotlib.pyplot as plt
 
     if t is None:
-        t = int(rollout.steps[i]) // 2
+        t = closest_frame(rollout, i)
     fig, ax = plt.subplots(figsize=(9, 2.8))
     _draw_frame(ax, rollout, i, t)
     fig.tight_layout()
