@@ -539,15 +539,19 @@ def solve_qp2(a0, G, h, *, W=None) -> QPCertificate:
     Gl = G.tolist() if isinstance(G, np.ndarray) else [list(r) for r in G]
     hl = h.tolist() if isinstance(h, np.ndarray) else list(h)
     m = len(hl)
-    if len(a0l) != 2 or len(Gl) != m or any(len(r) != 2 for r in Gl):
-        raise ModelError(f"solve_qp2 expects a0 (2,), G (m, 2), h (m,); got {len(a0l)}, {len(Gl)} rows, {m}")
-    if W is None:
-        w11, w12, w21, w22 = 1.0, 0.0, 0.0, 1.0
-    else:
-        Wl = W.tolist() if isinstance(W, np.ndarray) else [list(r) for r in W]
-        (w11, w12), (w21, w22) = Wl
-    ax0, ay0 = float(a0l[0]), float(a0l[1])
-    total = ax0 + ay0 + w11 + w12 + w21 + w22 + sum(hl) + sum(gx + gy for gx, gy in Gl)
+    try:
+        ax0, ay0 = a0l
+        if len(Gl) != m:
+            raise ValueError
+        gsum = sum([gx + gy for gx, gy in Gl])  # unpacking also checks that every row has 2 entries
+        if W is None:
+            w11, w12, w21, w22 = 1.0, 0.0, 0.0, 1.0
+        else:
+            (w11, w12), (w21, w22) = W.tolist() if isinstance(W, np.ndarray) else W
+    except (ValueError, TypeError):
+        raise ModelError(f"solve_qp2 expects a0 (2,), G (m, 2), h (m,), W (2, 2); got {len(a0l)} entries, "
+                         f"{len(Gl)} rows and {m} right-hand sides") from None
+    total = ax0 + ay0 + w11 + w12 + w21 + w22 + sum(hl) + gsum
     if not math.isfinite(total):  # NaN and inf propagate into the sum (overflow is re-checked)
         flat = [ax0, ay0, w11, w12, w21, w22, *hl, *(v for r in Gl for v in r)]
         if not all(math.isfinite(v) for v in flat):
@@ -569,10 +573,7 @@ def solve_qp2(a0, G, h, *, W=None) -> QPCertificate:
             return _via_batch(a0, G, h, W)  # a zero row 0 <= b < 0: infeasible, with its certificate
         sc = [c if c > 0.0 else 1.0 for c in sc]  # zero rows stay (0, 0, b >= 0): never violated
     rows = [(cx / c, cy / c, b / c) for (cx, cy, b), c in zip(C, sc)] or [(0.0, 0.0, 0.0)]
-    ux = [r[0] for r in rows]
-    uy = [r[1] for r in rows]
-    be = [r[2] for r in rows]
-    tol = _SEL_FEAS * max(1.0, max(map(abs, be)))
+    tol = _SEL_FEAS * max(1.0, max([abs(r[2]) for r in rows]))
     # dual active-set iterations (as _dual_active_set, in floats)
     zx = zy = 0.0
     i1 = i2 = -1
@@ -587,7 +588,7 @@ def solve_qp2(a0, G, h, *, W=None) -> QPCertificate:
         best = None
         cx, cy = bj * ujx, bj * ujy  # candidate {j}
         if -2.0 * bj >= -_SEL_DUAL * max(1.0, abs(bj)) and all(
-            ux[i] * cx + uy[i] * cy - be[i] <= tol for i in (i1, i2) if i >= 0
+            rows[i][0] * cx + rows[i][1] * cy - rows[i][2] <= tol for i in (i1, i2) if i >= 0
         ):
             best = (cx * cx + cy * cy, cx, cy, -2.0 * bj, -1, 0.0)
         for ia, ib in ((i1, i2), (i2, i1)):
@@ -604,7 +605,7 @@ def solve_qp2(a0, G, h, *, W=None) -> QPCertificate:
             dt = -_SEL_DUAL * max(1.0, abs(cx) + abs(cy))
             if lj < dt or li < dt:
                 continue
-            if ib >= 0 and ux[ib] * cx + uy[ib] * cy - be[ib] > tol:
+            if ib >= 0 and rows[ib][0] * cx + rows[ib][1] * cy - rows[ib][2] > tol:
                 continue
             obj = cx * cx + cy * cy
             if best is None or obj < best[0]:
@@ -622,9 +623,12 @@ def solve_qp2(a0, G, h, *, W=None) -> QPCertificate:
     grx, gry = 2.0 * (w11 * dx + w12 * dy), 2.0 * (w12 * dx + w22 * dy)
     gn = [sqrt(gx * gx + gy * gy) for gx, gy in Gl]
     slack = [hi - gx * ax - gy * ay for (gx, gy), hi in zip(Gl, hl)]
-    R = max(1.0, abs(ax0), abs(ay0), abs(ax), abs(ay), max((abs(hi) / g for hi, g in zip(hl, gn) if g > 0.0),
-                                                            default=0.0))
-    viol = max(0.0, max((-sl / g if g > 0.0 else -hi for sl, g, hi in zip(slack, gn, hl)), default=0.0))
+    if 0.0 in gn:
+        R = max([1.0, abs(ax0), abs(ay0), abs(ax), abs(ay)] + [abs(hi) / g for hi, g in zip(hl, gn) if g > 0.0])
+        viol = max([0.0] + [-sl / g if g > 0.0 else -hi for sl, g, hi in zip(slack, gn, hl)])
+    else:
+        R = max([1.0, abs(ax0), abs(ay0), abs(ax), abs(ay)] + [abs(hi) / g for hi, g in zip(hl, gn)])
+        viol = max([0.0] + [-sl / g for sl, g in zip(slack, gn)])
     lam = [0.0] * m
     rx, ry, lam_g, comp = grx, gry, 0.0, 0.0
     active = []
