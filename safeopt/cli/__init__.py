@@ -21,6 +21,8 @@ COMMAND_MODULES = (
     "safeopt.cli.reproduce",
     "safeopt.cli.plan",
     "safeopt.cli.gridworld",
+    "safeopt.cli.merge",
+    "safeopt.cli.data",
 )
 
 
