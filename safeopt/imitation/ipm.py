@@ -196,6 +196,10 @@ def solve_standard_lp(lp: LinearProgram, *, tol: float = DEFAULT_TOL, max_iter: 
             if merit <= eps:
                 status = "optimal"
                 break
+            # complementarity has vanished: what remains is the normal equations' rounding, y . r_b
+            if mu <= 1e-13 * (1.0 + abs(pobj)) and best[0] <= tol / 2:
+                status = "optimal (complementarity exhausted)"
+                break
             if stall >= 5:
                 status = "stalled"
                 break
@@ -229,7 +233,7 @@ def solve_standard_lp(lp: LinearProgram, *, tol: float = DEFAULT_TOL, max_iter: 
                 raise SolverError("the 'ipm' backend diverged (non-finite iterate); try backend='clarabel'.",
                                   solver=NAME, status="diverged")
     x, y = best[1]
-    if status != "optimal" and best[0] > tol:
+    if not status.startswith("optimal") and best[0] > tol:
         raise SolverError(f"the 'ipm' backend stopped ({status}) at scaled residual/gap {best[0]:.2e} > tol = "
                           f"{tol:g}; try backend='clarabel'.", solver=NAME, status=status)
     # safeopt's convention: c + A' y_eq = r (reduced costs); here c - A' y = z - w

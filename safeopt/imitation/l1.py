@@ -110,6 +110,7 @@ def imitate_l1(
     backend: str = "auto",
     tol: float = DEFAULT_TOL,
     face_tol: float = 1e-6,
+    tie_tol: float = 1e-6,
     **options,
 ) -> L1Result:
     """Minimise ``||Phi^T (mu - mu_hat)||_1`` over the flow polytope (eqs. 4.9-4.10, module docstring).
@@ -131,6 +132,10 @@ def imitate_l1(
         ``tol``.
     face_tol:
         Relative slack of the optimal face searched by the tie-break LP.
+    tie_tol:
+        Certificate tolerance of the tie-break LP (the first LP's is ``tol``). The face LP is more
+        degenerate; its secondary objective needs less accuracy, while primal feasibility of the returned
+        ``mu`` is checked again by the exact evaluation of the extracted policy (``extraction_error``).
 
     Returns
     -------
@@ -170,7 +175,7 @@ def imitate_l1(
     if tie_break != "none":
         slack = face_slack(first.objective, b_eq, face_tol)
         fixed, x_fixed, tight = optimal_face(lp1, first)
-        kw = dict(slack=slack, backend=backend, tol=tol, what=what + " (tie-break)", hint=_INFEASIBLE_HINT)
+        kw = dict(slack=slack, backend=backend, tol=tie_tol, what=what + " (tie-break)", hint=_INFEASIBLE_HINT)
         if tie_break == "shortest":
             c2 = np.concatenate([np.ones(n), np.zeros(2 * k)])
             x, sol2 = solve_on_face(lp1, first.objective, fixed, x_fixed, c2, **kw, **options)
@@ -209,6 +214,7 @@ def distribution_matching(
     backend: str = "auto",
     tol: float = DEFAULT_TOL,
     face_tol: float = 1e-6,
+    tie_tol: float = 1e-6,
     **options,
 ) -> L1Result:
     """Distribution matching (eq. 3.17): ``min_{mu in K} ||mu - mu_hat||_1``, the ``Phi = I`` case of
@@ -241,7 +247,7 @@ def distribution_matching(
         c2 = np.concatenate([np.ones(n), -np.ones(supp.size)])  # sum(mu) - sum(mu_hat)
         x, sol2 = solve_on_face(lp1, first.objective, fixed, x_fixed, c2,
                                 slack=face_slack(first.objective, fl.b_eq, face_tol), backend=backend,
-                                tol=tol, what=what + " (tie-break)", hint=_INFEASIBLE_HINT, **options)
+                                tol=tie_tol, what=what + " (tie-break)", hint=_INFEASIBLE_HINT, **options)
         sols.append(sol2)
         tie_obj = (float(c2 @ x) + mh.sum()) / fl.scale
     mu_x = mh + x[:n]

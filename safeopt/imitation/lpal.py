@@ -65,6 +65,7 @@ def lpal(
     backend: str = "auto",
     tol: float = DEFAULT_TOL,
     face_tol: float = 1e-6,
+    tie_tol: float = 1e-6,
     **options,
 ) -> LPALResult:
     """LPAL (Algorithm 3): the occupancy measure with the largest margin ``beta`` over the expert.
@@ -75,7 +76,7 @@ def lpal(
         Expert trajectories, or their empirical occupancy ``mu_hat`` ``(S, A)``.
     phi:
         Reward basis features ``(S, A, k)`` or ``(S*A, k)``.
-    tie_break, backend, tol, face_tol, options:
+    tie_break, backend, tol, face_tol, tie_tol, options:
         As for :func:`safeopt.imitation.l1.imitate_l1`.
 
     Returns
@@ -110,7 +111,8 @@ def lpal(
     x = first.x[:n]
     if tie_break != "none":
         fixed, x_fixed, tight = optimal_face(lp1, first)
-        kw = dict(tight=tight, slack=face_slack(first.objective, v_hat_s, face_tol), backend=backend, tol=tol,
+        kw = dict(tight=tight, slack=face_slack(first.objective, v_hat_s, face_tol), backend=backend,
+                  tol=tie_tol,
                   what="lpal (tie-break)", hint=_HINT)
         if tie_break == "shortest":
             c2 = np.concatenate([np.ones(n), [0.0]])
