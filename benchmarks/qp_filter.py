@@ -195,10 +195,29 @@ def main(argv=None) -> None:
         out = filt(scene, a_h)
         times.append(time.perf_counter() - t)
     modes = np.bincount(out.info["mode"], minlength=4)
+    # one sim step: a single merge, and 280 merges (the closed loop's batch)
+    rng2 = np.random.default_rng(1)
+    lat1, lat280 = [], []
+    for _ in range(300):
+        k = rng2.integers(scene.n)
+        sub, a1 = scene.take(np.array([k])), a_h[k : k + 1]
+        t = time.perf_counter()
+        filt(sub, a1)
+        lat1.append(time.perf_counter() - t)
+    for _ in range(50):
+        idx = rng2.choice(scene.n, 280, replace=False)
+        sub, a280 = scene.take(idx), a_h[idx]
+        t = time.perf_counter()
+        filt(sub, a280)
+        lat280.append(time.perf_counter() - t)
     print(f"\n## The QP filter on all {scene.n} recorded steps of {len(merges)} merges (human actions as a_bc)")
     print(f"- one vectorised call: {min(times):.3f} s (best of 3), {min(times) / scene.n * 1e6:.1f} us per step")
     print(f"- passed {modes[0]}, corrected {modes[1]}, soft QP {modes[2]}, emergency {modes[3]}; "
           f"mean correction over corrected steps {out.correction[out.modified].mean():.3f} ft/frame")
+    print(f"- a whole filter call for ONE merge (constraints, solve, certificate; numpy overhead): median "
+          f"{np.median(lat1) * 1e6:.0f} us, p99 {np.percentile(lat1, 99) * 1e6:.0f} us")
+    print(f"- a whole filter call for 280 merges (one closed-loop step): median {np.median(lat280) * 1e3:.2f} ms, "
+          f"p99 {np.percentile(lat280, 99) * 1e3:.2f} ms")
 
 
 if __name__ == "__main__":
