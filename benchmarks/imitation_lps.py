@@ -1,0 +1,181 @@
+"""The imitation LPs on N x N gridworlds: safeopt's paths against cvxpy + Clarabel, measured in one run.
+
+    python benchmarks/imitation_lps.py                          # N = 5, 20, 50, 100, 200
+    python benchmarks/imitation_lps.py --sizes 20 50 --backends auto cvxpy --timeout 120
+
+Instance per N: the episodic gridworld (slip 0.3) with a seeded random reward, the optimal expert (value
+iteration), 100 expert demonstrations and their empirical occupancy. Two LPs (issue 3):
+
+* ``identity``: distribution matching (eq. 3.17), ``Phi = I``;
+* ``random16``: the l1 minimax LP (eq. 4.10) with 16 random features in [0, 1].
+
+Backends: ``auto`` (safeopt's normal-equation IPM, :mod:`safeopt.imitation.ipm`, Clarabel fallback),
+``clarabel`` (safeopt's LP layer, native Clarabel), ``highs`` (scipy HiGHS IPM), and ``cvxpy``, the
+baseline: the textbook model ``cp.norm1(Phi.T @ (mu - mu_hat))`` over the flow constraints solved by
+cvxpy + Clarabel, with no tie-break (what the issue's 5 s / 150 s figures measured).
+
+Columns: ``first_s`` (the l1 LP: model build + solve + certificate), ``tie_s`` (the shortest-episode
+tie-break on the optimal face; 0 for the baseline, which has none), ``total_s``, ``x_cvxpy``
+(``first_s`` / the baseline's at the same N and features, same run), ``l1_opt``, ``regret``
+(``J(expert) - J(pi)`` by exact policy evaluation), ``episode_length`` (of the returned policy, from d0)
+and ``gap`` (the largest scaled duality gap of the LPs, recomputed by safeopt; for cvxpy, safeopt's
+gap of the baseline's primal point against the dual of its constraints is not available: ``-``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+FEATURES = ("identity", "random16")
+BACKENDS = ("auto", "clarabel", "highs", "cvxpy")
+
+
+def _instance(N: int, seed: int = 0):
+    from safeopt.envs import GridWorld
+    from safeopt.imitation import empirical_occupancy, random_features, sample_trajectories
+    from safeopt.mdp import policy_evaluation, value_iteration
+
+    rng = np.random.default_rng(seed)
+    grid = GridWorld(N, N)
+    mdp = grid.to_mdp(grid.random_reward(rng))
+    expert = value_iteration(mdp, tol=1e-8).policy
+    J_exp = float(mdp.d0 @ policy_evaluation(mdp, expert))
+    mu_hat = empirical_occupancy(mdp, sample_trajectories(mdp, expert, 100, rng=rng))
+    phi = random_features(np.random.default_rng(seed + 1), mdp, 16)
+    return mdp, mu_hat, phi, J_exp
+
+
+def _baseline_cvxpy(mdp, mu_hat, phi, features):
+    """cvxpy + Clarabel on the textbook model; returns (mu, objective, seconds)."""
+    import cvxpy as cp
+
+    from safeopt.mdp import flow_constraints
+
+    t0 = time.perf_counter()
+    fl = flow_constraints(mdp)
+    mh = mu_hat.ravel()[fl.pairs]
+    mu = cp.Variable(fl.n_variables, nonneg=True)
+    if features == "identity":
+        objective = cp.norm1(mu - mh)
+    else:
+        PhiT = phi[fl.pairs].T.tocsr()
+        objective = cp.norm1(PhiT @ mu - PhiT @ mh)
+    prob = cp.Problem(cp.Minimize(objective), [fl.A_eq @ mu == fl.b_eq])
+    prob.solve(solver="CLARABEL")
+    if prob.status != "optimal":
+        raise RuntimeError(f"cvxpy status {prob.status}")
+    return fl.to_full(np.maximum(mu.value, 0.0)), float(prob.value), time.perf_counter() - t0
+
+
+def job_imitation(N: int, features: str, backend: str) -> dict:
+    """One benchmark cell (the lead's ``lp_scaling.py`` harness runs it in a child process)."""
+    from safeopt.imitation import distribution_matching, imitate_l1
+    from safeopt.imitation.occupancy_lp import extract_policy
+    from safeopt.mdp import policy_evaluation
+
+    t0 = time.perf_counter()
+    mdp, mu_hat, phi, J_exp = _instance(N)
+    build = time.perf_counter() - t0
+    if backend == "cvxpy":
+        mu, obj, first = _baseline_cvxpy(mdp, mu_hat, phi, features)
+        pi, ev, _ = extract_policy(mdp, mu)
+        regret = J_exp - float(mdp.d0 @ policy_evaluation(mdp, pi))
+        return {"build_s": build, "solve_s": first, "total_s": first, "first_s": first, "tie_s": 0.0,
+                "l1_opt": obj, "regret": regret, "episode_length": ev.episode_length, "gap": float("nan"),
+                "info": "cvxpy+CLARABEL, no tie-break"}
+    t1 = time.perf_counter()
+    if features == "identity":
+        res = distribution_matching(mdp, mu_hat, backend=backend)
+    else:
+        res = imitate_l1(mdp, mu_hat, phi, backend=backend)
+    total = time.perf_counter() - t1
+    certs = res.certificates
+    tie = certs[1]["wall_time_s"] if len(certs) > 1 else 0.0
+    regret = J_exp - float(mdp.d0 @ policy_evaluation(mdp, res.policy))
+    return {"build_s": build, "solve_s": sum(c["wall_time_s"] for c in certs), "total_s": total,
+            "first_s": total - tie, "tie_s": tie, "l1_opt": res.l1_optimum, "regret": regret,
+            "episode_length": res.episode_length, "gap": max(c["duality_gap"] for c in certs),
+            "info": " / ".join(f"{c['solver']} {c['iterations']} it" for c in certs)}
+
+
+def jobs(backends) -> list:
+    """``(name, backend, fn, extra_args)`` for ``benchmarks/lp_scaling.py`` (``fn(N, *extra_args)``)."""
+    wanted = [b for b in backends if b in BACKENDS] or list(BACKENDS)
+    if "auto" not in wanted:
+        wanted = ["auto", *wanted]
+    return [(f"imitation l1 ({f})", b, job_imitation, (f, b)) for f in FEATURES for b in wanted]
+
+
+def _run(fn, args, timeout):
+    try:
+        from lp_scaling import run_job  # the lead's harness: a fresh child process with a timeout
+    except ImportError:
+        run_job = None
+    if run_job is not None:
+        return run_job(fn, args, timeout)
+    t0 = time.perf_counter()
+    try:
+        out = fn(*args)
+        return {"status": "ok", **out, "wall_s": time.perf_counter() - t0}
+    except Exception as exc:  # reported in the table, never hidden
+        return {"status": "error", "info": f"{type(exc).__name__}: {str(exc)[:80]}", "wall_s": time.perf_counter() - t0}
+
+
+def bench_rows(sizes, backends=BACKENDS, *, timeout: float = 300.0) -> list[dict]:
+    """Run every (N, features, backend) cell; rows carry ``x_cvxpy`` = ``first_s`` / the baseline's."""
+    rows = []
+    for N in sizes:
+        for features in FEATURES:
+            for backend in backends:
+                r = _run(job_imitation, (N, features, backend), timeout)
+                rows.append({"N": N, "S": N * N, "features": features, "backend": backend, **r})
+                print(f"  N={N:4d} {features:9s} {backend:9s} {r.get('status', '?'):8s} "
+                      f"total {r.get('total_s', float('nan')):.3f} s", file=sys.stderr, flush=True)
+    for r in rows:
+        base = next((q.get("first_s", float("nan")) for q in rows if q["N"] == r["N"]
+                     and q["features"] == r["features"] and q["backend"] == "cvxpy"), float("nan"))
+        r["x_cvxpy"] = r.get("first_s", float("nan")) / base if base == base else float("nan")
+    return rows
+
+
+COLUMNS = ("N", "S", "features", "backend", "status", "first_s", "tie_s", "total_s", "x_cvxpy", "l1_opt",
+           "regret", "episode_length", "gap", "info")
+
+
+def format_rows(rows) -> str:
+    def fmt(v):
+        if isinstance(v, float):
+            return "-" if v != v else f"{v:.3g}"
+        return str(v)
+
+    lines = ["| " + " | ".join(COLUMNS) + " |", "|" + "---|" * len(COLUMNS)]
+    lines += ["| " + " | ".join(fmt(r.get(c, float("nan"))) for c in COLUMNS) + " |" for r in rows]
+    return "\n".join(lines)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--sizes", type=int, nargs="+", default=[5, 20, 50, 100, 200])
+    ap.add_argument("--backends", nargs="+", default=list(BACKENDS), choices=list(BACKENDS))
+    ap.add_argument("--timeout", type=float, default=300.0, help="seconds per cell (default 300)")
+    args = ap.parse_args(argv)
+    import cvxpy  # noqa: F401  (imported once in the parent, so forked children do not time it)
+
+    import safeopt.imitation  # noqa: F401
+
+    rows = bench_rows(args.sizes, args.backends, timeout=args.timeout)
+    print(format_rows(rows))
+    print("\nx_cvxpy: first_s / cvxpy+Clarabel's (same N, same features, same run). regret and episode_length "
+          "by exact evaluation of the returned policy; gap: the largest scaled duality gap safeopt recomputed.")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
