@@ -130,3 +130,13 @@ def test_bad_input_and_config():
         PredictiveFilterConfig(u_y=(0.1, -0.1))
     with pytest.raises(ModelError, match="recovery and verify_tol must be positive"):
         PredictiveFilterConfig(recovery=0.0)
+
+
+def test_stacked_blocks_agree_with_one_nlp_per_merge(run):
+    scene, a_bc, _, out1 = run
+    filt = PredictiveSafetyFilter(PredictiveFilterConfig(block=4))  # the two planned merges share a padded block
+    filt.reset(scene.n)
+    out4 = filt(scene, a_bc)
+    assert out4.info["mode"].tolist() == out1.info["mode"].tolist()
+    assert filt.counts["nlp_calls"] == 1
+    assert np.abs(out4.action - out1.action).max() <= 1e-4

@@ -16,8 +16,9 @@ a plan meets them iff every planned box is at least d from every predicted box.
 
 The filter first checks, in numpy for all merges at once, whether the plan "keep a_bc for N
 frames" is safe (then a_bc passes; so does an ego already past the merge line or the off-ramp gore,
-whose episode has ended). The others are solved in ONE stacked NLP per step (blocks of a
-fixed size, padded, so that casadi builds each solver once). Every returned plan is re-verified by
+whose episode has ended). The others are solved one NLP per merge (or stacked in blocks,
+``PredictiveFilterConfig.block``; casadi builds each solver once and takes the data as parameters).
+Every returned plan is re-verified by
 safeopt (bounds to 1e-9, exact distances at every planned frame to ``verify_tol``); an unverified
 plan is never applied: the merge falls back to the previous verified plan shifted by one frame (if
 it is still safe), else to the QP filter's action. IPOPT's word alone is never trusted.
@@ -57,7 +58,10 @@ class PredictiveFilterConfig:
     (lo, hi) limits on the change of displacement between planned frames, ft/frame^2 (0.1 ft/frame^2
     = 10 ft/s^2); ``weight``: diag(W); ``reg``: weight of the plan's smoothness term;
     ``block``: the most merges per stacked NLP (solvers for 1, 4, ... up to ``block`` merges are built
-    once each, and a call is padded to the next size); ``recovery``: where a vehicle is already
+    once each, and a call is padded to the next size). Default 1: one NLP per merge, so that IPOPT's
+    termination is per merge (a stacked block shares it: one hard merge sends the whole block to the
+    fallbacks); measured on the 42 test merges, block 1 was also the fastest (22 s vs 42 s for 16);
+    ``recovery``: where a vehicle is already
     closer than ``d_safe``, the plan must reach ``min(d_safe, distance_now + k * recovery)`` at
     frame k (ft/frame), so that a state inside the zone has a plan out of it; ``verify_tol``: tolerance of the distance
     re-verification (IPOPT's constraint tolerance is 1e-8); ``gore_y``: the off-ramp gore (US-101:
@@ -74,7 +78,7 @@ class PredictiveFilterConfig:
     u_y: tuple[float, float] = (-0.3, 0.15)
     weight: tuple[float, float] = (1.0, 1.0)
     reg: float = 1e-3
-    block: int = 16
+    block: int = 1
     recovery: float = 0.5
     verify_tol: float = 1e-6
     gore_y: float = 1344.5
