@@ -110,7 +110,7 @@ def imitate_l1(
     backend: str = "auto",
     tol: float = DEFAULT_TOL,
     face_tol: float = 1e-6,
-    tie_tol: float = 1e-6,
+    tie_tol: float = 1e-5,
     **options,
 ) -> L1Result:
     """Minimise ``||Phi^T (mu - mu_hat)||_1`` over the flow polytope (eqs. 4.9-4.10, module docstring).
@@ -134,7 +134,8 @@ def imitate_l1(
         Relative slack of the optimal face searched by the tie-break LP.
     tie_tol:
         Certificate tolerance of the tie-break LP (the first LP's is ``tol``). The face LP is more
-        degenerate; its secondary objective needs less accuracy, while primal feasibility of the returned
+        degenerate (on a 200 x 200 grid the normal equations leave a relative gap near 1e-6); its
+        secondary objective needs less accuracy, while primal feasibility of the returned
         ``mu`` is checked again by the exact evaluation of the extracted policy (``extraction_error``).
 
     Returns
@@ -214,7 +215,7 @@ def distribution_matching(
     backend: str = "auto",
     tol: float = DEFAULT_TOL,
     face_tol: float = 1e-6,
-    tie_tol: float = 1e-6,
+    tie_tol: float = 1e-5,
     **options,
 ) -> L1Result:
     """Distribution matching (eq. 3.17): ``min_{mu in K} ||mu - mu_hat||_1``, the ``Phi = I`` case of
