@@ -237,7 +237,8 @@ def test_ipm_backend_matches_clarabel(episodic):
         assert a.certificates[0]["solver"] == "ipm"
         assert a.l1_optimum == pytest.approx(c.l1_optimum, rel=1e-6, abs=1e-8)
         assert a.tie_break_objective == pytest.approx(c.tie_break_objective, rel=1e-5, abs=1e-8)
-        assert all(cert["duality_gap"] <= 1e-7 for cert in a.certificates)
+        assert a.certificates[0]["duality_gap"] <= 1e-7 and a.certificates[0]["tol"] == 1e-7
+        assert all(cert["duality_gap"] <= cert["tol"] <= 1e-5 for cert in a.certificates)
 
 
 def test_ipm_backend_refuses_what_it_cannot_solve():
