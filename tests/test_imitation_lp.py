@@ -256,3 +256,21 @@ def test_ipm_backend_refuses_what_it_cannot_solve():
         solve_standard_lp(LinearProgram([1.0, 1.0], A_eq=[[1.0, 1.0]], b_eq=[-1.0]))
     sol = solve_standard_lp(LinearProgram([1.0, 2.0], A_eq=[[1.0, 1.0]], b_eq=[1.0], ub=[0.5, np.inf]))
     assert sol.x == pytest.approx([0.5, 0.5], abs=1e-8) and sol.duality_gap <= 1e-7
+
+
+def test_ipm_superlu_path_without_qdldl(monkeypatch):
+    """Without qdldl the IPM factors the normal matrix with SuperLU and reaches the same optimum."""
+    import safeopt.imitation.ipm as ipm
+
+    mdp, _, mu_hat, _ = _problem(12, episodic=True, S=20)
+    ref = distribution_matching(mdp, mu_hat, backend="ipm")
+    original = ipm._NormalSolver.__init__
+
+    def no_qdldl(self):
+        original(self)
+        self._qdldl = None
+
+    monkeypatch.setattr(ipm._NormalSolver, "__init__", no_qdldl)
+    res = distribution_matching(mdp, mu_hat, backend="ipm")
+    assert res.certificates[0]["solver"] == "ipm"
+    assert res.l1_optimum == pytest.approx(ref.l1_optimum, rel=1e-7, abs=1e-9)
