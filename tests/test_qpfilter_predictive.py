@@ -140,3 +140,26 @@ def test_stacked_blocks_agree_with_one_nlp_per_merge(run):
     assert out4.info["mode"].tolist() == out1.info["mode"].tolist()
     assert filt.counts["nlp_calls"] == 1
     assert np.abs(out4.action - out1.action).max() <= 1e-4
+
+
+def test_barrier_envelope_option():
+    scene, a_bc = make_scene([SAFE])
+    assert PredictiveSafetyFilter()(scene, a_bc).info["mode"][0] == pred.MODE_PASSED  # default: distance only
+    gamma = 1.0 / 16.0
+    filt = PredictiveSafetyFilter(PredictiveFilterConfig(gamma=gamma))
+    filt.reset(1)
+    out = filt(scene, a_bc)
+    assert out.info["mode"][0] == pred.MODE_PLANNED
+    # the first frame keeps every vehicle beyond d + (1 - gamma)(D - d), D its current distance
+    e, a = scene.ego, out.action
+    moved = VehicleBatch(x=e.x + a[:, 0], y=e.y + a[:, 1], vx=e.vx, vy=e.vy, length=e.length, width=e.width,
+                         present=e.present)
+    d = filt.config.d_safe
+    for name in ("front", "back", "leader"):
+        o = getattr(scene, name)
+        nxt = VehicleBatch(x=o.x + o.vx, y=o.y + o.vy, vx=o.vx, vy=o.vy, length=o.length, width=o.width,
+                           present=o.present)
+        D = box_distance(e, o)
+        assert np.all(box_distance(moved, nxt) >= d + (1 - gamma) * (D - d) - 1e-6)
+    with pytest.raises(ModelError, match=r"gamma must lie in \(0, 1\]"):
+        PredictiveFilterConfig(gamma=0.0)

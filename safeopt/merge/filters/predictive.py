@@ -7,10 +7,12 @@ For each merge that needs it, over N frames (docs/qp_filter.md, "The predictive 
                 ft/frame^2), and one separating normal (n, t) per vehicle and frame
     subject to  v_{k+1} = v_k + u_k, p_k = p_0 + v_1 + ... + v_k   (double integrator of the ego)
                 lo <= v_k <= hi, u_lo <= u_k <= u_hi                 (speed/lateral-rate, accelerations)
-                n_ok . (p_k - c_ok) - hx_o t_okx - hy_o t_oky >= d,  |n_ok|^2 <= 1,  t_ok >= |n_ok|
+                n_ok . (p_k - c_ok) - hx_o t_okx - hy_o t_oky >= d_ok,  |n_ok|^2 <= 1,  t_ok >= |n_ok|
 
 with c_ok, (hx_o, hy_o) the centre and half-sizes of the Minkowski box of vehicle o at frame k
-(constant velocity). ``max over |n| <= 1 of n . (p - c) - hx |n_x| - hy |n_y|`` IS the Euclidean
+(constant velocity), and d_ok = d_safe + (1 - gamma)^k (D_o - d_safe) for a vehicle now at distance
+D_o >= d_safe (the barrier envelope; a recovery ramp towards d_safe for one already closer).
+``max over |n| <= 1 of n . (p - c) - hx |n_x| - hy |n_y|`` IS the Euclidean
 distance from p to the box, so the rows are the exact distance constraints (not a convexification):
 a plan meets them iff every planned box is at least d from every predicted box.
 
@@ -53,7 +55,12 @@ _FAR = 1e4  # absent vehicles are placed this far away (ft): their rows are void
 class PredictiveFilterConfig:
     """Parameters of :class:`PredictiveSafetyFilter` (ft, frames).
 
-    ``horizon``: N frames planned; ``d_safe``: distance kept at every planned frame; ``ax_bounds``,
+    ``horizon``: N frames planned; ``d_safe``: distance kept at every planned frame; ``gamma``: the
+    barrier rate: a vehicle now at distance D >= d_safe must stay at least
+    ``d_safe + (1 - gamma)^k (D - d_safe)`` at planned frame k (0 < gamma <= 1; the default 1 drops the
+    envelope: on the Euclidean distance it forbids a car in the next lane from passing beside the
+    ego, which is safe, e.g. gamma = 1/16 made a 4.5 ft gap to a braking leader with a faster car
+    passing 5 ft to the side infeasible); ``ax_bounds``,
     ``ay_bounds``: limits on every planned displacement (as the QP filter's); ``u_x``, ``u_y``:
     (lo, hi) limits on the change of displacement between planned frames, ft/frame^2 (0.1 ft/frame^2
     = 10 ft/s^2); ``weight``: diag(W); ``reg``: weight of the plan's smoothness term;
@@ -72,6 +79,7 @@ class PredictiveFilterConfig:
 
     horizon: int = 10
     d_safe: float = 4.0
+    gamma: float = 1.0
     ax_bounds: tuple[float, float] = (-1.0, 0.5)
     ay_bounds: tuple[float, float] = (0.0, 10.0)
     u_x: tuple[float, float] = (-0.05, 0.05)
@@ -90,6 +98,8 @@ class PredictiveFilterConfig:
             raise ModelError(f"PredictiveFilterConfig.horizon must be a positive integer, got {self.horizon!r}")
         if not (np.isfinite(self.d_safe) and self.d_safe > 0):
             raise ModelError(f"PredictiveFilterConfig.d_safe must be positive, got {self.d_safe!r}")
+        if not (np.isfinite(self.gamma) and 0.0 < self.gamma <= 1.0):
+            raise ModelError(f"PredictiveFilterConfig.gamma must lie in (0, 1], got {self.gamma!r}")
         for name in ("ax_bounds", "ay_bounds", "u_x", "u_y"):
             lo, hi = getattr(self, name)
             if not (np.isfinite(lo) and np.isfinite(hi) and lo <= hi):
@@ -281,8 +291,13 @@ class PredictiveSafetyFilter:
         boxes = _boxes(scene, N)
         # required distance at planned frame k: d_safe, or a recovery ramp from a closer current distance
         now = np.stack([_now_distance(scene, name) for name in OTHERS], axis=1)  # (n, 3)
-        ramp = now[:, :, None] + cfg.recovery * np.arange(1, N + 1)
-        dreq = np.minimum(cfg.d_safe, np.maximum(0.0, ramp))
+        k = np.arange(1, N + 1)
+        ramp = np.minimum(cfg.d_safe, np.maximum(0.0, now[:, :, None] + cfg.recovery * k))
+        # outside the zone: the barrier envelope d + (1 - gamma)^k (distance_now - d) (the QP filter's
+        # one-step barrier condition compounded over the horizon)
+        excess = np.where(np.isfinite(now), now - cfg.d_safe, 0.0)[:, :, None]
+        envelope = cfg.d_safe + (1.0 - cfg.gamma) ** k * np.maximum(excess, 0.0)
+        dreq = np.where(excess >= 0.0, envelope, ramp)
         keep = np.repeat(a_bc[:, None, :], N, axis=1)
         ok_keep, d_keep = self._verified(p0, keep, boxes, dreq)
         # an ego past the merge line or the gore has ended its episode (the simulator keeps passing
