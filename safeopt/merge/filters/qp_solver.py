@@ -11,12 +11,14 @@ Method (docs/qp_filter.md, section "The exact solver"). With the Cholesky factor
 rank 0, 1 or 2, so it is one of the finitely many candidates: the origin, the projection onto one
 row's line, or the intersection of two rows' lines. A candidate that is primal feasible AND has
 non-negative multipliers satisfies the KKT conditions, which for a strictly convex QP are sufficient:
-it is THE optimum. The scalar solver enumerates candidates with pruning (a rank-1 optimum must be the
-projection onto the most violated row; every optimal active set contains a row violated at the
-origin) and stops at the first KKT point; the vectorised solver evaluates every candidate of every
-instance at once and takes the cheapest KKT point.
+it is THE optimum. Both solvers (:func:`solve_qp2` in Python floats, :func:`solve_qp2_batch`
+vectorised) run dual active-set iterations over these candidates (Goldfarb-Idnani in the plane: add
+the most violated row, move to the minimiser over the active rows plus that row, at most three
+candidates per step; ``|z|`` increases strictly, so no active set repeats). ``method="enumerate"``
+evaluates every candidate of every instance and takes the cheapest KKT point (the reference, and
+the fallback for an instance that does not converge).
 
-Infeasibility is detected explicitly: when no candidate is feasible, a Farkas certificate
+Infeasibility is detected explicitly: when no KKT point exists, a Farkas certificate
 ``y >= 0, G^T y = 0, h^T y < 0`` is searched among triples of rows (by Helly's theorem, an empty
 intersection of half-planes contains an empty sub-intersection of at most three of them). With the
 rows normalised to unit length and ``sum(y) = 1``, ``-h^T y`` maximised over those triples is the
