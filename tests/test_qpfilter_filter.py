@@ -153,6 +153,8 @@ def test_degenerate_cases_by_hand():
     assert mode[3] == MODE_PASSED and np.array_equal(out.action[3], a_bc[3])
     assert filt.counts["soft"] >= 1
     assert filt.calls == 1 and filt.seconds > 0.0 and np.all(out.info["solve_time"] > 0.0)
+    filt.reset(scene.n)  # a new run: the counters restart
+    assert filt.calls == 0 and filt.seconds == 0.0 and sum(filt.counts.values()) == 0
 
 
 def test_emergency_action_when_the_soft_qp_cannot_be_certified(monkeypatch):

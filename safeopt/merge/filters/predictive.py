@@ -265,9 +265,12 @@ class PredictiveSafetyFilter:
         self.calls = 0
 
     def reset(self, n: int) -> None:
-        """Start a batch of n episodes: forget the stored plans."""
+        """Start a batch of n episodes: forget the stored plans; restart :attr:`counts`,
+        :attr:`seconds` and :attr:`calls` (so that they describe one simulation run)."""
         self._plans = np.full((int(n), self.config.horizon, 2), np.nan)
         self._qp.reset(n)
+        self.counts = dict.fromkeys(self.counts, 0)
+        self.seconds, self.calls = 0.0, 0
 
     def _verified(self, p0, V, boxes, dreq) -> tuple[np.ndarray, np.ndarray]:
         """(k,) plan within the bounds and every planned distance >= its requirement (to verify_tol);
@@ -285,8 +288,9 @@ class PredictiveSafetyFilter:
         a_bc = _check_scene(scene, a_bc)
         cfg = self.config
         n, N = scene.n, cfg.horizon
-        if self._plans is None or self._plans.shape[0] != n:
-            self.reset(n)
+        if self._plans is None or self._plans.shape[0] != n:  # a new batch without reset(n): no plans yet
+            self._plans = np.full((n, N, 2), np.nan)
+            self._qp.reset(n)
         p0 = np.stack([scene.ego.x, scene.ego.y], axis=1)
         boxes = _boxes(scene, N)
         # required distance at planned frame k: d_safe, or a recovery ramp from a closer current distance

@@ -450,8 +450,11 @@ class QPSafetyFilter:
         self._prev: np.ndarray | None = None
 
     def reset(self, n: int) -> None:
-        """Start a batch of n episodes: forget the previous actions (rate limits)."""
+        """Start a batch of n episodes: forget the previous actions (rate limits) and restart
+        :attr:`counts`, :attr:`seconds` and :attr:`calls` (so that they describe one simulation run)."""
         self._prev = np.full((int(n), 2), np.nan)
+        self.counts = dict.fromkeys(self.counts, 0)
+        self.seconds, self.calls = 0.0, 0
 
     def __call__(self, scene: Scene, a_bc: np.ndarray) -> FilterOutput:
         t0 = time.perf_counter()
