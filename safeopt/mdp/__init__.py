@@ -19,6 +19,7 @@ from safeopt.mdp.properness import (
     improper_states,
     is_proper,
     proper_policy,
+    require_proper,
 )
 
 __all__ = [
@@ -40,6 +41,7 @@ __all__ = [
     "policy_iteration",
     "proper_policy",
     "q_values",
+    "require_proper",
     "solve_dual_lp",
     "solve_primal_lp",
     "state_occupancy",

@@ -20,7 +20,7 @@ import scipy.sparse.linalg as spla
 
 from safeopt.errors import ModelError
 from safeopt.mdp.model import MDP
-from safeopt.mdp.properness import _list, improper_states
+from safeopt.mdp.properness import require_proper
 
 __all__ = ["FlowPolytope", "flow_constraints", "occupancy", "state_occupancy", "policy_from_occupancy"]
 
@@ -127,12 +127,7 @@ def state_occupancy(mdp: MDP, policy) -> np.ndarray:
     pi = mdp.as_stochastic_policy(policy)
     Ppi = mdp.transition_under(pi)
     if mdp.is_episodic:
-        bad = improper_states(mdp, pi)
-        if bad.size:
-            raise ModelError(
-                f"the policy is improper from state(s) {_list(bad)}; its SSP occupancy (expected visit "
-                "counts) is infinite. Use a proper policy."
-            )
+        require_proper(mdp, pi, "its SSP occupancy (expected visit counts) is infinite")
         T = mdp.transient
         M = (sp.identity(T.size, format="csc") - Ppi[T][:, T].T).tocsc()
         rho = np.zeros(mdp.n_states)

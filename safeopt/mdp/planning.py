@@ -16,7 +16,7 @@ import scipy.sparse.linalg as spla
 
 from safeopt.errors import ModelError
 from safeopt.mdp.model import MDP
-from safeopt.mdp.properness import _list, improper_states, proper_policy
+from safeopt.mdp.properness import _list, improper_states, proper_policy, require_proper
 
 __all__ = [
     "PlanningResult",
@@ -106,13 +106,7 @@ def policy_evaluation(mdp: MDP, policy) -> np.ndarray:
     r = (pi * mdp.R).sum(axis=1)
     Ppi = mdp.transition_under(pi)
     if mdp.is_episodic:
-        bad = improper_states(mdp, pi)
-        if bad.size:
-            raise ModelError(
-                f"the policy is improper from state(s) {_list(bad)}: it does not terminate with "
-                "probability 1, so its SSP value is undefined. Use a proper policy "
-                "(safeopt.mdp.properness.proper_policy gives one)."
-            )
+        require_proper(mdp, pi, "its SSP value is undefined")
         T = mdp.transient
         M = sp.identity(T.size, format="csc") - Ppi[T][:, T].tocsc()
         V = np.zeros(mdp.n_states)

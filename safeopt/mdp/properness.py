@@ -23,6 +23,7 @@ __all__ = [
     "improper_states",
     "is_proper",
     "proper_policy",
+    "require_proper",
 ]
 
 
@@ -63,6 +64,20 @@ def improper_states(mdp: MDP, policy) -> np.ndarray:
     doomed = ~can_terminate  # never terminate from here
     bad = backward_reachable(Ppi, doomed)
     return np.flatnonzero(bad)
+
+
+def require_proper(mdp: MDP, policy, consequence: str) -> None:
+    """Raise :class:`ModelError` if ``policy`` is improper, saying which states and ``consequence``.
+
+    ``consequence`` completes the sentence "... so <consequence>", e.g. "its SSP value is undefined".
+    A no-op for discounted MDPs.
+    """
+    bad = improper_states(mdp, policy)
+    if bad.size:
+        raise ModelError(
+            f"the policy is improper from state(s) {_list(bad)}: it does not terminate with probability 1, "
+            f"so {consequence}. Use a proper policy (safeopt.mdp.proper_policy gives one)."
+        )
 
 
 def is_proper(mdp: MDP, policy) -> bool:
@@ -154,12 +169,7 @@ def expected_episode_length(mdp: MDP, policy) -> np.ndarray:
     """
     if not mdp.is_episodic:
         return np.full(mdp.n_states, 1.0 / (1.0 - mdp.gamma))
-    bad = improper_states(mdp, policy)
-    if bad.size:
-        raise ModelError(
-            f"the policy is improper: from state(s) {_list(bad)} it never terminates with probability 1, "
-            "so the expected episode length is infinite."
-        )
+    require_proper(mdp, policy, "the expected episode length is infinite")
     T = mdp.transient
     Q = mdp.transition_under(policy)[T][:, T]
     L = np.zeros(mdp.n_states)
