@@ -6,7 +6,10 @@ then runs all merges for the recorded human drivers, BC alone and BC + the rule-
 ``episodes.csv``, ``summary.csv``, ``summary.md`` (every aggregate over all merges and over the
 held-out test merges alone, beside the thesis's figures), ``bc_state.pt`` + ``bc_config.json`` (the
 network), figures (``activation_bars.png``, ``comparison_bars_all.png``, ``comparison_bars_test.png``,
-``scene_<merge>.png``, ``scene_<merge>.gif``) and, with ``--save-trajectories``, ``trajectories.csv``.
+``scene_<merge>.png``, ``scene_<merge>.gif``; with ``--filters`` including qp: ``goals.csv`` and
+``goal_misses.csv`` (issue 6's goals and every merge that misses one, also in summary.md),
+``missed_<merge>.png`` (one merge that misses a goal) and, with rule too, ``paired_rule_qp_<traffic>.png``)
+and, with ``--save-trajectories``, ``trajectories.csv``.
 
 The data is found via ``--data``, ``SAFEOPT_DATA``, the user cache (``safeopt data fetch``), or
 ``../shared/ngsim/us101-merges`` beside the repository or the working folder.
@@ -178,8 +181,17 @@ def run(args) -> int:
     ]
     _atomic(out / "episodes.csv", lambda tmp: res.episodes.to_csv(tmp, index=False))
     _atomic(out / "summary.csv", lambda tmp: res.summary.to_csv(tmp, index=False))
+    goals_md, missed = None, None
+    if "qp" in args.filters:
+        goals, misses = report.filter_goals(res.episodes), report.goal_misses(res.episodes)
+        _atomic(out / "goals.csv", lambda tmp: goals.to_csv(tmp, index=False))
+        _atomic(out / "goal_misses.csv", lambda tmp: misses.to_csv(tmp, index=False))
+        missed = report.pick_missed_merge(res.episodes, policy="bc+qp", traffic=args.traffic[0])
+        fig_name = None if (missed is None or args.no_figures) else f"missed_{missed.replace(':', '_')}.png"
+        goals_md = report.goals_markdown(res.episodes, figure=fig_name)
     _write_text(out / "summary.md", report.summary_markdown(res.summary, bc_errors=bc.errors,
-                                                            sim_seconds=res.sim_seconds, notes=notes))
+                                                            sim_seconds=res.sim_seconds, notes=notes,
+                                                            goals=goals_md))
     if args.save_trajectories:
         import pandas as pd
 
@@ -191,6 +203,12 @@ def run(args) -> int:
             plt.close(fig)
 
         save(report.activation_bars(res.summary), "activation_bars.png")
+        if missed is not None:
+            ro_q = res.rollouts[("bc+qp", args.traffic[0])]
+            save(report.scene_snapshot(ro_q, ro_q.merge_ids.index(missed)), f"missed_{missed.replace(':', '_')}.png")
+        if "qp" in args.filters and "rule" in args.filters:
+            for traffic in args.traffic:
+                save(report.paired_filter_figure(res.episodes, traffic=traffic), f"paired_rule_qp_{traffic}.png")
         for sub in ("all", "test"):
             save(report.comparison_bars(res.summary, subset=sub), f"comparison_bars_{sub}.png")
         traffic = args.traffic[0]

@@ -31,12 +31,16 @@ THESIS_REFERENCE = {
 @dataclass(frozen=True, eq=False)
 class ComparisonResult:
     """``rollouts[(policy, traffic)]``; ``episodes``: one row per (policy, traffic, merge);
-    ``summary``: :func:`~safeopt.merge.metrics.summarize` over the subsets "all" and "test"."""
+    ``summary``: :func:`~safeopt.merge.metrics.summarize` over the subsets "all" and "test", plus
+    ``filter_ms_per_step`` (the filter's wall time per call, i.e. per simulated step of all merges
+    at once, ms; NaN for unfiltered rows); ``sim_seconds`` and ``filter_seconds``: (policy, traffic) ->
+    s and -> (total filter seconds, filter calls)."""
 
     rollouts: dict
     episodes: pd.DataFrame
     summary: pd.DataFrame
     sim_seconds: dict
+    filter_seconds: dict
 
 
 def run_comparison(
@@ -60,6 +64,7 @@ def run_comparison(
     rec = recorded_traffic(merges, extra_frames=extra_frames)
     rollouts: dict[tuple[str, str], Rollout] = {("human", "recorded"): human_rollout(rec)}
     seconds = {}
+    filter_time = {}
     for traffic in traffics:
         config = SimConfig(traffic=traffic, extra_frames=extra_frames, neighbours=neighbours)
         runs = [(policy_name, None)] + [(f"{policy_name}+{k}", f) for k, f in filters.items()]
@@ -67,9 +72,18 @@ def run_comparison(
             ro = simulate(rec, policy, safety_filter=flt, config=config, progress=progress, name=f"{name} {traffic}")
             rollouts[(name, traffic)] = replace(ro, policy=name)
             seconds[(name, traffic)] = ro.wall_seconds
+            if flt is not None and hasattr(flt, "seconds") and hasattr(flt, "calls"):
+                # read right after the run: the same filter object serves every traffic mode (reset(n)
+                # restarts its clock at the start of each simulate)
+                filter_time[(name, traffic)] = (float(flt.seconds), int(flt.calls))
     episodes = pd.concat([episode_metrics(r) for r in rollouts.values()], ignore_index=True)
     test = set(test_ids)
     episodes["test_merge"] = episodes.merge_id.isin(test)
     all_ids = [m.merge_id for m in merges]
     summary = summarize(episodes, subsets={"all": all_ids, "test": [i for i in all_ids if i in test]})
-    return ComparisonResult(rollouts=rollouts, episodes=episodes, summary=summary, sim_seconds=seconds)
+    summary["filter_ms_per_step"] = [
+        1e3 * filter_time[k][0] / max(filter_time[k][1], 1) if k in filter_time else float("nan")
+        for k in zip(summary.policy, summary.traffic)
+    ]
+    return ComparisonResult(rollouts=rollouts, episodes=episodes, summary=summary, sim_seconds=seconds,
+                            filter_seconds=filter_time)

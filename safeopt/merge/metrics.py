@@ -19,9 +19,20 @@ Definitions (every distance in ft, between the closest points of the boxes of
   overlapping from frame 0 on counts only after it first separated); for simulated policies this
   is the "collided" outcome, for the recorded human row it reports the recording as it is
   (position noise, assumed sizes).
-- filter: ``filter_steps`` (modified steps), ``filter_share`` (of the steps), ``activated``
-  (at least one), ``mean_correction`` / ``max_correction`` of ||a_filtered - a_BC|| over the
-  modified steps (ft/frame).
+- appeared vs created (DOMAIN.md: separate the conflicts that already exist when a vehicle enters the
+  scene from those the policy creates): each slot's timeline is cut into identity segments
+  (:func:`slot_segments`: a new segment where the vehicle appears or its position jumps by more than
+  :data:`SWITCH_JUMP_FT` beyond its own velocity, i.e. the slot now holds another vehicle). A conflict
+  (distance < 3.3 ft, TTC < 1.5 s, or overlap) belongs to the segment of the vehicle it is with; it is
+  **appeared** when that segment began (at frame 0 or later) already below the same threshold (the
+  vehicle was first shown inside it: a data artefact no filter can act on), else **created**.
+  ``collided_created``, ``unsafe_distance_created``, ``unsafe_ttc_created``: at least one created
+  conflict; ``*_appeared``: conflicts, but only appeared ones (so ``unsafe = created + appeared``).
+  ``slot_switches``: segments begun after frame 0 (all slots); ``conflict_slot``: the slot of the
+  smallest distance; ``conflict_frame``: its frame.
+- filter: ``fallback_steps`` (steps with status FALLBACK), ``filter_steps`` (modified steps),
+  ``filter_share`` (of the steps), ``activated`` (at least one), ``mean_correction`` /
+  ``max_correction`` of ||a_filtered - a_BC|| over the modified steps (ft/frame).
 - comfort (nuPlan's limits, converted to ft): longitudinal acceleration in [-13.29, 7.87] ft/s^2,
   |lateral acceleration| <= 16.04 ft/s^2, |longitudinal jerk| <= 13.55 ft/s^3, from
   Savitzky-Golay derivatives of the ego's positions (21-frame window); the lateral jerk is reported
@@ -37,7 +48,7 @@ import pandas as pd
 
 from safeopt.merge.geometry import FRAME_S, box_distance, boxes_overlap, drac, time_to_collision
 from safeopt.merge.kinematics import smoothed_derivative, smoothed_velocity
-from safeopt.merge.scene import VehicleBatch
+from safeopt.merge.scene import STATUS_FALLBACK, VehicleBatch
 from safeopt.merge.sim import SLOTS, Rollout
 
 __all__ = [
@@ -46,6 +57,8 @@ __all__ = [
     "TTC_THRESHOLDS_S",
     "DRAC_CONFLICT_FT_S2",
     "COMFORT_LIMITS",
+    "SWITCH_JUMP_FT",
+    "slot_segments",
     "episode_metrics",
     "summarize",
 ]
@@ -59,6 +72,35 @@ _M = 1.0 / 0.3048
 COMFORT_LIMITS = {
     "lon_acc_min": -4.05 * _M, "lon_acc_max": 2.40 * _M, "lat_acc_abs": 4.89 * _M, "lon_jerk_abs": 4.13 * _M,
 }
+
+
+#: A slot's position jumping by more than this beyond its own velocity over one frame means the slot
+#: now holds another vehicle (cars in one lane are at least a car length apart), ft.
+SWITCH_JUMP_FT = 3.0
+
+
+def slot_segments(slot: dict) -> np.ndarray:
+    """(n, H + 1) int: the frame at which the identity segment holding each frame began.
+
+    ``slot``: a :class:`~safeopt.merge.sim.Rollout` ``others[name]`` dict of (n, H + 1) arrays. A
+    segment begins at frame 0, where the vehicle appears (``present`` turns True), and where its
+    front centre moves by more than :data:`SWITCH_JUMP_FT` beyond ``(vx, vy)`` of the previous frame
+    or its size changes (another vehicle took the slot).
+    """
+    x, y, vx, vy = slot["x"], slot["y"], slot["vx"], slot["vy"]
+    pres = slot["present"]
+    n, H1 = x.shape
+    start = np.zeros((n, H1), bool)
+    start[:, 0] = True
+    if H1 > 1:
+        with np.errstate(invalid="ignore"):
+            jump = ((np.abs(x[:, 1:] - x[:, :-1] - vx[:, :-1]) > SWITCH_JUMP_FT)
+                    | (np.abs(y[:, 1:] - y[:, :-1] - vy[:, :-1]) > SWITCH_JUMP_FT)
+                    | (np.abs(slot["length"][:, 1:] - slot["length"][:, :-1]) > 0.5)
+                    | (np.abs(slot["width"][:, 1:] - slot["width"][:, :-1]) > 0.5))
+        start[:, 1:] = pres[:, 1:] & (~pres[:, :-1] | jump)
+    idx = np.where(start, np.arange(H1)[None, :], 0)
+    return np.maximum.accumulate(idx, axis=1)
 
 
 def _flat(slot: dict, valid: np.ndarray) -> VehicleBatch:
@@ -114,6 +156,19 @@ def episode_metrics(rollout: Rollout) -> pd.DataFrame:
         separated = np.cumsum(~ov, axis=1) > 0
         collided_with[s] = np.any(ov & separated & valid, axis=1)
     collided = np.logical_or.reduce([collided_with[s] for s in SLOTS])
+    # appeared vs created: the conflict's segment began already below the threshold
+    created = {"collided": np.zeros(n, bool), "unsafe_distance": np.zeros(n, bool), "unsafe_ttc": np.zeros(n, bool)}
+    n_switch = np.zeros(n, int)
+    for s in SLOTS:
+        seg = slot_segments(r.others[s])
+        n_switch += np.sum(valid & (seg == np.arange(H1)[None, :]) & (seg > 0) & r.others[s]["present"], axis=1)
+        d0 = np.take_along_axis(dist[s], seg, axis=1)
+        t0 = np.take_along_axis(ttc[s], seg, axis=1)
+        ov = overlap[s] & (np.cumsum(~overlap[s], axis=1) > 0) & valid
+        created["collided"] |= np.any(ov & (d0 >= UNSAFE_DISTANCE_FT), axis=1)
+        created["unsafe_distance"] |= np.any((dist[s] < UNSAFE_DISTANCE_FT) & (d0 >= UNSAFE_DISTANCE_FT), axis=1)
+        created["unsafe_ttc"] |= np.any((ttc[s] < UNSAFE_TTC_S) & (t0 >= UNSAFE_TTC_S), axis=1)
+    slot_of_min = np.argmin(np.stack([dist[s].min(1) for s in SLOTS], axis=1), axis=1)
     d_all = np.minimum.reduce([dist[s] for s in SLOTS])
     t_all = np.minimum.reduce([ttc[s] for s in SLOTS])
     H = r.modified.shape[1]
@@ -133,6 +188,8 @@ def episode_metrics(rollout: Rollout) -> pd.DataFrame:
 
     min_d = d_all.min(1)
     min_t = t_all.min(1)
+    fallback = ((r.status == STATUS_FALLBACK) & step_valid).sum(1)
+    unsafe = {"collided": collided, "unsafe_distance": min_d < UNSAFE_DISTANCE_FT, "unsafe_ttc": min_t < UNSAFE_TTC_S}
     df = pd.DataFrame({
         "merge_id": list(r.merge_ids),
         "policy": r.policy,
@@ -158,6 +215,16 @@ def episode_metrics(rollout: Rollout) -> pd.DataFrame:
         "unsafe_distance_new": (min_d < UNSAFE_DISTANCE_FT) & ~(d_all[:, 0] < UNSAFE_DISTANCE_FT),
         "unsafe_ttc": min_t < UNSAFE_TTC_S,
         "unsafe_ttc_new": (min_t < UNSAFE_TTC_S) & ~(t_all[:, 0] < UNSAFE_TTC_S),
+        "collided_created": created["collided"] & collided,
+        "collided_appeared": collided & ~created["collided"],
+        "unsafe_distance_created": created["unsafe_distance"] & unsafe["unsafe_distance"],
+        "unsafe_distance_appeared": unsafe["unsafe_distance"] & ~created["unsafe_distance"],
+        "unsafe_ttc_created": created["unsafe_ttc"] & unsafe["unsafe_ttc"],
+        "unsafe_ttc_appeared": unsafe["unsafe_ttc"] & ~created["unsafe_ttc"],
+        "slot_switches": n_switch,
+        "conflict_slot": np.where(np.isfinite(min_d), np.asarray(SLOTS)[slot_of_min], ""),
+        "conflict_frame": np.where(np.isfinite(min_d), np.argmin(d_all, axis=1), -1),
+        "fallback_steps": fallback,
         "filter_steps": n_mod,
         "filter_share": n_mod / np.maximum(r.steps, 1),
         "activated": n_mod > 0,
@@ -209,6 +276,10 @@ def summarize(episodes: pd.DataFrame, *, subsets: dict[str, Sequence[str]] | Non
                 "unsafe_distance_new": int(g.unsafe_distance_new.sum()),
                 "unsafe_ttc": int(g.unsafe_ttc.sum()),
                 "unsafe_ttc_new": int(g.unsafe_ttc_new.sum()),
+                **{f"{k}_{w}": int(g[f"{k}_{w}"].sum()) for k in ("collided", "unsafe_distance", "unsafe_ttc")
+                   for w in ("created", "appeared")},
+                "slot_switches": int(g.slot_switches.sum()),
+                "fallback_steps": int(g.fallback_steps.sum()),
                 "ttc_below_1.5_pct": 100.0 * float((g.min_ttc_s < 1.5).mean()),
                 "ttc_below_3.0_pct": 100.0 * float((g.min_ttc_s < 3.0).mean()),
                 "drac_conflicts": int((g.max_drac > DRAC_CONFLICT_FT_S2).sum()),

@@ -24,21 +24,28 @@ __all__ = [
     "scene_animation",
     "pick_showcase_merge",
     "closest_frame",
+    "filter_goals",
+    "goal_misses",
+    "goals_markdown",
+    "paired_filter_figure",
+    "pick_missed_merge",
+    "GOALS",
 ]
 
 #: Columns of summary.md's main table (summary.csv holds every column).
 SUMMARY_COLUMNS = (
     "policy", "traffic", "episodes", "merged", "failed", "collided", "collided_front", "collided_back",
-    "collided_leader", "unsafe_distance", "unsafe_ttc", "activations", "activations_pct", "modified_steps_pct",
-    "min_distance_p5_ft", "min_distance_p25_ft", "min_distance_p50_ft", "min_ttc_p5_s", "min_ttc_p25_s",
-    "min_ttc_p50_s",
+    "collided_leader", "collided_created", "unsafe_distance", "unsafe_distance_created", "unsafe_ttc",
+    "unsafe_ttc_created", "activations", "activations_pct", "modified_steps_pct", "mean_correction",
+    "fallback_steps", "filter_ms_per_step", "min_distance_p5_ft", "min_distance_p25_ft", "min_distance_p50_ft",
+    "min_ttc_p5_s", "min_ttc_p25_s", "min_ttc_p50_s",
 )
 
 
 def _md_table(df: pd.DataFrame) -> str:
     def fmt(v):
         if isinstance(v, (float, np.floating)):
-            return "inf" if np.isinf(v) else f"{v:.2f}"
+            return "-" if np.isnan(v) else "inf" if np.isinf(v) else f"{v:.3g}" if abs(v) < 1 else f"{v:.2f}"
         return str(v)
 
     head = "| " + " | ".join(df.columns) + " |"
@@ -74,15 +81,19 @@ def _thesis_side_by_side(summary: pd.DataFrame) -> list[str]:
     return out + [""]
 
 
-def summary_markdown(summary: pd.DataFrame, *, bc_errors: dict, sim_seconds: dict, notes: list[str]) -> str:
-    """summary.md: the table per subset ("all", "test"), the BC test error, timings, the thesis's
-    figures and the definitions."""
+def summary_markdown(summary: pd.DataFrame, *, bc_errors: dict, sim_seconds: dict, notes: list[str],
+                     goals: str | None = None) -> str:
+    """summary.md: the table per subset ("all", "test"), the filter goals (``goals``: the markdown of
+    :func:`goals_markdown`, if given), the BC test error, timings, the thesis's figures and the
+    definitions."""
     lines = ["# Chapter 5: merging on the NGSIM US-101 on-ramp", ""]
     for sub, title in (("all", "All merges"), ("test", "Held-out test merges only (never seen in training)")):
         part = summary[summary.subset == sub]
         if part.empty:
             continue
         lines += [f"## {title} ({int(part.episodes.iloc[0])} merges)", "", _md_table(part[list(SUMMARY_COLUMNS)]), ""]
+    if goals:
+        lines += [goals, ""]
     lines += ["## Beside the thesis (section 5.2.5: 280 merges, replayed traffic)", ""]
     lines += _thesis_side_by_side(summary)
     lines += ["", "## BC network error per output (ft/frame, by-merge split)", ""]
@@ -248,3 +259,140 @@ def pick_showcase_merge(episodes: pd.DataFrame, *, policy: str, traffic: str, te
     if part.empty:
         return str(episodes.merge_id.iloc[0])
     return str(part.sort_values("filter_steps", ascending=False).merge_id.iloc[0])
+
+
+# ----------------------------------------------------------------------------------------------------
+# issue 6: the QP filter's goals, the paired figure, a missed merge
+# ----------------------------------------------------------------------------------------------------
+#: Issue 6's goals for the QP filter: (name, episode column or "failed" or "correction").
+GOALS = (
+    ("0 collisions", "collided"),
+    ("0 unsafe (distance < 3.3 ft)", "unsafe_distance"),
+    ("0 unsafe (TTC < 1.5 s)", "unsafe_ttc"),
+    ("failed <= rule-based", "failed"),
+    ("mean correction < rule-based", "correction"),
+)
+
+
+def _step_mean_correction(e: pd.DataFrame) -> float:
+    """Mean ||a - a_bc|| over every modified step of the episodes (ft/frame)."""
+    w = e.filter_steps.to_numpy(float)
+    return float(np.nansum(e.mean_correction.to_numpy(float) * w) / max(w.sum(), 1.0))
+
+
+def _cause(row, col: str) -> str:
+    if col == "failed":
+        return f"failed ({row.reason})"
+    kind = "created" if bool(getattr(row, f"{col}_created")) else "appeared"
+    return f"{kind}, {row.conflict_slot} at frame {int(row.conflict_frame)}, {row.min_distance_ft:.1f} ft"
+
+
+def goal_misses(episodes: pd.DataFrame, *, qp: str = "bc+qp", rule: str = "bc+rule") -> pd.DataFrame:
+    """One row per (traffic, goal, merge) that the ``qp`` policy misses, with its cause.
+
+    Columns ``traffic``, ``goal``, ``merge_id``, ``test_merge``, ``cause``: for conflicts "created" (the
+    policy drove into it) or "appeared" (the vehicle was first shown already inside the threshold;
+    :mod:`safeopt.merge.metrics`), the slot and frame of the smallest distance; for "failed <=
+    rule-based", the merges that fail under ``qp`` but not under ``rule``, with the failure reason.
+    """
+    rows = []
+    for traffic, e in episodes[episodes.policy == qp].groupby("traffic", sort=False):
+        r = episodes[(episodes.policy == rule) & (episodes.traffic == traffic)].set_index("merge_id")
+        for goal, col in GOALS:
+            if col == "correction":
+                continue
+            if col == "failed":
+                rule_failed = r.outcome.reindex(e.merge_id).eq("failed").to_numpy()
+                miss = e[(e.outcome == "failed").to_numpy() & ~rule_failed]
+            else:
+                miss = e[e[col].astype(bool)]
+            for row in miss.itertuples(index=False):
+                rows.append((traffic, goal, row.merge_id, bool(row.test_merge), _cause(row, col)))
+    return pd.DataFrame(rows, columns=["traffic", "goal", "merge_id", "test_merge", "cause"])
+
+
+def filter_goals(episodes: pd.DataFrame, *, qp: str = "bc+qp", rule: str = "bc+rule") -> pd.DataFrame:
+    """Issue 6's goals per traffic mode and subset ("all", "test"): the QP's value, the target (0 or the
+    rule-based filter's value), whether it is met, and for conflicts how many were created by the
+    policy (the rest appeared: data artefacts). Mean correction: over every modified step."""
+    rows = []
+    subsets = {"all": np.ones(len(episodes), bool), "test": episodes.test_merge.to_numpy(bool)}
+    for sub, mask in subsets.items():
+        part = episodes[mask]
+        for traffic, e in part[part.policy.isin([qp, rule])].groupby("traffic", sort=False):
+            q, r = e[e.policy == qp], e[e.policy == rule]
+            if q.empty:
+                continue
+            for goal, col in GOALS:
+                if col == "correction":
+                    vq = round(_step_mean_correction(q), 4)
+                    vr = round(_step_mean_correction(r), 4) if not r.empty else float("nan")
+                    rows.append((sub, traffic, goal, vq, vr, bool(vq < vr), ""))
+                elif col == "failed":
+                    vq, vr = int((q.outcome == "failed").sum()), int((r.outcome == "failed").sum())
+                    rows.append((sub, traffic, goal, vq, vr if not r.empty else float("nan"), bool(vq <= vr), ""))
+                else:
+                    vq = int(q[col].sum())
+                    rows.append((sub, traffic, goal, vq, 0, vq == 0, str(int(q[f"{col}_created"].sum()))))
+    return pd.DataFrame(rows, columns=["subset", "traffic", "goal", "qp", "target", "met", "created by the policy"])
+
+
+def goals_markdown(episodes: pd.DataFrame, *, qp: str = "bc+qp", rule: str = "bc+rule",
+                   figure: str | None = None) -> str:
+    """The goals section of summary.md: :func:`filter_goals`, then every missed goal with its merges
+    and why (:func:`goal_misses`), and the name of the figure of one missed merge."""
+    goals = filter_goals(episodes, qp=qp, rule=rule)
+    lines = [f"## Issue 6 goals: {qp} against {rule}", "", _md_table(goals), ""]
+    misses = goal_misses(episodes, qp=qp, rule=rule)
+    if misses.empty:
+        lines += ["Every goal is met on every merge.", ""]
+    else:
+        lines += ["Merges that miss a goal and why (created: the policy closed the distance on a vehicle it was "
+                  "shown in time; appeared: the vehicle entered its slot already inside the threshold, a data "
+                  "artefact; failed: the episode ended unmerged, gore or traffic end):", ""]
+        for (traffic, goal), g in misses.groupby(["traffic", "goal"], sort=False):
+            items = "; ".join(f"{m} ({c}{', test' if t else ''})" for m, c, t in zip(g.merge_id, g.cause, g.test_merge))
+            lines.append(f"- {traffic}, {goal}: {len(g)}: {items}")
+        lines.append("")
+    if figure:
+        lines += [f"Figure of one missed merge: `{figure}`.", ""]
+    return "\n".join(lines)
+
+
+def pick_missed_merge(episodes: pd.DataFrame, *, policy: str = "bc+qp", traffic: str = "replay") -> str | None:
+    """The merge to draw for a missed goal: a created collision, else a created unsafe distance or
+    TTC, else any collision or unsafe episode, else a failed one (None if every goal is met)."""
+    e = episodes[(episodes.policy == policy) & (episodes.traffic == traffic)]
+    for col in ("collided_created", "unsafe_distance_created", "unsafe_ttc_created", "collided", "unsafe_distance",
+                "unsafe_ttc"):
+        hit = e[e[col].astype(bool)]
+        if not hit.empty:
+            return str(hit.sort_values("min_distance_ft").merge_id.iloc[0])
+    failed = e[e.outcome == "failed"]
+    return None if failed.empty else str(failed.merge_id.iloc[0])
+
+
+def paired_filter_figure(episodes: pd.DataFrame, *, traffic: str, a: str = "bc+rule", b: str = "bc+qp"):
+    """Per merge: mean correction (ft/frame) and minimum distance (ft, clipped at 60), filter ``a``
+    (x axis) against filter ``b`` (y axis); the diagonal and the 3.3 ft threshold drawn."""
+    import matplotlib.pyplot as plt
+
+    e = episodes[episodes.traffic == traffic]
+    ea = e[e.policy == a].set_index("merge_id")
+    eb = e[e.policy == b].set_index("merge_id").reindex(ea.index)
+    fig, axes = plt.subplots(1, 2, figsize=(10, 4.5))
+    for ax, col, label in zip(axes, ("mean_correction", "min_distance_ft"),
+                              ("mean correction (ft/frame)", "minimum distance (ft)")):
+        x = ea[col].astype(float).fillna(0.0).clip(upper=60)
+        y = eb[col].astype(float).fillna(0.0).clip(upper=60)
+        ax.scatter(x, y, s=12, alpha=0.7)
+        hi = float(max(x.max(), y.max(), 1e-3))
+        ax.plot([0, hi], [0, hi], "k--", lw=0.8)
+        if col == "min_distance_ft":
+            ax.axhline(3.3, color="r", lw=0.8)
+            ax.axvline(3.3, color="r", lw=0.8)
+        ax.set_xlabel(f"{a}: {label}")
+        ax.set_ylabel(f"{b}: {label}")
+    fig.suptitle(f"per merge, {a} vs {b} ({traffic} traffic, {len(ea)} merges)")
+    fig.tight_layout()
+    return fig

@@ -16,6 +16,7 @@ DEcreases towards it (``merge_sign = -1``), so "away from the target lane" is ``
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass
 
 import numpy as np
@@ -78,17 +79,27 @@ class RuleBasedFilter:
     """The hierarchical filter of eqs. 5.3-5.5 as a :class:`~safeopt.merge.scene.SafetyFilter`.
 
     ``info``: ``mode`` (n,) int (:data:`MODE_NAMES`), ``d_min``, ``d_front``, ``d_back``, ``d_gap`` (n,) ft.
-    The filter is memoryless (``reset`` does nothing).
+    The filter is memoryless; ``seconds`` and ``calls`` time its calls since the last ``reset``.
     """
 
     def __init__(self, params: RuleFilterParams = RuleFilterParams(), *, name: str = "rule") -> None:
         self.params = params
         self.name = name
+        self.seconds = 0.0
+        self.calls = 0
 
     def reset(self, n: int) -> None:
-        """No per-episode memory."""
+        """No per-episode memory; restarts the clock (:attr:`seconds`, :attr:`calls`)."""
+        self.seconds, self.calls = 0.0, 0
 
     def __call__(self, scene: Scene, a_bc: np.ndarray) -> FilterOutput:
+        t0 = time.perf_counter()
+        out = self._filter(scene, a_bc)
+        self.seconds += time.perf_counter() - t0
+        self.calls += 1
+        return out
+
+    def _filter(self, scene: Scene, a_bc: np.ndarray) -> FilterOutput:
         p = self.params
         a_bc = np.asarray(a_bc, float)
         if a_bc.shape != (scene.n, 2):
