@@ -81,8 +81,9 @@ def next_boxes(scene: Scene, a: np.ndarray):
 @settings(max_examples=120, deadline=None)
 @given(st.lists(merge_state, min_size=1, max_size=6), st.sampled_from(["face", "tangent"]))
 def test_filter_properties(states, halfplane):
+    """The minimal filter (the QP around a_bc itself; gap seeking off, see test_gap_seek_properties)."""
     scene, a_bc = make_scene(states)
-    cfg = QPFilterConfig(halfplane=halfplane)
+    cfg = QPFilterConfig(halfplane=halfplane, gap_seek=False)
     filt = QPSafetyFilter(cfg)
     filt.reset(scene.n)
     out = filt(scene, a_bc)
@@ -133,6 +134,60 @@ def test_filter_properties(states, halfplane):
     counts = filt.counts
     assert counts["steps"] == scene.n
     assert counts["passed"] + counts["corrected"] + counts["soft"] + counts["emergency"] == scene.n
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.lists(merge_state, min_size=1, max_size=6), st.sampled_from(["face", "tangent"]))
+def test_gap_seek_properties(states, halfplane):
+    """The default filter: where a merge stalls the QP is solved around a modified reference; its
+    certificate is checked against THAT QP, and every other property of the minimal filter holds."""
+    scene, a_bc = make_scene(states)
+    cfg = QPFilterConfig(halfplane=halfplane)
+    filt = QPSafetyFilter(cfg)
+    filt.reset(scene.n)
+    out = filt(scene, a_bc)
+    a, mode, info = out.action, out.info["mode"], out.info
+    ref, target = info["reference"], info["seek_target"]
+    assert np.all(np.isfinite(a)) and ref.shape == (scene.n, 2)
+    seek = target > 0
+    assert np.array_equal(ref[~seek], a_bc[~seek]) and np.array_equal(ref[seek, 0], a_bc[seek, 0])
+    assert np.all(a_bc[seek, 0] < 0.0) and np.all(scene.lane[seek] != 5)
+    assert filt.counts["seek"] == seek.sum()
+    cons_bc = build_constraints(scene, a_bc, cfg)
+    feasible_bc = np.all(np.einsum("nmd,nd->nm", cons_bc.G, a_bc) <= cons_bc.h, axis=1)
+    assert not np.any(seek & feasible_bc)  # a safe a_bc is never changed
+    assert np.all(mode[feasible_bc] == MODE_PASSED) and np.array_equal(a[feasible_bc], a_bc[feasible_bc])
+    cons = build_constraints(scene, ref, cfg)
+    ok = (mode == MODE_PASSED) | (mode == MODE_CORRECTED)
+    W = np.broadcast_to(filt.W, (scene.n, 2, 2))
+    mv, stn, co = qp2_residuals(ref, cons.G, cons.h, W, a, info["multipliers"])
+    assert np.all(mv[ok] <= ACCEPT_TOL) and np.all(stn[ok] <= ACCEPT_TOL) and np.all(co[ok] <= ACCEPT_TOL)
+    moved, pred = next_boxes(scene, a)
+    for name in OTHERS:
+        assert np.all(box_distance(moved, pred[name])[ok] >= CFG.d_safe - 1e-9)
+    # the reference's change of a_y stays within the comfort limits it was given
+    dv = ref[seek, 1] - scene.ego.vy[seek]
+    clipped = (ref[seek, 1] <= cfg.ay_bounds[0]) | (ref[seek, 1] >= cfg.ay_bounds[1])
+    assert np.all(((dv >= -cfg.seek_decel - 1e-12) & (dv <= cfg.seek_accel + 1e-12)) | clipped)
+    assert np.all(out.status[mode >= MODE_SOFT] == STATUS_FALLBACK)
+
+
+def test_a_merge_blocked_by_a_short_gap_seeks_the_nearest_gap():
+    # the ego at the lane line, beside a 20 ft gap between two cars: BC pushes left at its own speed
+    base = {"x": 62.0, "y": 700.0, "vy": 4.0, "lane": 6, "a_bc": (-0.3, 4.0), "zero_gap": False,
+            "front": (0.0, 0.0, 0.0, False), "back": (0.0, 0.0, 0.0, False), "leader": (0.0, 0.0, 0.0, False)}
+    st_ = dict(base, front=(-10.5, 12.0, 0.0, True), back=(-10.5, -8.0, 0.0, True))
+    scene, a_bc = make_scene([st_])
+    minimal = QPSafetyFilter(QPFilterConfig(gap_seek=False))
+    minimal.reset(1)
+    m_out = minimal(scene, a_bc)
+    assert m_out.action[0, 0] >= 0.0 and m_out.action[0, 1] == pytest.approx(4.0)  # stalls at BC's speed
+    seek = QPSafetyFilter()
+    seek.reset(1)
+    out = seek(scene, a_bc)
+    assert out.info["seek_target"][0] > 0 and out.action[0, 0] >= 0.0
+    assert out.action[0, 1] != pytest.approx(4.0)  # moves towards a gap, within the comfort limits
+    assert abs(out.action[0, 1] - 4.0) <= max(QPFilterConfig().seek_accel, QPFilterConfig().seek_decel) + 1e-12
 
 
 def test_degenerate_cases_by_hand():

@@ -47,6 +47,8 @@ __all__ = [
     "QPConstraints",
     "QPSafetyFilter",
     "build_constraints",
+    "gap_seek_reference",
+    "SEEK_TARGETS",
     "qp_filter_factory",
     "soft_qp",
     "SoftQPResult",
@@ -101,6 +103,19 @@ class QPFilterConfig:
         rho of the soft QP's slack term ``rho |s|^2``.
     emergency_brake:
         How much the emergency action lowers a_y below the reference (previous action or ego.vy), ft/frame.
+    gap_seek:
+        Modify the reference action when the filter stalls a merge (docs/qp_filter.md, section 9):
+        where BC moves left, the QP's action moves left less, and the binding reason is the gap rule
+        or the lateral ("right") face of the target-lane front or back car, the reference's a_y is
+        moved towards the nearest admissible gap (:func:`gap_seek_reference`) and the QP is solved
+        again around that reference. Off: the minimal correction of a_bc alone.
+    seek_horizon:
+        Frames over which the reference closes the distance to the chosen gap (v = v_car + shift / T).
+    seek_accel, seek_decel:
+        Largest change of a_y per frame that the reference asks for, ft/frame^2 (0.039 and 0.066:
+        half of nuPlan's 7.87 and 13.29 ft/s^2 comfort limits).
+    seek_jerk:
+        Largest change of that acceleration per frame, ft/frame^3 (0.0068: half of nuPlan's 13.55 ft/s^3).
     halfplane:
         ``"face"``: each distance row is a face of the vehicle's inflated box (the face that a_bc's next
         position meets best), its barrier margin h the separation from that face; ``"tangent"``: the
@@ -121,6 +136,11 @@ class QPFilterConfig:
     soft_penalty: float = 1e6
     emergency_brake: float = 0.25
     halfplane: str = "face"
+    gap_seek: bool = True
+    seek_horizon: float = 20.0
+    seek_accel: float = 0.039
+    seek_decel: float = 0.066
+    seek_jerk: float = 0.0068
 
     def __post_init__(self) -> None:
         def positive(name: str, v: float) -> None:
@@ -130,7 +150,8 @@ class QPFilterConfig:
         positive("d_safe", self.d_safe)
         if not (np.isfinite(self.gamma) and 0.0 < self.gamma <= 1.0):
             raise ModelError(f"QPFilterConfig.gamma must lie in (0, 1], got {self.gamma!r}")
-        for name in ("gap_min", "gap_zone", "soft_penalty", "emergency_brake"):
+        for name in ("gap_min", "gap_zone", "soft_penalty", "emergency_brake", "seek_horizon", "seek_accel",
+                     "seek_decel", "seek_jerk"):
             positive(name, getattr(self, name))
         if self.halfplane not in ("face", "tangent"):
             raise ModelError(f"QPFilterConfig.halfplane must be 'face' or 'tangent', got {self.halfplane!r}")
@@ -314,6 +335,65 @@ def build_constraints(scene: Scene, a_bc: np.ndarray, config: QPFilterConfig,
     return QPConstraints(G, h, normal, offset, side, dist_now, req, present, gap_active, lo, hi)
 
 
+#: ``info["seek_target"]`` codes of :func:`gap_seek_reference` (0: no modification).
+SEEK_TARGETS = ("none", "behind_back", "ahead_of_front", "behind_front", "ahead_of_back")
+
+
+def gap_seek_reference(scene: Scene, a_bc: np.ndarray, cons: QPConstraints, a_qp: np.ndarray,
+                       config: QPFilterConfig, acc_prev: np.ndarray | None = None):
+    """The modified reference of stalled merges (docs/qp_filter.md, section 9).
+
+    A merge is **stalled** when BC moves left (``a_bc_x < 0``), the QP's action ``a_qp`` moves left
+    less, the ego is not yet in lane 5, and the reason is the gap rule or a binding lateral ("right")
+    face row of the target-lane front or back car. For it the candidate longitudinal shifts of the
+    ego's front (ft, now) that would make the lateral move admissible are: behind the back car
+    (``back.rear - d - y``), ahead of the front car (``front.y + d + L_e - y``) and, when the gap is at
+    least ``gap_min`` long, into it (behind the front car / ahead of the back car). The smallest
+    ``|shift|`` is chosen; the reference speed is the chosen car's ``vy + shift / seek_horizon``,
+    reached from the ego's last displacement ``scene.ego.vy`` with the change of a_y limited to
+    ``[-seek_decel, seek_accel]`` and to ``acc_prev +- seek_jerk`` (``acc_prev`` (n,): the last change
+    of a_y, ft/frame^2, NaN or None when unknown), then clipped to the a_y bounds. a_x stays a_bc_x.
+
+    Returns ``(a_ref (n, 2), stalled (n,) bool, target (n,) int (:data:`SEEK_TARGETS`), shift (n,) ft)``;
+    ``a_ref = a_bc`` and target 0 where not stalled (or no candidate exists).
+    """
+    n = scene.n
+    ego, F, B = scene.ego, scene.front, scene.back
+    d = config.d_safe
+    margins = cons.margins(a_qp)
+    lateral = np.zeros(n, bool)
+    for r in (0, 1):  # front, back: the ego right of the car's box, that row binding
+        lateral |= cons.present[:, r] & (cons.side[:, r] == 1) & (margins[:, r] <= cons.required[:, r] + 1e-9)
+    stalled = ((a_bc[:, 0] < -1e-9) & (a_qp[:, 0] > a_bc[:, 0] + 1e-9) & (scene.lane != 5)
+               & (cons.gap_active | lateral))
+    gap = np.where(F.present & B.present, F.rear - B.y, np.inf)
+    gap_ok = gap >= config.gap_min
+    cand = np.full((n, 4), np.nan)
+    cand[:, 0] = np.where(B.present, B.rear - d - ego.y, np.nan)
+    cand[:, 1] = np.where(F.present, F.y + d + ego.length - ego.y, np.nan)
+    cand[:, 2] = np.where(F.present & gap_ok & (ego.y > F.rear - d), F.rear - d - ego.y, np.nan)
+    cand[:, 3] = np.where(B.present & gap_ok & (ego.rear < B.y + d), B.y + d + ego.length - ego.y, np.nan)
+    has = stalled & np.isfinite(cand).any(axis=1)
+    pick = np.argmin(np.where(np.isfinite(cand), np.abs(cand), np.inf), axis=1)
+    rows = np.arange(n)
+    shift = np.where(has, cand[rows, np.minimum(pick, 3)], 0.0)
+    v_car = np.where(np.isin(pick, (0, 3)), B.vy, F.vy)
+    v_target = v_car + shift / config.seek_horizon
+    base = ego.vy
+    lo = np.full(n, -config.seek_decel)
+    hi = np.full(n, config.seek_accel)
+    if acc_prev is not None:
+        known = np.isfinite(acc_prev)
+        ap = np.where(known, acc_prev, 0.0)
+        lo = np.where(known, np.clip(ap - config.seek_jerk, lo, hi), lo)
+        hi = np.where(known, np.clip(ap + config.seek_jerk, lo, hi), hi)
+    ay = np.clip(base + np.clip(v_target - base, lo, hi), config.ay_bounds[0], config.ay_bounds[1])
+    a_ref = a_bc.copy()
+    a_ref[has, 1] = ay[has]
+    target = np.where(has, pick + 1, 0)
+    return a_ref, has, target, np.where(has, shift, 0.0)
+
+
 # ----------------------------------------------------------------------------------------------------
 # fallbacks
 # ----------------------------------------------------------------------------------------------------
@@ -435,7 +515,10 @@ class QPSafetyFilter:
     or of the soft QP where it was needed; the soft QP's multipliers replace the QP's there),
     ``slack`` (n, 3) of the distance rows (soft QP),
     ``side`` (n, 3), ``margins_bc`` / ``margins`` (n, 3) next separations with a_bc / with the action,
-    ``required`` (n, 3), ``infeasibility`` (n,) (the hard QP's smallest uniform relaxation), and
+    ``required`` (n, 3), ``infeasibility`` (n,) (the hard QP's smallest uniform relaxation),
+    ``reference`` (n, 2) the reference the QP was solved around (a_bc, or the gap-seeking reference of
+    :func:`gap_seek_reference` where the merge stalled; the certificate is that QP's),
+    ``seek_target`` (n,) (:data:`SEEK_TARGETS` index, 0 none) and ``seek_shift`` (n,) ft, and
     ``solve_time`` (n,) the wall time of the call divided over its n merges, s.
     """
 
@@ -444,36 +527,34 @@ class QPSafetyFilter:
     def __init__(self, config: QPFilterConfig | None = None) -> None:
         self.config = config if config is not None else QPFilterConfig()
         self.W = np.diag(np.asarray(self.config.weight, float))
-        self.counts = {"steps": 0, "passed": 0, "corrected": 0, "soft": 0, "emergency": 0}
+        self.counts = {"steps": 0, "passed": 0, "corrected": 0, "soft": 0, "emergency": 0, "seek": 0}
         self.seconds = 0.0  # wall time spent in calls (solve time per step = seconds / calls)
         self.calls = 0
         self._prev: np.ndarray | None = None
+        self._prev2: np.ndarray | None = None
 
     def reset(self, n: int) -> None:
         """Start a batch of n episodes: forget the previous actions (rate limits) and restart
         :attr:`counts`, :attr:`seconds` and :attr:`calls` (so that they describe one simulation run)."""
         self._prev = np.full((int(n), 2), np.nan)
+        self._prev2 = np.full((int(n), 2), np.nan)
         self.counts = dict.fromkeys(self.counts, 0)
         self.seconds, self.calls = 0.0, 0
 
-    def __call__(self, scene: Scene, a_bc: np.ndarray) -> FilterOutput:
-        t0 = time.perf_counter()
-        a_bc = _check_scene(scene, a_bc)
+    def _solve(self, scene: Scene, a0: np.ndarray, prev: np.ndarray | None) -> SimpleNamespace:
+        """Build and solve the QP around the reference ``a0`` (n, 2), with the fallbacks of section 8."""
         n = scene.n
-        prev = self._prev if (self._prev is not None and self._prev.shape[0] == n) else None
-        if prev is not None:
-            prev = np.where((scene.frame == 0)[:, None], np.nan, prev)
-        cons = build_constraints(scene, a_bc, self.config, prev)
-        sol = solve_qp2_batch(a_bc, cons.G, cons.h, W=self.W)
+        cons = build_constraints(scene, a0, self.config, prev)
+        sol = solve_qp2_batch(a0, cons.G, cons.h, W=self.W)
         ok = sol.accepted()
-        action = np.where(ok[:, None], sol.a, a_bc)
-        mode = np.where(ok, np.where(np.all(sol.a == a_bc, axis=1), MODE_PASSED, MODE_CORRECTED), MODE_SOFT)
+        action = np.where(ok[:, None], sol.a, a0)
+        mode = np.where(ok, np.where(np.all(sol.a == a0, axis=1), MODE_PASSED, MODE_CORRECTED), MODE_SOFT)
         mv, st, co = sol.max_violation.copy(), sol.stationarity.copy(), sol.complementarity.copy()
         lam = np.where(ok[:, None], sol.multipliers, 0.0)
         slack = np.zeros((n, 3))
         bad = np.flatnonzero(~ok)
         if bad.size:
-            soft = soft_qp(a_bc[bad], cons.G[bad], cons.h[bad], self.W, self.config.soft_penalty)
+            soft = soft_qp(a0[bad], cons.G[bad], cons.h[bad], self.W, self.config.soft_penalty)
             good, e = bad[soft.accepted], bad[~soft.accepted]
             action[good], slack[good], lam[good] = soft.a[soft.accepted], soft.slack[soft.accepted], \
                 soft.multipliers[soft.accepted]
@@ -484,29 +565,72 @@ class QPSafetyFilter:
                     ref = np.where(np.isfinite(prev[e, 1]), prev[e, 1], ref)
                 action[e] = _emergency(cons.take(e), ref, self.config.emergency_brake)
                 mode[e] = MODE_EMERGENCY
+        return SimpleNamespace(cons=cons, action=action, mode=mode, mv=mv, st=st, co=co, lam=lam, slack=slack,
+                               active=sol.active & ok[:, None],
+                               infeasibility=np.where(sol.status == QP_OPTIMAL, 0.0, sol.infeasibility))
+
+    def __call__(self, scene: Scene, a_bc: np.ndarray) -> FilterOutput:
+        t0 = time.perf_counter()
+        a_bc = _check_scene(scene, a_bc)
+        n = scene.n
+        prev = self._prev if (self._prev is not None and self._prev.shape[0] == n) else None
+        prev2 = self._prev2 if (self._prev2 is not None and self._prev2.shape[0] == n) else None
+        if prev is not None:
+            prev = np.where((scene.frame == 0)[:, None], np.nan, prev)
+        r = self._solve(scene, a_bc, prev)
+        reference = a_bc.copy()
+        seek_target = np.zeros(n, np.int8)
+        seek_shift = np.zeros(n)
+        if self.config.gap_seek:
+            acc_prev = None
+            if prev is not None and prev2 is not None:
+                acc_prev = np.where(scene.frame >= 2, prev[:, 1] - prev2[:, 1], np.nan)
+            a_ref, seek, target, shift = gap_seek_reference(scene, a_bc, r.cons, r.action, self.config, acc_prev)
+            idx = np.flatnonzero(seek)
+            if idx.size:
+                r2 = self._solve(scene.take(idx), a_ref[idx], None if prev is None else prev[idx])
+                use = r2.mode != MODE_EMERGENCY  # a certified action around the modified reference
+                k = idx[use]
+                for f in ("action", "mv", "st", "co", "lam", "slack", "active", "infeasibility"):
+                    getattr(r, f)[k] = getattr(r2, f)[use]
+                r.mode[k] = np.where(r2.mode[use] == MODE_SOFT, MODE_SOFT, MODE_CORRECTED)
+                reference[k] = a_ref[k]
+                seek_target[k] = target[k]
+                seek_shift[k] = shift[k]
+                # the constraints reported are those of the QP that produced the action
+                cons = r.cons
+                cons2 = r2.cons.take(np.flatnonzero(use))
+                for f in QPConstraints.__dataclass_fields__:
+                    getattr(cons, f)[k] = getattr(cons2, f)
+        cons, action, mode = r.cons, r.action, r.mode
         status = np.choose(mode, [STATUS_PASSED, STATUS_CORRECTED, STATUS_FALLBACK, STATUS_FALLBACK]).astype(np.int8)
         modified = np.any(action != a_bc, axis=1)
+        self._prev2 = None if prev is None else prev.copy()
         self._prev = action.copy()
         for key, code in (("passed", MODE_PASSED), ("corrected", MODE_CORRECTED), ("soft", MODE_SOFT),
                           ("emergency", MODE_EMERGENCY)):
             self.counts[key] += int(np.sum(mode == code))
         self.counts["steps"] += n
+        self.counts["seek"] += int(np.sum(seek_target > 0))
         elapsed = time.perf_counter() - t0
         self.seconds += elapsed
         self.calls += 1
         info = {
             "mode": mode.astype(np.int8),
-            "multipliers": lam,
-            "active": sol.active & ok[:, None],
-            "max_violation": mv,
-            "stationarity": st,
-            "complementarity": co,
-            "slack": slack,
+            "multipliers": r.lam,
+            "active": r.active,
+            "max_violation": r.mv,
+            "stationarity": r.st,
+            "complementarity": r.co,
+            "slack": r.slack,
             "side": cons.side,
             "margins_bc": cons.margins(a_bc),
             "margins": cons.margins(action),
             "required": cons.required,
-            "infeasibility": np.where(sol.status == QP_OPTIMAL, 0.0, sol.infeasibility),
+            "infeasibility": r.infeasibility,
+            "reference": reference,
+            "seek_target": seek_target,
+            "seek_shift": seek_shift,
             "solve_time": np.full(n, elapsed / max(n, 1)),
         }
         return FilterOutput(action=action, modified=modified, status=status,
