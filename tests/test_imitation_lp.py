@@ -246,8 +246,8 @@ def test_ipm_backend_refuses_what_it_cannot_solve():
     from safeopt.imitation.ipm import solve_standard_lp
     from safeopt.solvers import LinearProgram
 
-    with pytest.raises(SolverError, match="equality rows and bounds only"):
-        solve_standard_lp(LinearProgram([1.0], A_ub=[[1.0]], b_ub=[1.0]))
+    ineq = solve_standard_lp(LinearProgram([-1.0, -1.0], A_ub=[[1.0, 2.0]], b_ub=[2.0], ub=[1.0, np.inf]))
+    assert ineq.x == pytest.approx([1.0, 0.5], abs=1e-7) and ineq.y_ub[0] == pytest.approx(0.5, abs=1e-7)
     with pytest.raises(SolverError, match="finite lower bounds"):
         solve_standard_lp(LinearProgram([1.0, 1.0], A_eq=[[1.0, 1.0]], b_eq=[1.0], lb=-np.inf))
     with pytest.raises(SolverError, match="lb < ub"):

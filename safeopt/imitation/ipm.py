@@ -122,13 +122,14 @@ def _factor(M: sp.csc_matrix, reg: float):
 
 def solve_standard_lp(lp: LinearProgram, *, tol: float = DEFAULT_TOL, max_iter: int = 150,
                       inner_tol: float | None = None, history: list | None = None) -> LPSolution:
-    """Solve ``lp`` (equality rows and finite lower bounds only) by the normal-equation IPM.
+    """Solve ``lp`` (finite lower bounds) by the normal-equation IPM.
 
     Parameters
     ----------
     lp:
-        A :class:`~safeopt.solvers.LinearProgram` with no inequality rows and finite ``lb``
-        (``ub`` may be infinite); lower bounds are shifted to 0 internally.
+        A :class:`~safeopt.solvers.LinearProgram` with finite ``lb`` (``ub`` may be infinite); lower
+        bounds are shifted to 0 internally, and inequality rows ``A_ub x <= b_ub`` get slack columns
+        ``s >= 0`` (their duals ``y_ub`` are the slacks' reduced costs).
     tol:
         Acceptance tolerance of safeopt's certificate (:func:`safeopt.solvers.verified_solution`).
     inner_tol:
@@ -142,24 +143,30 @@ def solve_standard_lp(lp: LinearProgram, *, tol: float = DEFAULT_TOL, max_iter: 
     Raises
     ------
     SolverError
-        If the program has inequality rows or infinite lower bounds, if the iteration limit is reached,
-        or if the certificate fails.
+        If the program has infinite lower bounds, if the iteration limit is reached, or if the
+        certificate fails.
     """
     t0 = time.perf_counter()
-    if lp.m_ub:
-        raise SolverError("the 'ipm' backend takes equality rows and bounds only; use backend='clarabel'.",
-                          solver=NAME, status="unsupported")
     if not np.all(np.isfinite(lp.lb)):
         raise SolverError("the 'ipm' backend needs finite lower bounds; use backend='clarabel'.",
                           solver=NAME, status="unsupported")
     eps = tol / 10.0 if inner_tol is None else inner_tol
-    A = lp.A_eq.tocsr()
+    n0, m_eq, m_ub = lp.n, lp.m_eq, lp.m_ub
+    if m_ub:  # slack columns: [A_eq 0; A_ub I] (x, s) = (b_eq, b_ub), s >= 0
+        A = sp.bmat([[lp.A_eq, sp.csr_matrix((m_eq, m_ub))], [lp.A_ub, sp.identity(m_ub, format="csr")]],
+                    format="csr")
+        lo = np.concatenate([lp.lb, np.zeros(m_ub)])
+        u = np.concatenate([lp.ub, np.full(m_ub, np.inf)]) - lo
+        b = np.concatenate([lp.b_eq, lp.b_ub]) - A @ lo
+        c = np.concatenate([lp.c, np.zeros(m_ub)])
+    else:
+        A = lp.A_eq.tocsr()
+        lo = lp.lb
+        u = lp.ub - lo
+        b = lp.b_eq - A @ lo
+        c = lp.c
     AT = A.T.tocsr()
     m, n = A.shape
-    lo = lp.lb
-    u = lp.ub - lo
-    b = lp.b_eq - A @ lo
-    c = lp.c
     U = np.isfinite(u)
     uU = np.where(U, u, 0.0)
     bnorm = 1.0 + float(np.max(np.abs(b), initial=0.0))
@@ -237,6 +244,6 @@ def solve_standard_lp(lp: LinearProgram, *, tol: float = DEFAULT_TOL, max_iter: 
         raise SolverError(f"the 'ipm' backend stopped ({status}) at scaled residual/gap {best[0]:.2e} > tol = "
                           f"{tol:g}; try backend='clarabel'.", solver=NAME, status=status)
     # safeopt's convention: c + A' y_eq = r (reduced costs); here c - A' y = z - w
-    x_out = np.clip(x, 0.0, np.where(U, uU, np.inf)) + lo
-    return verified_solution(lp, x_out, -y, np.zeros(0), status=status, solver=NAME,
+    x_out = (np.clip(x, 0.0, np.where(U, uU, np.inf)) + lo)[:n0]
+    return verified_solution(lp, x_out, -y[:m_eq], -y[m_eq:], status=status, solver=NAME,
                              wall_time=time.perf_counter() - t0, iterations=it, tol=tol)

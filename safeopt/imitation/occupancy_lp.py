@@ -71,8 +71,8 @@ def certified_solve(lp: LinearProgram, *, backend: str, tol: float, what: str, h
     """Solve ``lp`` and return it only with a verified certificate.
 
     ``backend``: ``"ipm"`` (:mod:`safeopt.imitation.ipm`, the normal-equation interior-point method),
-    ``"auto"`` (``"ipm"`` for equality-and-bound LPs, falling back to Clarabel if it fails, and Clarabel
-    for LPs with inequality rows or free variables; the certificate's ``solver`` names the backend that
+    ``"auto"`` (``"ipm"`` when every variable has a finite lower bound, falling back to Clarabel if it
+    fails, and Clarabel for LPs with free variables; the certificate's ``solver`` names the backend that
     produced the answer), or any backend of :func:`safeopt.solvers.solve_lp`. Infeasibility is reported
     with ``what`` (the LP's name) and ``hint`` (what to change).
     """
@@ -82,7 +82,7 @@ def certified_solve(lp: LinearProgram, *, backend: str, tol: float, what: str, h
         if backend == "ipm":
             return solve_standard_lp(lp, tol=tol, **options)
         if backend == "auto":
-            if lp.m_ub == 0 and np.all(np.isfinite(lp.lb)):
+            if np.all(np.isfinite(lp.lb)):
                 try:
                     return solve_standard_lp(lp, tol=tol)
                 except SolverError:
@@ -170,19 +170,32 @@ def solve_on_face(
 ) -> tuple[np.ndarray, LPSolution]:
     """The tie-break LP: minimise ``c2 . x`` over the optimal face of ``lp``; returns ``(x, solution)``.
 
-    ``lp.c`` is the first objective (in ``lp``'s variables) and ``optimum`` its optimal value; the face is
-    given by the pinned variables ``fixed``/``x_fixed`` and ``tight`` rows (:func:`optimal_face`), which yields a
-    well-conditioned LP in fewer variables. The answer is accepted only if ``lp.c . x <= optimum +
-    slack``; otherwise (a misclassified variable) the slab ``lp.c . x <= optimum + slack`` is solved
-    over all variables instead.
+    ``lp.c`` is the first objective (in ``lp``'s variables) and ``optimum`` its optimal value. The face
+    is given by the pinned variables ``fixed``/``x_fixed`` and ``tight`` rows (:func:`optimal_face`),
+    which yields a well-conditioned LP in fewer variables; the row ``lp.c . x <= optimum + slack`` is
+    added to it as a guard against a wrongly pinned variable (on the face it is nearly inactive, so
+    unlike the bare slab it does not make the LP thin). Only if that LP fails is the slab
+    ``lp.c . x <= optimum + slack`` solved over all variables.
     """
     cap = optimum + slack
-    sol = certified_solve(restrict(lp, fixed, x_fixed, c2, tight), backend=backend, tol=tol, what=what, hint=hint,
-                          **options)
-    x = np.where(fixed, x_fixed, 0.0)
-    x[~fixed] = sol.x
-    if float(lp.c @ x) <= cap:
-        return x, sol
+    face = restrict(lp, fixed, x_fixed, c2, tight)
+    # the cap row keeps the first objective within slack even if a variable was pinned wrongly; on the
+    # face it is (nearly) inactive, so unlike the bare slab it does not make the LP thin
+    xf = np.where(fixed, x_fixed, 0.0)
+    cap_row = sp.csr_matrix(lp.c[~fixed][None, :])
+    A_ub = cap_row if face.m_ub == 0 else sp.vstack([face.A_ub, cap_row], format="csr")
+    b_ub = np.append(face.b_ub, cap - float(lp.c @ xf))
+    face = LinearProgram(face.c, A_eq=face.A_eq if face.m_eq else None, b_eq=face.b_eq if face.m_eq else None,
+                         A_ub=A_ub, b_ub=b_ub, lb=face.lb, ub=face.ub)
+    try:
+        sol = certified_solve(face, backend=backend, tol=tol, what=what, hint=hint, **options)
+    except SolverError:
+        sol = None
+    if sol is not None:
+        x = xf.copy()
+        x[~fixed] = sol.x
+        if float(lp.c @ x) <= cap * (1 + 1e-9) + 1e-12:
+            return x, sol
     row = sp.csr_matrix(lp.c[None, :]) if lp.m_ub == 0 else sp.vstack([lp.A_ub, lp.c[None, :]], format="csr")
     slab = LinearProgram(c2, A_eq=lp.A_eq if lp.m_eq else None, b_eq=lp.b_eq if lp.m_eq else None,
                          A_ub=row, b_ub=np.append(lp.b_ub, cap), lb=lp.lb, ub=lp.ub)
