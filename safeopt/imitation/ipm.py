@@ -4,12 +4,15 @@ The imitation LPs of this package are in standard form with bounds,
 
     min c'x   s.t.   A x = b,   0 <= x <= u   (u_j may be +inf),
 
-with ``A`` the flow matrix ``F`` (one row per state) stacked with a few feature rows. A general conic
-solver factors the quasi-definite KKT system of size ``n + m + #bounds`` (about ``12 S`` on a gridworld),
-whose fill is large; here each iteration factors only the ``m x m`` normal matrix ``A D A'``, which for
-``F`` couples states two transitions apart (a sparse, grid-like matrix that SuperLU factors with a
-minimum-degree ordering in tens of milliseconds at ``S = 10^4``). The method is Mehrotra's
-predictor-corrector with separate primal and dual step lengths.
+with ``A`` the flow matrix ``F`` (one row per state) stacked with a few feature rows (inequality rows
+get slack columns). A general conic solver factors the quasi-definite KKT system of size
+``n + m + #bounds`` (about ``12 S`` on a gridworld), whose fill is large; here each iteration factors
+only the ``m x m`` normal matrix ``A D A'``, which for ``F`` couples states two transitions apart (a
+sparse, grid-like matrix: QDLDL with its AMD analysis done once and reused, or SuperLU with a
+minimum-degree ordering, factor it in tens of milliseconds at ``S = 10^4``). The method is Mehrotra's
+predictor-corrector with separate primal and dual step lengths, Mehrotra's starting point, one step of
+iterative refinement per solve, and a best-iterate safeguard for the endgame, where the normal
+equations lose accuracy.
 
 The answer is never trusted on the method's word: it is converted to safeopt's sign conventions and
 passed through :func:`safeopt.solvers.verified_solution`, which recomputes the primal residual, dual
