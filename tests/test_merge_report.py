@@ -5,7 +5,6 @@ from dataclasses import replace
 
 import matplotlib
 import numpy as np
-import pandas as pd
 from test_merge_sim import constant, make_merge
 
 from safeopt.merge import report
@@ -38,6 +37,19 @@ def test_a_gap_the_policy_closes_is_a_created_conflict():
     ep = episode_metrics(ro).iloc[0]
     assert ep.collided and ep.collided_created and not ep.collided_appeared
     assert ep.unsafe_distance_created and ep.unsafe_ttc_created
+
+
+def test_a_car_handed_from_one_slot_to_another_keeps_where_it_entered():
+    # the leader enters at frame 5, 20 ft ahead, and is closed on at 1 ft/frame; from frame 5 to 22 it
+    # is shown in slot "front2", then in "leader" (at 2 ft): one car, a conflict the policy created
+    ro = simulate([late_leader(gap=40.0, start=5)], constant(0.0, 5.0), config=SimConfig(extra_frames=3))
+    lead, f2 = ro.others["leader"], ro.others["front2"]
+    for fld in f2:
+        f2[fld][:, 5:23] = lead[fld][:, 5:23]
+    lead["present"][:, 5:23] = False
+    ep = episode_metrics(ro).iloc[0]
+    assert ep.collided_created and ep.unsafe_distance_created and ep.slot_switches == 1
+    assert slot_segments(ro.others["leader"])[0, 23] == 23  # the slot alone would call it a new vehicle
 
 
 def small_comparison():
@@ -97,7 +109,6 @@ def test_paired_and_missed_merge_figures_are_drawn():
     ro = res.rollouts[("bc+qp", "replay")]
     snap = report.scene_snapshot(ro, ro.merge_ids.index(mid))
     assert snap.axes[0].patches  # the cars are drawn
-    empty = pd.DataFrame(res.episodes[res.episodes.policy == "bc+qp"].assign(
-        collided=False, unsafe_distance=False, unsafe_ttc=False, collided_created=False,
-        unsafe_distance_created=False, unsafe_ttc_created=False, outcome="merged"))
-    assert report.pick_missed_merge(empty) is None
+    clean = res.episodes.assign(collided=False, unsafe_distance=False, unsafe_ttc=False, collided_created=False,
+                                unsafe_distance_created=False, unsafe_ttc_created=False, outcome="merged")
+    assert report.pick_missed_merge(clean) is None and report.goal_misses(clean).empty

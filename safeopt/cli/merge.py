@@ -52,9 +52,10 @@ def register(sub) -> None:
     p.add_argument("--filters", nargs="+", choices=tuple(FILTERS), default=["rule"],
                    help="safety filters to compare (default: rule; qp and predictive come from "
                    "safeopt.merge.filters.qp / .predictive)")
-    p.add_argument("--neighbours", choices=("human", "pool"), default="human",
-                   help="front/back cars: the recorded human's (default) or chosen around the simulated car "
-                   "among every target-lane car of the files (see safeopt.merge.neighbours)")
+    p.add_argument("--neighbours", choices=("human", "pool"), default="pool",
+                   help="front/back cars of the simulated policies: chosen around the simulated car among every "
+                   "target-lane car of the files, with the second-nearest ahead and behind (default; see "
+                   "safeopt.merge.neighbours), or the recorded human's as the processed files hold them")
     p.add_argument("--extra-frames", type=int, default=20, metavar="K",
                    help="frames the recorded traffic is extended at constant velocity (default 20 = 2 s)")
     p.add_argument("--quick", action="store_true", help=f"{QUICK_EPOCHS} epochs and every 2nd merge (smoke run)")
@@ -176,8 +177,13 @@ def run(args) -> int:
         + ("with --neighbours human (this run) a policy that is elsewhere still sees, and is checked against, "
            "the human's front/back cars." if args.neighbours == "human" else
            "with --neighbours pool (this run) the front/back cars are chosen around the simulated car among "
-           "every target-lane car the files record at that frame (cars that were nobody's neighbour are "
-           "missing)."),
+           "every target-lane car the files record at that frame, with the second-nearest ahead and behind "
+           "(front2, back2) shown to the filters and checked by the metrics (cars that were nobody's "
+           "neighbour are missing)."),
+        "conflicts created vs appeared (the *_created columns): a conflict is 'appeared' when its vehicle "
+        "entered the scene (followed across slots) already below the threshold, a data artefact no filter "
+        "can act on; 'created' otherwise. fallback_steps: steps with status FALLBACK; filter_ms_per_step: "
+        "filter wall time per simulated step of all merges at once.",
     ]
     _atomic(out / "episodes.csv", lambda tmp: res.episodes.to_csv(tmp, index=False))
     _atomic(out / "summary.csv", lambda tmp: res.summary.to_csv(tmp, index=False))
@@ -249,7 +255,7 @@ def reproduce_stage(out_dir: Path, *, quick: bool) -> None:
     args = argparse.Namespace(
         out=Path(out_dir) / "merge", data=folder, epochs=None, seed=0, retrain=False,
         traffic=["replay", "reactive"], filters=["rule"], quick=quick, max_merges=None, extra_frames=20,
-        neighbours="human",
+        neighbours="pool",
         save_trajectories=False,
         merge_id=None, no_figures=False, no_progress=True,
     )

@@ -51,14 +51,16 @@ def run_comparison(
     filters: Mapping[str, SafetyFilter],
     traffics: Sequence[str] = ("replay", "reactive"),
     extra_frames: int = 20,
-    neighbours: str = "human",
+    neighbours: str = "pool",
     progress: bool = False,
     policy_name: str = "bc",
 ) -> ComparisonResult:
     """Run the human row, ``policy`` alone and ``policy`` + each filter in each traffic mode.
 
     Policies are named ``"human"``, ``policy_name`` and ``f"{policy_name}+{filter name}"``; the
-    human row's traffic is "recorded". ``neighbours``: see :class:`~safeopt.merge.sim.SimConfig`.
+    human row's traffic is "recorded". ``neighbours``: see :class:`~safeopt.merge.sim.SimConfig`; the
+    default "pool" shows every simulated policy and filter the cars around the simulated ego (the
+    human row is the recording).
     Aggregates are over all merges and over ``test_ids`` alone.
     """
     rec = recorded_traffic(merges, extra_frames=extra_frames)

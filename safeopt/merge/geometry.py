@@ -118,10 +118,17 @@ def rule_distances(scene: Scene) -> dict[str, np.ndarray]:
     - ``d_gap``: the gap's length, rear of the front car minus front of the back car (the data's
       ``front_gap``); ``inf`` when either car is absent.
 
-    Absent vehicles give ``inf``.
+    ``scene.others`` (further target-lane cars, :class:`~safeopt.merge.scene.Scene`) count towards
+    ``d_front`` when their front is at or ahead of the ego's front, else towards ``d_back``; ``d_gap``
+    stays the front/back gap. Absent vehicles give ``inf``.
     """
     d_front = box_distance(scene.ego, scene.front)
     d_back = box_distance(scene.ego, scene.back)
+    for o in scene.others:  # further target-lane cars: ahead of the ego's front or behind it
+        d_o = box_distance(scene.ego, o)
+        ahead = o.y >= scene.ego.y
+        d_front = np.where(ahead, np.minimum(d_front, d_o), d_front)
+        d_back = np.where(~ahead, np.minimum(d_back, d_o), d_back)
     d_leader = box_distance(scene.ego, scene.leader)
     both = scene.front.present & scene.back.present
     d_gap = np.where(both, scene.front.rear - scene.back.y, np.inf)

@@ -20,15 +20,16 @@ Definitions (every distance in ft, between the closest points of the boxes of
   is the "collided" outcome, for the recorded human row it reports the recording as it is
   (position noise, assumed sizes).
 - appeared vs created (DOMAIN.md: separate the conflicts that already exist when a vehicle enters the
-  scene from those the policy creates): each slot's timeline is cut into identity segments
-  (:func:`slot_segments`: a new segment where the vehicle appears or its position jumps by more than
-  :data:`SWITCH_JUMP_FT` beyond its own velocity, i.e. the slot now holds another vehicle). A conflict
-  (distance < 3.3 ft, TTC < 1.5 s, or overlap) belongs to the segment of the vehicle it is with; it is
-  **appeared** when that segment began (at frame 0 or later) already below the same threshold (the
-  vehicle was first shown inside it: a data artefact no filter can act on), else **created**.
+  scene from those the policy creates): every vehicle is followed across frames and slots
+  (:func:`vehicle_first_values`: the vehicle of a slot continues one of the previous frame, in any
+  slot, when it moved by that one's velocity within :data:`SWITCH_JUMP_FT`; otherwise it ENTERS the
+  scene there: it appears, or a slot switched to a car not shown before). A conflict (distance <
+  3.3 ft, TTC < 1.5 s, or overlap) is **appeared** when its vehicle entered the scene (at frame 0 or
+  later) already below the same threshold (first shown inside it: a data artefact no filter can
+  act on), else **created**.
   ``collided_created``, ``unsafe_distance_created``, ``unsafe_ttc_created``: at least one created
   conflict; ``*_appeared``: conflicts, but only appeared ones (so ``unsafe = created + appeared``).
-  ``slot_switches``: segments begun after frame 0 (all slots); ``conflict_slot``: the slot of the
+  ``slot_switches``: vehicles entering after frame 0 (all slots); ``conflict_slot``: the slot of the
   smallest distance; ``conflict_frame``: its frame.
 - filter: ``fallback_steps`` (steps with status FALLBACK), ``filter_steps`` (modified steps),
   ``filter_share`` (of the steps), ``activated`` (at least one), ``mean_correction`` /
@@ -59,6 +60,7 @@ __all__ = [
     "COMFORT_LIMITS",
     "SWITCH_JUMP_FT",
     "slot_segments",
+    "vehicle_first_values",
     "episode_metrics",
     "summarize",
 ]
@@ -101,6 +103,48 @@ def slot_segments(slot: dict) -> np.ndarray:
         start[:, 1:] = pres[:, 1:] & (~pres[:, :-1] | jump)
     idx = np.where(start, np.arange(H1)[None, :], 0)
     return np.maximum.accumulate(idx, axis=1)
+
+
+def _continues(o: dict, p: dict, t: int) -> np.ndarray:
+    """(n,) the vehicle in slot ``o`` at frame t is the one in slot ``p`` at t - 1 (same size, moved by
+    its velocity within :data:`SWITCH_JUMP_FT`)."""
+    with np.errstate(invalid="ignore"):
+        return (o["present"][:, t] & p["present"][:, t - 1]
+                & (np.abs(o["x"][:, t] - p["x"][:, t - 1] - p["vx"][:, t - 1]) <= SWITCH_JUMP_FT)
+                & (np.abs(o["y"][:, t] - p["y"][:, t - 1] - p["vy"][:, t - 1]) <= SWITCH_JUMP_FT)
+                & (np.abs(o["length"][:, t] - p["length"][:, t - 1]) <= 0.5)
+                & (np.abs(o["width"][:, t] - p["width"][:, t - 1]) <= 0.5))
+
+
+def vehicle_first_values(others: dict, dist: dict, ttc: dict) -> tuple[dict, dict, dict]:
+    """Follow each vehicle across slots and frames; per slot (n, H + 1) arrays of the distance and TTC
+    it had when it first entered the scene, and a bool mask of the frames where a vehicle enters.
+
+    ``others``: a rollout's slots (:data:`~safeopt.merge.sim.SLOTS`); ``dist``, ``ttc``: per slot
+    (n, H + 1) the ego's distance (ft) and TTC (s) to it. The vehicle in slot s at frame t is the one of
+    slot s' at t - 1 when it moved by that one's velocity (within :data:`SWITCH_JUMP_FT`, same size;
+    its own slot is tried first), so a car handed from "front2" to "front" keeps its first values;
+    otherwise it enters at t (frame 0: every present vehicle).
+    """
+    names = list(others)
+    n, H1 = others[names[0]]["x"].shape
+    first_d = {s: np.full((n, H1), np.inf) for s in names}
+    first_t = {s: np.full((n, H1), np.inf) for s in names}
+    born = {s: np.zeros((n, H1), bool) for s in names}
+    for t in range(H1):
+        for s in names:
+            o = others[s]
+            cont = np.zeros(n, bool)
+            fd, ft = dist[s][:, t].copy(), ttc[s][:, t].copy()
+            if t > 0:
+                for s2 in [s] + [q for q in names if q != s]:
+                    m = _continues(o, others[s2], t) & ~cont
+                    fd = np.where(m, first_d[s2][:, t - 1], fd)
+                    ft = np.where(m, first_t[s2][:, t - 1], ft)
+                    cont |= m
+            first_d[s][:, t], first_t[s][:, t] = fd, ft
+            born[s][:, t] = o["present"][:, t] & ~cont
+    return first_d, first_t, born
 
 
 def _flat(slot: dict, valid: np.ndarray) -> VehicleBatch:
@@ -156,18 +200,17 @@ def episode_metrics(rollout: Rollout) -> pd.DataFrame:
         separated = np.cumsum(~ov, axis=1) > 0
         collided_with[s] = np.any(ov & separated & valid, axis=1)
     collided = np.logical_or.reduce([collided_with[s] for s in SLOTS])
-    # appeared vs created: the conflict's segment began already below the threshold
+    # appeared vs created: the conflict's vehicle entered the scene already below the threshold
+    first_d, first_t, born = vehicle_first_values({s: r.others[s] for s in SLOTS}, dist, ttc)
     created = {"collided": np.zeros(n, bool), "unsafe_distance": np.zeros(n, bool), "unsafe_ttc": np.zeros(n, bool)}
     n_switch = np.zeros(n, int)
     for s in SLOTS:
-        seg = slot_segments(r.others[s])
-        n_switch += np.sum(valid & (seg == np.arange(H1)[None, :]) & (seg > 0) & r.others[s]["present"], axis=1)
-        d0 = np.take_along_axis(dist[s], seg, axis=1)
-        t0 = np.take_along_axis(ttc[s], seg, axis=1)
+        n_switch += np.sum(valid & born[s] & (np.arange(H1)[None, :] > 0), axis=1)
         ov = overlap[s] & (np.cumsum(~overlap[s], axis=1) > 0) & valid
-        created["collided"] |= np.any(ov & (d0 >= UNSAFE_DISTANCE_FT), axis=1)
-        created["unsafe_distance"] |= np.any((dist[s] < UNSAFE_DISTANCE_FT) & (d0 >= UNSAFE_DISTANCE_FT), axis=1)
-        created["unsafe_ttc"] |= np.any((ttc[s] < UNSAFE_TTC_S) & (t0 >= UNSAFE_TTC_S), axis=1)
+        created["collided"] |= np.any(ov & (first_d[s] >= UNSAFE_DISTANCE_FT), axis=1)
+        created["unsafe_distance"] |= np.any((dist[s] < UNSAFE_DISTANCE_FT) & (first_d[s] >= UNSAFE_DISTANCE_FT),
+                                             axis=1)
+        created["unsafe_ttc"] |= np.any((ttc[s] < UNSAFE_TTC_S) & (first_t[s] >= UNSAFE_TTC_S), axis=1)
     slot_of_min = np.argmin(np.stack([dist[s].min(1) for s in SLOTS], axis=1), axis=1)
     d_all = np.minimum.reduce([dist[s] for s in SLOTS])
     t_all = np.minimum.reduce([ttc[s] for s in SLOTS])

@@ -133,45 +133,61 @@ def _owners(rec, group: np.ndarray, d: dict, *, rear_exact: bool, tol: float = 0
     return np.where(rec_t, owner, last_rec)
 
 
+def _walk(pool: NeighbourPool, idx: np.ndarray, step: int, group: np.ndarray, merge) -> np.ndarray:
+    """From pool indices ``idx``, step (by ``step``) over records owned by the ego's own merge; -1 where
+    the result leaves the ego's group or the pool."""
+    N = pool.size
+    for _ in range(4):  # step over the ego's own recorded car (at most a few records of it)
+        c = np.clip(idx, 0, N - 1)
+        inside = (idx >= 0) & (idx < N) & (pool.group[c] == group)
+        own = inside & (merge is not None) & (pool.owner[c] == (merge if merge is not None else -2))
+        if not own.any():
+            break
+        idx = np.where(own, idx + step, idx)
+    c = np.clip(idx, 0, N - 1)
+    return np.where((idx >= 0) & (idx < N) & (pool.group[c] == group), idx, -1)
+
+
 def nearest(pool: NeighbourPool, group: np.ndarray, ego_y: np.ndarray,
-            merge: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+            merge: np.ndarray | None = None, *, second: bool = False):
     """Indices into the pool of the back and front cars of each ego (-1 where none), (n,) each.
 
     back: the largest front position <= ego_y in the ego's group; front: the smallest >= ego_y;
-    records owned by the ego's own merge (``merge``: (n,) its index) are skipped.
+    records owned by the ego's own merge (``merge``: (n,) its index) are skipped. With
+    ``second=True`` also the next ones beyond them (the second-nearest behind and ahead):
+    ``(back, front, back2, front2)``.
     """
     q = group * _Y_SPAN + ego_y
     N = pool.size
     if N == 0:
-        return np.full(q.shape, -1), np.full(q.shape, -1)
-    out = []
-    for start, step in ((np.searchsorted(pool.key, q, side="right") - 1, -1),
-                        (np.searchsorted(pool.key, q, side="left"), 1)):
-        idx = start
-        for _ in range(4):  # step over the ego's own recorded car (at most a few records of it)
-            c = np.clip(idx, 0, N - 1)
-            inside = (idx >= 0) & (idx < N) & (pool.group[c] == group)
-            own = inside & (merge is not None) & (pool.owner[c] == (merge if merge is not None else -2))
-            if not own.any():
-                break
-            idx = np.where(own, idx + step, idx)
-        c = np.clip(idx, 0, N - 1)
-        out.append(np.where((idx >= 0) & (idx < N) & (pool.group[c] == group), idx, -1))
-    return out[0], out[1]
+        none = np.full(q.shape, -1)
+        return (none, none, none, none) if second else (none, none)
+    back = _walk(pool, np.searchsorted(pool.key, q, side="right") - 1, -1, group, merge)
+    front = _walk(pool, np.searchsorted(pool.key, q, side="left"), 1, group, merge)
+    if not second:
+        return back, front
+    back2 = np.where(back >= 0, _walk(pool, back - 1, -1, group, merge), -1)
+    front2 = np.where(front >= 0, _walk(pool, front + 1, 1, group, merge), -1)
+    return back, front, back2, front2
 
 
 def refresh_from_pool(pool: NeighbourPool, rec, others: dict, switched: dict, *, t: int, ego_y: np.ndarray) -> None:
     """Overwrite ``others["back"|"front"][:, t]`` (in place) with the ego-relative pool cars.
 
+    Also ``others["back2"|"front2"][:, t]`` where those slots exist: the second-nearest pool cars
+    behind and ahead (always from the pool: in reactive traffic they are the cars beyond the nearest
+    recorded ones, even where the nearest has switched to IDM).
     Cars already driven by IDM (``switched``) keep their state; finished episodes (NaN ego_y) keep the
     recorded values.
     """
     group = _groups(rec) + t
     live = np.isfinite(ego_y)
-    b, f = nearest(pool, group, np.where(live, ego_y, 0.0), merge=np.arange(group.shape[0]))
-    for name, idx in (("back", b), ("front", f)):
+    b, f, b2, f2 = nearest(pool, group, np.where(live, ego_y, 0.0), merge=np.arange(group.shape[0]), second=True)
+    for name, idx in (("back", b), ("front", f), ("back2", b2), ("front2", f2)):
+        if name not in others:
+            continue
         d = others[name]
-        rows = live & ~switched[name]
+        rows = live & ~switched.get(name, np.zeros(live.shape, bool))
         has = rows & (idx >= 0)
         none = rows & (idx < 0)
         for fld in _FIELDS:

@@ -293,7 +293,8 @@ def goal_misses(episodes: pd.DataFrame, *, qp: str = "bc+qp", rule: str = "bc+ru
     Columns ``traffic``, ``goal``, ``merge_id``, ``test_merge``, ``cause``: for conflicts "created" (the
     policy drove into it) or "appeared" (the vehicle was first shown already inside the threshold;
     :mod:`safeopt.merge.metrics`), the slot and frame of the smallest distance; for "failed <=
-    rule-based", the merges that fail under ``qp`` but not under ``rule``, with the failure reason.
+    rule-based" (only when more fail under ``qp`` than under ``rule``), the merges that fail under
+    ``qp`` but not under ``rule``, with the failure reason.
     """
     rows = []
     for traffic, e in episodes[episodes.policy == qp].groupby("traffic", sort=False):
@@ -303,6 +304,8 @@ def goal_misses(episodes: pd.DataFrame, *, qp: str = "bc+qp", rule: str = "bc+ru
                 continue
             if col == "failed":
                 rule_failed = r.outcome.reindex(e.merge_id).eq("failed").to_numpy()
+                if (e.outcome == "failed").sum() <= rule_failed.sum():
+                    continue  # the goal (a count) is met
                 miss = e[(e.outcome == "failed").to_numpy() & ~rule_failed]
             else:
                 miss = e[e[col].astype(bool)]
@@ -342,7 +345,10 @@ def goals_markdown(episodes: pd.DataFrame, *, qp: str = "bc+qp", rule: str = "bc
     """The goals section of summary.md: :func:`filter_goals`, then every missed goal with its merges
     and why (:func:`goal_misses`), and the name of the figure of one missed merge."""
     goals = filter_goals(episodes, qp=qp, rule=rule)
-    lines = [f"## Issue 6 goals: {qp} against {rule}", "", _md_table(goals), ""]
+    shown = goals.astype({"qp": object, "target": object})
+    for col in ("qp", "target"):
+        shown[col] = [f"{v:.4g}" for v in goals[col].astype(float)]
+    lines = [f"## Issue 6 goals: {qp} against {rule}", "", _md_table(shown), ""]
     misses = goal_misses(episodes, qp=qp, rule=rule)
     if misses.empty:
         lines += ["Every goal is met on every merge.", ""]
@@ -359,17 +365,21 @@ def goals_markdown(episodes: pd.DataFrame, *, qp: str = "bc+qp", rule: str = "bc
     return "\n".join(lines)
 
 
-def pick_missed_merge(episodes: pd.DataFrame, *, policy: str = "bc+qp", traffic: str = "replay") -> str | None:
-    """The merge to draw for a missed goal: a created collision, else a created unsafe distance or
-    TTC, else any collision or unsafe episode, else a failed one (None if every goal is met)."""
-    e = episodes[(episodes.policy == policy) & (episodes.traffic == traffic)]
-    for col in ("collided_created", "unsafe_distance_created", "unsafe_ttc_created", "collided", "unsafe_distance",
-                "unsafe_ttc"):
-        hit = e[e[col].astype(bool)]
+def pick_missed_merge(episodes: pd.DataFrame, *, policy: str = "bc+qp", traffic: str = "replay",
+                      rule: str = "bc+rule") -> str | None:
+    """The merge to draw for a missed goal (:func:`goal_misses` in ``traffic``): a created collision,
+    else a created unsafe distance or TTC, else any other miss (the closest first); None if every goal
+    is met."""
+    misses = goal_misses(episodes, qp=policy, rule=rule)
+    misses = misses[misses.traffic == traffic]
+    if misses.empty:
+        return None
+    e = episodes[(episodes.policy == policy) & (episodes.traffic == traffic)].set_index("merge_id")
+    for col in ("collided_created", "unsafe_distance_created", "unsafe_ttc_created"):
+        hit = e.loc[e.index.isin(set(misses.merge_id)) & e[col].astype(bool)]
         if not hit.empty:
-            return str(hit.sort_values("min_distance_ft").merge_id.iloc[0])
-    failed = e[e.outcome == "failed"]
-    return None if failed.empty else str(failed.merge_id.iloc[0])
+            return str(hit.min_distance_ft.idxmin())
+    return str(e.loc[list(misses.merge_id)].min_distance_ft.idxmin())
 
 
 def paired_filter_figure(episodes: pd.DataFrame, *, traffic: str, a: str = "bc+rule", b: str = "bc+qp"):

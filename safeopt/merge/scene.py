@@ -120,6 +120,13 @@ class Scene:
         (n,) int, the ego's current lane id (7 ramp, 6 auxiliary, 5 target).
     frame:
         (n,) int, the step index within each episode.
+    others:
+        Further vehicles near the ego, a tuple of k :class:`VehicleBatch` of n each (k = 0 by default):
+        batch j holds, for every merge, one more vehicle (absent where there is none). The simulator
+        with ego-relative neighbours (``SimConfig(neighbours="pool")``) passes the second-nearest
+        target-lane cars ahead and behind the simulated ego (``(front2, back2)``), so that a car
+        that is about to become the front or back one is already shown. Filters keep their distance
+        to every present vehicle here as to ``front``/``back``; metrics check them alike.
     """
 
     ego: VehicleBatch
@@ -128,12 +135,18 @@ class Scene:
     leader: VehicleBatch
     lane: np.ndarray
     frame: np.ndarray
+    others: tuple = ()
 
     def __post_init__(self) -> None:
         n = self.ego.n
         for name in ("front", "back", "leader"):
             if getattr(self, name).n != n:
                 raise ModelError(f"Scene.{name} has {getattr(self, name).n} vehicles, ego has {n}")
+        others = tuple(self.others)
+        for j, o in enumerate(others):
+            if not isinstance(o, VehicleBatch) or o.n != n:
+                raise ModelError(f"Scene.others[{j}] must be a VehicleBatch of {n} vehicles (one per merge)")
+        object.__setattr__(self, "others", others)
         for name in ("lane", "frame"):
             arr = np.asarray(getattr(self, name), dtype=int)
             if arr.shape != (n,):
@@ -154,7 +167,12 @@ class Scene:
             leader=self.leader.take(idx),
             lane=_take(self.lane, idx),
             frame=_take(self.frame, idx),
+            others=tuple(o.take(idx) for o in self.others),
         )
+
+    def vehicles(self) -> tuple[VehicleBatch, ...]:
+        """Every other vehicle of the scene: ``(front, back, leader, *others)``."""
+        return (self.front, self.back, self.leader, *self.others)
 
 
 @dataclass(frozen=True)

@@ -19,7 +19,9 @@ Traffic (``SimConfig.traffic``):
   recorded. Which cars are the front and back ones is set by ``SimConfig.neighbours``: "human" (the
   recorded human's, as the processed files hold them) or "pool" (chosen at every step around the
   simulated car among every target-lane car the files record at that frame,
-  :mod:`safeopt.merge.neighbours`).
+  :mod:`safeopt.merge.neighbours`; the second-nearest ahead and behind fill the slots "front2" and
+  "back2", given to the filter as ``Scene.others`` and checked by the outcome checks and metrics
+  like the others; with "human" they are absent).
 - ``"reactive"``: the front and back vehicles follow their recording until the ego becomes their
   leader (ahead of them, its box overlapping their lane laterally) with a gap below their IDM
   desired gap; from then on they follow IDM (:class:`IDMParams`) along their recorded lateral
@@ -54,6 +56,7 @@ __all__ = [
     "RecordedTraffic",
     "Rollout",
     "SLOTS",
+    "EXTRA_SLOTS",
     "OUTCOMES",
     "recorded_traffic",
     "simulate",
@@ -62,8 +65,12 @@ __all__ = [
     "idm_acceleration",
 ]
 
-#: The other vehicles of a scene, in the order collisions are reported.
-SLOTS: tuple[str, ...] = ("front", "back", "leader")
+#: The other vehicles of a scene, in the order collisions are reported: the target-lane front and back
+#: cars, the own-lane leader, and (ego-relative neighbours only, else absent) the second-nearest
+#: target-lane cars ahead and behind, passed to filters as ``Scene.others``.
+SLOTS: tuple[str, ...] = ("front", "back", "leader", "front2", "back2")
+#: The slots passed as ``Scene.others``, in that order.
+EXTRA_SLOTS: tuple[str, ...] = ("front2", "back2")
 #: Episode outcomes.
 OUTCOMES: tuple[str, ...] = ("merged", "failed", "collided")
 _FT_PER_M = 1.0 / 0.3048
@@ -392,7 +399,7 @@ def simulate(
         if safety_filter is not None:
             scene = Scene(ego=ego, front=f, back=b, leader=batches["leader"],
                           lane=lane_of(ex[:, t], ey[:, t], ramp_end_y_ft=config.ramp_end_y_ft),
-                          frame=np.full(n, t))
+                          frame=np.full(n, t), others=tuple(batches[s] for s in EXTRA_SLOTS))
             fo = safety_filter(scene, a_bc)
             a, st, mod, corr = fo.action, fo.status, fo.modified, fo.correction
         else:

@@ -54,6 +54,7 @@ __all__ = [
     "SoftQPResult",
     "OTHERS",
     "ROW_NAMES",
+    "row_names",
     "SIDES",
     "MODE_PASSED",
     "MODE_CORRECTED",
@@ -63,8 +64,13 @@ __all__ = [
 
 #: The vehicles with a distance row, in row order.
 OTHERS = ("front", "back", "leader")
-#: Names of the QP's rows, in slot order.
+#: Names of the QP's rows, in slot order (a scene without ``others``).
 ROW_NAMES = ("dist_front", "dist_back", "dist_leader", "gap", "ax_max", "ax_min", "ay_max", "ay_min")
+
+
+def row_names(n_others: int = 0) -> tuple[str, ...]:
+    """The row names for a scene with ``n_others`` further vehicles (``dist_other0``, ... after the leader)."""
+    return ROW_NAMES[:3] + tuple(f"dist_other{j}" for j in range(n_others)) + ROW_NAMES[3:]
 #: Separating sides of a distance row: the ego LEFT of (smaller x), RIGHT of, BEHIND or AHEAD of the box.
 SIDES = ("left", "right", "behind", "ahead")
 # outward unit direction sigma_s of each side: the margin grows by sigma_s . a
@@ -172,14 +178,17 @@ class QPFilterConfig:
 class QPConstraints:
     """The rows of n filter QPs ``G a <= h`` and what each distance row means.
 
-    ``G`` (n, 8, 2), ``h`` (n, 8) in the slot order :data:`ROW_NAMES`. Distance row r (vehicle
-    :data:`OTHERS`[r]) reads ``normal . a >= required - offset``: ``normal`` (n, 3, 2) the unit
-    outward normal of the separating half-plane, ``offset`` (n, 3) the separation it measures for
-    a = 0 (ft), so that ``offset + normal . a`` is a lower bound on the closest-point distance at the
-    next frame; ``side`` (n, 3) the kind of half-plane: 0-3 an inflated box face (:data:`SIDES`),
-    4 the Euclidean tangent at a corner, -1 vehicle absent; ``distance_now`` (n, 3) the current
-    closest-point distance, ft; ``required`` (n, 3) = ``d_safe + max(0, (1 - gamma)(distance_now -
-    d_safe))`` (constraints 1 and 2 in one row); ``present`` (n, 3); ``gap_active`` (n,) bool;
+    ``G`` (n, m, 2), ``h`` (n, m) in the slot order :func:`row_names` (m = 8 + len(scene.others):
+    :data:`ROW_NAMES` without further vehicles; distance rows of ``scene.others`` follow the leader's).
+    Below, q = m - 5 is the number of distance rows (3 without ``scene.others``). Distance row r
+    (vehicle ``scene.vehicles()[r]``: front, back, leader, then ``scene.others``) reads
+    ``normal . a >= required - offset``: ``normal`` (n, q, 2) the unit outward normal of the
+    separating half-plane, ``offset`` (n, q) the separation it measures for a = 0 (ft), so that
+    ``offset + normal . a`` is a lower bound on the closest-point distance at the next frame;
+    ``side`` (n, q) the kind of half-plane: 0-3 an inflated box face (:data:`SIDES`), 4 the
+    Euclidean tangent at a corner, -1 vehicle absent; ``distance_now`` (n, q) the current
+    closest-point distance, ft; ``required`` (n, q) = ``d_safe + max(0, (1 - gamma)(distance_now -
+    d_safe))`` (constraints 1 and 2 in one row); ``present`` (n, q); ``gap_active`` (n,) bool;
     ``lo``, ``hi`` (n, 2) the bounds on a.
     """
 
@@ -196,7 +205,7 @@ class QPConstraints:
     hi: np.ndarray
 
     def margins(self, a: np.ndarray) -> np.ndarray:
-        """(n, 3) the distance rows' separations at the next frame for actions a (n, 2), ft (inf if absent)."""
+        """(n, q) the distance rows' separations at the next frame for actions a (n, 2), ft (inf if absent)."""
         m = self.offset + (self.normal * a[:, None, :]).sum(axis=2)
         return np.where(self.present, m, np.inf)
 
@@ -212,8 +221,9 @@ def _check_scene(scene: Scene, a_bc: np.ndarray) -> np.ndarray:
     if not np.all(np.isfinite(a_bc)):
         bad = np.flatnonzero(~np.isfinite(a_bc).all(axis=1))
         raise ModelError(f"a_bc contains NaN or inf at merges {bad[:5].tolist()}; the policy's actions must be finite")
-    for name in ("ego", *OTHERS):
-        vb: VehicleBatch = getattr(scene, name)
+    named = [("ego", scene.ego)] + [(nm, getattr(scene, nm)) for nm in OTHERS] \
+        + [(f"others[{j}]", o) for j, o in enumerate(scene.others)]
+    for name, vb in named:
         mask = np.ones(scene.n, bool) if name == "ego" else vb.present
         for f in ("x", "y", "vx", "vy", "length", "width"):
             arr = getattr(vb, f)
@@ -258,20 +268,21 @@ def build_constraints(scene: Scene, a_bc: np.ndarray, config: QPFilterConfig,
     n = scene.n
     ego = scene.ego
     d, g = config.d_safe, config.gamma
-    G = np.zeros((n, 8, 2))
-    h = np.ones((n, 8))
-    normal = np.zeros((n, 3, 2))
-    offset = np.full((n, 3), np.inf)
-    side = np.full((n, 3), -1)
-    dist_now = np.full((n, 3), np.inf)
-    req = np.full((n, 3), d)
-    present = np.zeros((n, 3), bool)
+    vehicles = scene.vehicles()
+    k = len(vehicles)  # distance rows 0..k-1, then the gap row k and the bounds k+1..k+4
+    G = np.zeros((n, k + 5, 2))
+    h = np.ones((n, k + 5))
+    normal = np.zeros((n, k, 2))
+    offset = np.full((n, k), np.inf)
+    side = np.full((n, k), -1)
+    dist_now = np.full((n, k), np.inf)
+    req = np.full((n, k), d)
+    present = np.zeros((n, k), bool)
     rows = np.arange(n)
     px, py = ego.x, ego.y
     rx, ry = px + a_bc[:, 0], py + a_bc[:, 1]  # p_ref, the ego's next position under a_bc
     tangent = config.halfplane == "tangent"
-    for r, name in enumerate(OTHERS):
-        o: VehicleBatch = getattr(scene, name)
+    for r, o in enumerate(vehicles):
         p = o.present
         B_now = _minkowski_box(ego, o, 0.0, 0.0)
         B = _minkowski_box(ego, o, o.vx, o.vy)  # at the predicted next position
@@ -310,8 +321,8 @@ def build_constraints(scene: Scene, a_bc: np.ndarray, config: QPFilterConfig,
     gap = np.where(front.present & back.present, front.rear - back.y, np.inf)
     near = (ego.x - 0.5 * ego.width) - config.lane_line_x < config.gap_zone
     gap_active = (gap < config.gap_min) & near & (scene.lane != 5)
-    G[:, 3, 0] = np.where(gap_active, -1.0, 0.0)
-    h[:, 3] = np.where(gap_active, 0.0, 1.0)
+    G[:, k, 0] = np.where(gap_active, -1.0, 0.0)
+    h[:, k] = np.where(gap_active, 0.0, 1.0)
     # bounds (constraint 4), optionally intersected with rate limits around the previous action
     lo = np.broadcast_to(np.array([config.ax_bounds[0], config.ay_bounds[0]]), (n, 2)).copy()
     hi = np.broadcast_to(np.array([config.ax_bounds[1], config.ay_bounds[1]]), (n, 2)).copy()
@@ -324,14 +335,14 @@ def build_constraints(scene: Scene, a_bc: np.ndarray, config: QPFilterConfig,
     # keep a_x = 0 admissible under the gap rule (a rate limit never forces lateral progress)
     hi[:, 0] = np.where(gap_active, np.maximum(hi[:, 0], 0.0), hi[:, 0])
     lo[:, 0] = np.minimum(lo[:, 0], hi[:, 0])
-    G[:, 4] = (1.0, 0.0)
-    h[:, 4] = hi[:, 0]
-    G[:, 5] = (-1.0, 0.0)
-    h[:, 5] = -lo[:, 0]
-    G[:, 6] = (0.0, 1.0)
-    h[:, 6] = hi[:, 1]
-    G[:, 7] = (0.0, -1.0)
-    h[:, 7] = -lo[:, 1]
+    G[:, k + 1] = (1.0, 0.0)
+    h[:, k + 1] = hi[:, 0]
+    G[:, k + 2] = (-1.0, 0.0)
+    h[:, k + 2] = -lo[:, 0]
+    G[:, k + 3] = (0.0, 1.0)
+    h[:, k + 3] = hi[:, 1]
+    G[:, k + 4] = (0.0, -1.0)
+    h[:, k + 4] = -lo[:, 1]
     return QPConstraints(G, h, normal, offset, side, dist_now, req, present, gap_active, lo, hi)
 
 
@@ -397,15 +408,19 @@ def gap_seek_reference(scene: Scene, a_bc: np.ndarray, cons: QPConstraints, a_qp
 # ----------------------------------------------------------------------------------------------------
 # fallbacks
 # ----------------------------------------------------------------------------------------------------
-_N_SOFT = 3  # rows 0-2 (the distance rows) carry a slack in the soft QP
-_PATTERNS = np.array([[(k >> i) & 1 for i in range(_N_SOFT)] for k in range(2**_N_SOFT)], bool)
-_PATTERNS = _PATTERNS[np.argsort(_PATTERNS.sum(axis=1), kind="stable")]  # fewest slack rows first
+_N_HARD = 5  # the last 5 rows (gap rule, bounds) stay hard; the distance rows before them carry a slack
+
+
+def _patterns(m: int) -> np.ndarray:
+    """(2^m, m) bool: every pattern of violated distance rows, fewest first."""
+    pat = np.array([[(k >> i) & 1 for i in range(m)] for k in range(2**m)], bool)
+    return pat[np.argsort(pat.sum(axis=1), kind="stable")]
 
 
 @dataclass(frozen=True)
 class SoftQPResult:
-    """The soft QP of k merges: ``a`` (k, 2), ``slack`` (k, 3) of the distance rows, ft/frame;
-    ``multipliers`` (k, 8) (rows 0-2: ``2 rho s``; rows 3-7: the hard rows'); the scaled residuals
+    """The soft QP of k merges: ``a`` (k, 2), ``slack`` (k, q) of the q distance rows, ft/frame;
+    ``multipliers`` (k, q + 5) (distance rows: ``2 rho s``; the last 5: the hard rows'); the scaled residuals
     ``max_violation``, ``stationarity``, ``complementarity`` (k,) of its KKT conditions in (a, s);
     ``accepted`` (k,) bool (all at most :data:`ACCEPT_TOL`)."""
 
@@ -428,33 +443,38 @@ def soft_qp(a_bc: np.ndarray, G: np.ndarray, h: np.ndarray, W: np.ndarray, rho: 
     that region (rows in S reversed, rows outside S and the hard rows kept), and the best pattern is
     the global optimum: the one whose optimum carries no multiplier on a distance row (a KKT point of
     the soft QP). Its KKT conditions in (a, s) are then checked here from scratch.
-    ``a_bc`` (k, 2), ``G`` (k, 8, 2), ``h`` (k, 8), ``W`` (2, 2).
+    ``a_bc`` (k, 2), ``G`` (k, m, 2), ``h`` (k, m), ``W`` (2, 2); the last 5 rows are the hard ones
+    (gap rule, bounds), the first q = m - 5 the distance rows (3 without ``Scene.others``: 8 patterns).
     """
     k = a_bc.shape[0]
-    P = _PATTERNS.shape[0]
-    gs, hs = G[:, :_N_SOFT], h[:, :_N_SOFT]
+    m = G.shape[1]
+    n_soft = m - _N_HARD
+    pats = _patterns(n_soft)
+    P = pats.shape[0]
+    gs, hs = G[:, :n_soft], h[:, :n_soft]
     # (k, P) problems
-    S = np.broadcast_to(_PATTERNS, (k, P, _N_SOFT))
+    S = np.broadcast_to(pats, (k, P, n_soft))
     WS = W[None, None] + rho * np.einsum("kps,ksi,ksj->kpij", S.astype(float), gs, gs)
     rhs = (W @ a_bc.T).T[:, None, :] + rho * np.einsum("kps,ksi,ks->kpi", S.astype(float), gs, hs)
     c = np.linalg.solve(WS, rhs[..., None])[..., 0]
     sign = np.where(S, -1.0, 1.0)
-    Gp = np.concatenate([gs[:, None] * sign[..., None], np.broadcast_to(G[:, None, _N_SOFT:], (k, P, 5, 2))], axis=2)
-    hp = np.concatenate([hs[:, None] * sign, np.broadcast_to(h[:, None, _N_SOFT:], (k, P, 5))], axis=2)
+    Gp = np.concatenate([gs[:, None] * sign[..., None], np.broadcast_to(G[:, None, n_soft:], (k, P, _N_HARD, 2))],
+                        axis=2)
+    hp = np.concatenate([hs[:, None] * sign, np.broadcast_to(h[:, None, n_soft:], (k, P, _N_HARD))], axis=2)
     # a pattern that puts a slack on an absent vehicle's zero row is void (its region is empty)
     void = np.any(S & (np.abs(gs).sum(axis=2) == 0.0)[:, None, :], axis=2)
     live = np.flatnonzero(~void.ravel())
-    part = solve_qp2_batch(c.reshape(-1, 2)[live], Gp.reshape(-1, 8, 2)[live], hp.reshape(-1, 8)[live],
+    part = solve_qp2_batch(c.reshape(-1, 2)[live], Gp.reshape(-1, m, 2)[live], hp.reshape(-1, m)[live],
                            W=WS.reshape(-1, 2, 2)[live], farkas=False)
     a_flat = np.zeros((k * P, 2))
     a_flat[live] = part.a
-    lam_flat = np.zeros((k * P, 8))
+    lam_flat = np.zeros((k * P, m))
     lam_flat[live] = part.multipliers
     status_flat = np.full(k * P, QP_FAILED, np.int8)
     status_flat[live] = part.status
     sol = SimpleNamespace(a=a_flat, multipliers=lam_flat, status=status_flat)
     a_all = sol.a.reshape(k, P, 2)
-    s_all = np.maximum(0.0, np.einsum("kpsd,kpd->kps", np.broadcast_to(gs[:, None], (k, P, _N_SOFT, 2)), a_all)
+    s_all = np.maximum(0.0, np.einsum("kpsd,kpd->kps", np.broadcast_to(gs[:, None], (k, P, n_soft, 2)), a_all)
                        - hs[:, None])
     d = a_all - a_bc[:, None]
     obj = np.einsum("kpi,ij,kpj->kp", d, W, d) + rho * (s_all**2).sum(axis=2)
@@ -462,10 +482,10 @@ def soft_qp(a_bc: np.ndarray, G: np.ndarray, h: np.ndarray, W: np.ndarray, rho: 
     # carry a multiplier in the pattern QP (a row outside S that binds means its slack should be > 0;
     # a reversed row in S that binds means its slack should be 0); rounding alone cannot tell patterns
     # apart by objective when a slack is ~1e-9
-    lam_p = sol.multipliers.reshape(k, P, 8)
+    lam_p = sol.multipliers.reshape(k, P, m)
     gn_p = np.linalg.norm(Gp, axis=3)
     scale_p = np.maximum(1.0, (lam_p * gn_p).sum(axis=2))
-    kkt_p = (lam_p[..., :_N_SOFT] * gn_p[..., :_N_SOFT]).max(axis=2) <= 1e-10 * scale_p
+    kkt_p = (lam_p[..., :n_soft] * gn_p[..., :n_soft]).max(axis=2) <= 1e-10 * scale_p
     optimal = (sol.status == QP_OPTIMAL).reshape(k, P)
     obj = np.where(optimal, obj, np.inf)
     best = np.argmin(np.where(kkt_p, obj, np.inf), axis=1)
@@ -474,20 +494,20 @@ def soft_qp(a_bc: np.ndarray, G: np.ndarray, h: np.ndarray, W: np.ndarray, rho: 
     rows = np.arange(k)
     a = a_all[rows, best]
     s = s_all[rows, best]
-    lam_hard = lam_p[rows, best, _N_SOFT:]
+    lam_hard = lam_p[rows, best, n_soft:]
     lam = np.concatenate([2.0 * rho * s, lam_hard], axis=1)
     found = np.isfinite(obj[rows, best])
     # KKT of the soft QP in (a, s), scaled as qp2_residuals
     gn = np.linalg.norm(G, axis=2)
     safe = np.where(gn > 0.0, gn, 1.0)
     slack_rows = h - np.einsum("kmd,kd->km", G, a)
-    slack_rows[:, :_N_SOFT] += s
+    slack_rows[:, :n_soft] += s
     R = np.maximum.reduce([np.ones(k), np.abs(a).max(axis=1), np.abs(a_bc).max(axis=1),
                            np.where(gn > 0.0, np.abs(h) / safe, 0.0).max(axis=1)])
     viol = np.maximum(0.0, np.where(gn > 0.0, -slack_rows / safe, -h).max(axis=1)) / R
     grad = 2.0 * (a - a_bc) @ W.T
     r_a = grad + np.einsum("kmd,km->kd", G, lam)
-    r_s = 2.0 * rho * s - lam[:, :_N_SOFT]  # the s >= 0 multipliers are 0 (lam = 2 rho s exactly)
+    r_s = 2.0 * rho * s - lam[:, :n_soft]  # the s >= 0 multipliers are 0 (lam = 2 rho s exactly)
     D = np.maximum.reduce([np.ones(k), np.abs(grad).max(axis=1), (lam * gn).sum(axis=1)])
     stat = (np.maximum(np.abs(r_a).max(axis=1), np.abs(r_s).max(axis=1)) + np.maximum(0.0, -lam.min(axis=1))) / D
     comp = (lam * np.abs(slack_rows)).max(axis=1) / (D * R)
@@ -510,12 +530,13 @@ class QPSafetyFilter:
 
     ``filter(scene, a_bc)`` returns a :class:`~safeopt.merge.scene.FilterOutput` whose ``info`` holds,
     per merge: ``mode`` (:data:`MODE_PASSED`, :data:`MODE_CORRECTED`, :data:`MODE_SOFT`,
-    :data:`MODE_EMERGENCY`), ``multipliers`` and ``active`` (n, 8) of the rows :data:`ROW_NAMES`,
+    :data:`MODE_EMERGENCY`), ``multipliers`` and ``active`` (n, m) of the rows :func:`row_names`
+    (m = 8 + len(scene.others), q = m - 5 distance rows),
     ``max_violation``, ``stationarity``, ``complementarity`` (n,) (the certificate: of the exact QP,
     or of the soft QP where it was needed; the soft QP's multipliers replace the QP's there),
-    ``slack`` (n, 3) of the distance rows (soft QP),
-    ``side`` (n, 3), ``margins_bc`` / ``margins`` (n, 3) next separations with a_bc / with the action,
-    ``required`` (n, 3), ``infeasibility`` (n,) (the hard QP's smallest uniform relaxation),
+    ``slack`` (n, q) of the distance rows (soft QP),
+    ``side`` (n, q), ``margins_bc`` / ``margins`` (n, q) next separations with a_bc / with the action,
+    ``required`` (n, q), ``infeasibility`` (n,) (the hard QP's smallest uniform relaxation),
     ``reference`` (n, 2) the reference the QP was solved around (a_bc, or the gap-seeking reference of
     :func:`gap_seek_reference` where the merge stalled; the certificate is that QP's),
     ``seek_target`` (n,) (:data:`SEEK_TARGETS` index, 0 none) and ``seek_shift`` (n,) ft, and
@@ -551,7 +572,7 @@ class QPSafetyFilter:
         mode = np.where(ok, np.where(np.all(sol.a == a0, axis=1), MODE_PASSED, MODE_CORRECTED), MODE_SOFT)
         mv, st, co = sol.max_violation.copy(), sol.stationarity.copy(), sol.complementarity.copy()
         lam = np.where(ok[:, None], sol.multipliers, 0.0)
-        slack = np.zeros((n, 3))
+        slack = np.zeros((n, cons.G.shape[1] - _N_HARD))
         bad = np.flatnonzero(~ok)
         if bad.size:
             soft = soft_qp(a0[bad], cons.G[bad], cons.h[bad], self.W, self.config.soft_penalty)
