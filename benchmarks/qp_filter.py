@@ -67,7 +67,7 @@ def recorded_step_scene(merges):
     human's previous displacement), the front/back/leader vehicles as the simulator replays them
     (:func:`safeopt.merge.sim.recorded_traffic`); a_bc = the human's next displacement."""
     from safeopt.merge.scene import Scene, VehicleBatch
-    from safeopt.merge.sim import SLOTS, lane_of, recorded_traffic
+    from safeopt.merge.sim import EXTRA_SLOTS, SLOTS, lane_of, recorded_traffic
 
     rec = recorded_traffic(merges, extra_frames=0)
     hx, hy = rec.human_x, rec.human_y
@@ -82,7 +82,8 @@ def recorded_step_scene(merges):
                        present=np.ones(n, bool))
     others = {s: VehicleBatch(**{f: rec.slots[s][f][i, t] for f in ("x", "y", "vx", "vy", "length", "width",
                                                                        "present")}) for s in SLOTS}
-    scene = Scene(ego=ego, **others, lane=lane_of(hx[i, t], hy[i, t]), frame=t)
+    extra = tuple(others.pop(s) for s in EXTRA_SLOTS)  # absent in the recording (human neighbours)
+    scene = Scene(ego=ego, **others, lane=lane_of(hx[i, t], hy[i, t]), frame=t, others=extra)
     return scene, np.stack([dx, dy], axis=1)
 
 

@@ -119,3 +119,14 @@ def test_parameter_and_shape_errors():
     s = scene([60.0], [700.0], ([55.0], [800.0]), ([58.0], [680.5]))
     with pytest.raises(ModelError, match=r"a_bc must have shape \(1, 2\)"):
         RuleBasedFilter()(s, np.zeros((2, 2)))
+
+
+def test_vehicles_in_scene_others_count_as_ahead_or_behind():
+    # ego box x [59, 65], y [685, 700]; both further cars 3 ft to the left of it
+    alone = scene([62.0], [700.0], ([53.0], [716.0]), ([53.0], [690.0]), front_present=False, back_present=False)
+    ahead, behind = car([53.0], [712.0]), car([53.0], [680.0])  # beside the ego / rear 5 ft behind it
+    s = Scene(alone.ego, alone.front, alone.back, alone.leader, alone.lane, alone.frame, others=(ahead, behind))
+    d = rule_distances(s)
+    assert d["d_front"][0] == pytest.approx(3.0) and d["d_back"][0] == pytest.approx(np.hypot(3.0, 5.0))
+    assert np.isinf(rule_distances(alone)["d_front"][0]) and np.isinf(rule_distances(alone)["d_back"][0])
+    assert RuleBasedFilter()(s, A).modified[0] and not RuleBasedFilter()(alone, A).modified[0]

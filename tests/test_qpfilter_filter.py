@@ -190,6 +190,31 @@ def test_a_merge_blocked_by_a_short_gap_seeks_the_nearest_gap():
     assert abs(out.action[0, 1] - 4.0) <= max(QPFilterConfig().seek_accel, QPFilterConfig().seek_decel) + 1e-12
 
 
+def test_vehicles_in_scene_others_get_distance_rows():
+    # nothing in the front/back/leader slots; one more car 5 ft ahead in the ego's path, standing still
+    base = {"x": 62.0, "y": 700.0, "vy": 4.0, "lane": 6, "a_bc": (0.0, 4.0), "zero_gap": False,
+            "front": (0.0, 0.0, 0.0, False), "back": (0.0, 0.0, 0.0, False), "leader": (0.0, 0.0, 0.0, False)}
+    scene, a_bc = make_scene([base])
+    car = VehicleBatch(x=[62.0], y=[720.0], vx=[0.0], vy=[0.0], length=[15.0], width=[6.0], present=[True])
+    extra = Scene(scene.ego, scene.front, scene.back, scene.leader, scene.lane, scene.frame, others=(car,))
+    filt = QPSafetyFilter()
+    filt.reset(1)
+    out = filt(extra, a_bc)
+    assert out.info["multipliers"].shape == (1, 9) and out.info["side"].shape == (1, 4)
+    assert out.status[0] == STATUS_CORRECTED and out.action[0, 1] < 4.0
+    moved = VehicleBatch(x=[62.0 + out.action[0, 0]], y=[700.0 + out.action[0, 1]], vx=[0.0], vy=[0.0],
+                         length=[15.0], width=[6.0], present=[True])
+    assert box_distance(moved, car)[0] >= CFG.d_safe - 1e-9
+    plain = filt(scene, a_bc)  # without it the step passes
+    assert plain.status[0] == STATUS_PASSED
+    with pytest.raises(ModelError, match=r"Scene.others\[0\] must be a VehicleBatch of 1 vehicles"):
+        Scene(scene.ego, scene.front, scene.back, scene.leader, scene.lane, scene.frame,
+              others=(VehicleBatch.absent(2),))
+    nan_car = VehicleBatch(x=[np.nan], y=[720.0], vx=[0.0], vy=[0.0], length=[15.0], width=[6.0], present=[True])
+    with pytest.raises(ModelError, match=r"scene.others\[0\].x contains NaN"):
+        filt(Scene(scene.ego, scene.front, scene.back, scene.leader, scene.lane, scene.frame, others=(nan_car,)), a_bc)
+
+
 def test_degenerate_cases_by_hand():
     base = {"x": 62.0, "y": 700.0, "vy": 4.0, "lane": 6, "a_bc": (-0.3, 4.0), "zero_gap": False,
             "front": (0.0, 0.0, 0.0, False), "back": (0.0, 0.0, 0.0, False), "leader": (0.0, 0.0, 0.0, False)}

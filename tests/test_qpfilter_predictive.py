@@ -163,3 +163,23 @@ def test_barrier_envelope_option():
         assert np.all(box_distance(moved, nxt) >= d + (1 - gamma) * (D - d) - 1e-6)
     with pytest.raises(ModelError, match=r"gamma must lie in \(0, 1\]"):
         PredictiveFilterConfig(gamma=0.0)
+
+
+def test_vehicles_in_scene_others_are_planned_around():
+    from safeopt.merge.scene import Scene
+
+    scene, a_bc = make_scene([FREE])
+    # one more car 6 ft ahead of the ego's front, standing still: a_bc (4.5 ft/frame) drives into it
+    car = VehicleBatch(x=[62.0], y=[721.0], vx=[0.0], vy=[0.0], length=[15.0], width=[6.0], present=[True])
+    extra = Scene(scene.ego, scene.front, scene.back, scene.leader, scene.lane, scene.frame, others=(car,))
+    filt = PredictiveSafetyFilter()
+    filt.reset(1)
+    out = filt(extra, a_bc)
+    assert out.info["mode"][0] != pred.MODE_PASSED and out.action[0, 1] < a_bc[0, 1]
+    e = scene.ego
+    moved = VehicleBatch(x=e.x + out.action[:, 0], y=e.y + out.action[:, 1], vx=e.vx, vy=e.vy, length=e.length,
+                         width=e.width, present=e.present)
+    assert box_distance(moved, car)[0] >= filt.config.d_safe - filt.config.verify_tol
+    plain = PredictiveSafetyFilter()
+    plain.reset(1)
+    assert plain(scene, a_bc).info["mode"][0] == pred.MODE_PASSED  # without it a_bc is kept

@@ -34,7 +34,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from safeopt.errors import ModelError
-from safeopt.merge.filters.qp import OTHERS, QPFilterConfig, QPSafetyFilter, _check_scene
+from safeopt.merge.filters.qp import QPFilterConfig, QPSafetyFilter, _check_scene
 from safeopt.merge.scene import (
     STATUS_CORRECTED,
     STATUS_FALLBACK,
@@ -110,12 +110,13 @@ class PredictiveFilterConfig:
 
 
 def _boxes(scene: Scene, N: int) -> np.ndarray:
-    """(n, 3, N, 4) Minkowski boxes (cx, cy, hx, hy) of each other vehicle at planned frames 1..N."""
+    """(n, q, N, 4) Minkowski boxes (cx, cy, hx, hy) of each other vehicle (q = len(scene.vehicles()):
+    front, back, leader, then ``scene.others``) at planned frames 1..N."""
     ego = scene.ego
     k = np.arange(1, N + 1)
-    out = np.zeros((scene.n, 3, N, 4))
-    for r, name in enumerate(OTHERS):
-        o: VehicleBatch = getattr(scene, name)
+    vehicles = scene.vehicles()
+    out = np.zeros((scene.n, len(vehicles), N, 4))
+    for r, o in enumerate(vehicles):
         hx = 0.5 * (o.width + ego.width)
         hy = 0.5 * (o.length + ego.length)
         cy0 = o.y + 0.5 * (ego.length - o.length)  # centre of [Y - L_o, Y + L_e]
@@ -141,24 +142,24 @@ def plan_distances(p0: np.ndarray, V: np.ndarray, boxes: np.ndarray) -> np.ndarr
 class _StackedNLP:
     """IPOPT over ``block`` independent copies of the one-merge NLP (casadi ``Function.map``)."""
 
-    def __init__(self, cfg: PredictiveFilterConfig, B: int) -> None:
+    def __init__(self, cfg: PredictiveFilterConfig, B: int, nv: int = 3) -> None:
         import casadi as ca
 
         N = cfg.horizon
-        self.N, self.B = N, B
-        # one block: x = [a (2), u (2(N-1)), n (3*N*2), t (3*N*2)];
-        # p = [a_bc, p0, boxes (3*N*4), required distances (3*N)]
-        nx = 2 + 2 * (N - 1) + 12 * N
-        npar = 4 + 15 * N
+        self.N, self.B, self.nv = N, B, nv
+        # one block: x = [a (2), u (2(N-1)), n (nv*N*2), t (nv*N*2)];
+        # p = [a_bc, p0, boxes (nv*N*4), required distances (nv*N)]
+        nx = 2 + 2 * (N - 1) + 4 * nv * N
+        npar = 4 + 5 * nv * N
         x = ca.SX.sym("x", nx)
         p = ca.SX.sym("p", npar)
         a = x[0:2]
         u = ca.reshape(x[2 : 2 + 2 * (N - 1)], 2, N - 1) if N > 1 else ca.SX(2, 0)
-        nn = ca.reshape(x[2 + 2 * (N - 1) : 2 + 2 * (N - 1) + 6 * N], 2, 3 * N)
-        tt = ca.reshape(x[2 + 2 * (N - 1) + 6 * N :], 2, 3 * N)
+        nn = ca.reshape(x[2 + 2 * (N - 1) : 2 + 2 * (N - 1) + 2 * nv * N], 2, nv * N)
+        tt = ca.reshape(x[2 + 2 * (N - 1) + 2 * nv * N :], 2, nv * N)
         a_bc, p0 = p[0:2], p[2:4]
-        bx = ca.reshape(p[4 : 4 + 12 * N], 4, 3 * N)  # column o*N + k
-        dreq = p[4 + 12 * N :]
+        bx = ca.reshape(p[4 : 4 + 4 * nv * N], 4, nv * N)  # column o*N + k
+        dreq = p[4 + 4 * nv * N :]
         V = [a]
         for k in range(N - 1):
             V.append(V[-1] + u[:, k])
@@ -169,7 +170,7 @@ class _StackedNLP:
         W = np.diag(cfg.weight)
         f = ca.mtimes([(a - a_bc).T, W, (a - a_bc)]) + cfg.reg * ca.sumsqr(u)
         g_sep, g_norm, g_abs = [], [], []
-        for o in range(3):
+        for o in range(nv):
             for k in range(N):
                 col = o * N + k
                 n_ok, t_ok, b = nn[:, col], tt[:, col], bx[:, col]
@@ -190,28 +191,28 @@ class _StackedNLP:
         self.solver = ca.nlpsol("psf", "ipopt", {"x": ca.vec(X), "p": ca.vec(Pm), "f": F, "g": ca.vec(Gm)}, opts)
         self.nx, self.npar, self.ng = nx, npar, int(g.shape[0])
         inf = np.inf
-        n_sep = 3 * N
+        n_sep = nv * N
         glo = np.concatenate([np.zeros(n_sep), np.full(n_sep, -inf), np.zeros(4 * n_sep),
                               np.tile([cfg.ax_bounds[0], cfg.ay_bounds[0]], N)])
         ghi = np.concatenate([np.full(n_sep, inf), np.ones(n_sep), np.full(4 * n_sep, inf),
                               np.tile([cfg.ax_bounds[1], cfg.ay_bounds[1]], N)])
         self.lbg, self.ubg = np.tile(glo, B), np.tile(ghi, B)
         xlo = np.concatenate([[cfg.ax_bounds[0], cfg.ay_bounds[0]], np.tile([cfg.u_x[0], cfg.u_y[0]], N - 1),
-                              np.full(6 * N, -1.0), np.zeros(6 * N)])
+                              np.full(2 * nv * N, -1.0), np.zeros(2 * nv * N)])
         xhi = np.concatenate([[cfg.ax_bounds[1], cfg.ay_bounds[1]], np.tile([cfg.u_x[1], cfg.u_y[1]], N - 1),
-                              np.full(6 * N, 1.0), np.full(6 * N, 1.0)])
+                              np.full(2 * nv * N, 1.0), np.full(2 * nv * N, 1.0)])
         self.lbx, self.ubx = np.tile(xlo, B), np.tile(xhi, B)
 
     def solve(self, a_bc: np.ndarray, p0: np.ndarray, boxes: np.ndarray, dreq: np.ndarray, V0: np.ndarray):
-        """Plans for k <= B merges (``dreq`` (k, 3, N) the required distances); returns
-        (V (k, N, 2), ipopt status word)."""
-        N, B = self.N, self.B
+        """Plans for k <= B merges (``boxes`` (k, nv, N, 4); ``dreq`` (k, nv, N) the required
+        distances); returns (V (k, N, 2), ipopt status word)."""
+        N, B, nv = self.N, self.B, self.nv
         k = a_bc.shape[0]
         par = np.zeros((B, self.npar))
-        par[:, 4 : 4 + 12 * N] = np.tile(np.array([0.0, _FAR, 1.0, 1.0]), 3 * N)  # padding: nothing near
+        par[:, 4 : 4 + 4 * nv * N] = np.tile(np.array([0.0, _FAR, 1.0, 1.0]), nv * N)  # padding: nothing near
         par[:k, 0:2], par[:k, 2:4] = a_bc, p0
-        par[:k, 4 : 4 + 12 * N] = boxes.reshape(k, -1)
-        par[:k, 4 + 12 * N :] = dreq.reshape(k, -1)
+        par[:k, 4 : 4 + 4 * nv * N] = boxes.reshape(k, -1)
+        par[:k, 4 + 4 * nv * N :] = dreq.reshape(k, -1)
         # initial guess: the given plan, normals from each box towards the planned point
         x0 = np.zeros((B, self.nx))
         Vg = np.zeros((B, N, 2))
@@ -220,12 +221,12 @@ class _StackedNLP:
         if N > 1:
             x0[:, 2 : 2 + 2 * (N - 1)] = np.clip(np.diff(Vg, axis=1), self.lbx[2:4], self.ubx[2:4]).reshape(B, -1)
         Pp = par[:, 2:4][:, None, :] + np.cumsum(Vg, axis=1)
-        bxs = par[:, 4 : 4 + 12 * N].reshape(B, 3, N, 4)
+        bxs = par[:, 4 : 4 + 4 * nv * N].reshape(B, nv, N, 4)
         d = Pp[:, None, :, :] - bxs[..., 0:2]
         nrm = d / np.maximum(np.linalg.norm(d, axis=-1, keepdims=True), 1e-9)
         off = 2 + 2 * (N - 1)
-        x0[:, off : off + 6 * N] = nrm.reshape(B, -1)
-        x0[:, off + 6 * N :] = np.abs(nrm).reshape(B, -1)
+        x0[:, off : off + 2 * nv * N] = nrm.reshape(B, -1)
+        x0[:, off + 2 * nv * N :] = np.abs(nrm).reshape(B, -1)
         r = self.solver(x0=x0.ravel(), p=par.ravel(), lbx=self.lbx, ubx=self.ubx, lbg=self.lbg, ubg=self.ubg)
         X = np.asarray(r["x"]).reshape(B, self.nx)[:k]
         V = np.zeros((k, N, 2))
@@ -235,9 +236,8 @@ class _StackedNLP:
         return V, str(self.solver.stats().get("return_status", ""))
 
 
-def _now_distance(scene: Scene, name: str) -> np.ndarray:
-    """(n,) current closest-point distance of the ego to vehicle ``name`` (inf if absent)."""
-    o: VehicleBatch = getattr(scene, name)
+def _now_distance(scene: Scene, o: VehicleBatch) -> np.ndarray:
+    """(n,) current closest-point distance of the ego to vehicle batch ``o`` (inf if absent)."""
     e = scene.ego
     lat = np.maximum(0.0, np.abs(e.x - o.x) - 0.5 * (e.width + o.width))
     lon = np.maximum(0.0, np.maximum(o.rear - e.y, e.rear - o.y))
@@ -257,7 +257,7 @@ class PredictiveSafetyFilter:
 
     def __init__(self, config: PredictiveFilterConfig | None = None) -> None:
         self.config = config if config is not None else PredictiveFilterConfig()
-        self._nlp: dict[int, _StackedNLP] = {}
+        self._nlp: dict[tuple[int, int], _StackedNLP] = {}  # (block, vehicles) -> NLP
         self._qp = QPSafetyFilter(self.config.fallback)
         self._plans: np.ndarray | None = None
         self.counts = {"steps": 0, "passed": 0, "planned": 0, "shifted": 0, "qp": 0, "nlp_calls": 0}
@@ -294,7 +294,7 @@ class PredictiveSafetyFilter:
         p0 = np.stack([scene.ego.x, scene.ego.y], axis=1)
         boxes = _boxes(scene, N)
         # required distance at planned frame k: d_safe, or a recovery ramp from a closer current distance
-        now = np.stack([_now_distance(scene, name) for name in OTHERS], axis=1)  # (n, 3)
+        now = np.stack([_now_distance(scene, o) for o in scene.vehicles()], axis=1)  # (n, q)
         k = np.arange(1, N + 1)
         ramp = np.minimum(cfg.d_safe, np.maximum(0.0, now[:, :, None] + cfg.recovery * k))
         # outside the zone: the barrier envelope d + (1 - gamma)^k (distance_now - d) (the QP filter's
@@ -325,10 +325,11 @@ class PredictiveSafetyFilter:
                 has_prev = np.all(np.isfinite(shifted), axis=(1, 2))
                 guess[has_prev] = shifted[has_prev]
                 size = min(cfg.block, 4 ** int(np.ceil(np.log(idx.size) / np.log(4))) if idx.size > 1 else 1)
-                if size not in self._nlp:
-                    self._nlp[size] = _StackedNLP(cfg, size)
+                nv = boxes.shape[1]
+                if (size, nv) not in self._nlp:
+                    self._nlp[(size, nv)] = _StackedNLP(cfg, size, nv)
                 try:
-                    V, word = self._nlp[size].solve(a_bc[idx], p0[idx], boxes[idx], dreq[idx], guess)
+                    V, word = self._nlp[(size, nv)].solve(a_bc[idx], p0[idx], boxes[idx], dreq[idx], guess)
                 except RuntimeError as err:  # casadi/IPOPT failure: every plan of the block is unverified
                     V, word = np.full((idx.size, N, 2), np.nan), f"error: {err}"
                 self.counts["nlp_calls"] += 1

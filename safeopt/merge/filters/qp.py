@@ -118,10 +118,11 @@ class QPFilterConfig:
     seek_horizon:
         Frames over which the reference closes the distance to the chosen gap (v = v_car + shift / T).
     seek_accel, seek_decel:
-        Largest change of a_y per frame that the reference asks for, ft/frame^2 (0.039 and 0.066:
-        half of nuPlan's 7.87 and 13.29 ft/s^2 comfort limits).
+        Largest change of a_y per frame that the reference asks for, ft/frame^2 (0.0787 and 0.1329:
+        nuPlan's 7.87 ft/s^2 acceleration and 13.29 ft/s^2 deceleration comfort limits; half of them
+        was measured too: fewer merges, docs/qp_filter.md).
     seek_jerk:
-        Largest change of that acceleration per frame, ft/frame^3 (0.0068: half of nuPlan's 13.55 ft/s^3).
+        Largest change of that acceleration per frame, ft/frame^3 (0.01355: nuPlan's 13.55 ft/s^3).
     halfplane:
         ``"face"``: each distance row is a face of the vehicle's inflated box (the face that a_bc's next
         position meets best), its barrier margin h the separation from that face; ``"tangent"``: the
@@ -143,10 +144,10 @@ class QPFilterConfig:
     emergency_brake: float = 0.25
     halfplane: str = "face"
     gap_seek: bool = True
-    seek_horizon: float = 20.0
-    seek_accel: float = 0.039
-    seek_decel: float = 0.066
-    seek_jerk: float = 0.0068
+    seek_horizon: float = 10.0
+    seek_accel: float = 0.0787
+    seek_decel: float = 0.1329
+    seek_jerk: float = 0.01355
 
     def __post_init__(self) -> None:
         def positive(name: str, v: float) -> None:
