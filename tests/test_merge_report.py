@@ -98,6 +98,8 @@ def test_goals_list_every_missing_merge_with_its_cause():
     assert "syn:c" in set(unsafe.merge_id)  # the late leader shown at 2 ft
     assert unsafe.set_index("merge_id").loc["syn:c", "cause"].startswith("appeared, leader at frame 10")
     assert report.pick_missed_merge(res.episodes) in set(e.merge_id)
+    failed = misses[misses.goal == "failed <= rule-based"]
+    assert failed.cause.str.contains("ft short of the lane line").all()
 
 
 def test_paired_and_missed_merge_figures_are_drawn():

@@ -31,6 +31,8 @@ Definitions (every distance in ft, between the closest points of the boxes of
   conflict; ``*_appeared``: conflicts, but only appeared ones (so ``unsafe = created + appeared``).
   ``slot_switches``: vehicles entering after frame 0 (all slots); ``conflict_slot``: the slot of the
   smallest distance; ``conflict_frame``: its frame.
+- ``end_x_ft``: the ego's lateral position at its last state (for failed merges: how far right of
+  the lane line, 57.15 ft, it stayed).
 - filter: ``fallback_steps`` (steps with status FALLBACK), ``filter_steps`` (modified steps),
   ``filter_share`` (of the steps), ``activated`` (at least one), ``mean_correction`` /
   ``max_correction`` of ||a_filtered - a_BC|| over the modified steps (ft/frame).
@@ -241,6 +243,7 @@ def episode_metrics(rollout: Rollout) -> pd.DataFrame:
         "outcome": r.outcome,
         "reason": r.reason,
         "steps": r.steps,
+        "end_x_ft": r.ego_x[np.arange(n), r.steps],
         "start_conflict": r.start_conflict,
         "collided": collided,
         "collided_front": collided_with["front"],

@@ -282,7 +282,8 @@ def _step_mean_correction(e: pd.DataFrame) -> float:
 
 def _cause(row, col: str) -> str:
     if col == "failed":
-        return f"failed ({row.reason})"
+        return (f"failed ({row.reason}), {row.end_x_ft - MERGE_X_FT:.1f} ft short of the lane line, filter on "
+                f"{100 * row.filter_share:.0f}% of its steps")
     kind = "created" if bool(getattr(row, f"{col}_created")) else "appeared"
     return f"{kind}, {row.conflict_slot} at frame {int(row.conflict_frame)}, {row.min_distance_ft:.1f} ft"
 
