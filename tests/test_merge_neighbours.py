@@ -75,3 +75,18 @@ def test_pool_mode_sees_the_cars_around_a_lagging_ego():
     assert pool.others["front"]["y"][0, t] == pytest.approx(680.0)
     with pytest.raises(ModelError, match="neighbours must be 'human' or 'pool'"):
         SimConfig(neighbours="all")
+
+
+def test_second_nearest_cars_skip_a_car_recorded_twice():
+    a, b = two_merges()
+    # a third merge records a car 1 ft from B's back car (the same car, recorded slightly apart)
+    c = replace(make_merge(T=40, y0=900.0, back=(55.5, 301.0, 40.0), mid="syn:3"), vehicle_id=3)
+    rec = recorded_traffic([a, b, c], extra_frames=2)
+    pool = build_pool(rec)
+    g = _groups(rec)[:1]
+    back, front, back2, front2 = nearest(pool, g, np.array([450.0]), second=True)
+    assert pool.y[back[0]] == pytest.approx(410.0) and pool.y[front[0]] == pytest.approx(560.0)
+    assert pool.y[back2[0]] in (pytest.approx(300.0), pytest.approx(301.0))  # one of the two records
+    _, _, back3, _ = nearest(pool, g, np.array([405.0]), second=True)  # nearest behind: 300/301
+    assert back3[0] == -1  # the other record of the same car is not a second car
+    assert front2[0] == -1  # nothing recorded ahead of A's back car in that frame

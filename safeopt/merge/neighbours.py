@@ -31,6 +31,9 @@ __all__ = ["NeighbourPool", "build_pool", "nearest", "refresh_from_pool"]
 
 _Y_SPAN = 4096.0  # Local_Y < 1500 ft: (group, y) packs into one sortable float
 _FIELDS = ("x", "y", "vx", "vy", "length", "width", "acc")
+#: Two pool records of one frame closer than this in x and in y are taken for one car (second-nearest
+#: neighbours skip such duplicates), ft.
+SAME_CAR_FT = 3.0
 
 
 @dataclass(frozen=True, eq=False)
@@ -166,9 +169,24 @@ def nearest(pool: NeighbourPool, group: np.ndarray, ego_y: np.ndarray,
     front = _walk(pool, np.searchsorted(pool.key, q, side="left"), 1, group, merge)
     if not second:
         return back, front
-    back2 = np.where(back >= 0, _walk(pool, back - 1, -1, group, merge), -1)
-    front2 = np.where(front >= 0, _walk(pool, front + 1, 1, group, merge), -1)
+    back2 = _beyond(pool, back, -1, group, merge)
+    front2 = _beyond(pool, front, 1, group, merge)
     return back, front, back2, front2
+
+
+def _beyond(pool: NeighbourPool, idx: np.ndarray, step: int, group: np.ndarray, merge) -> np.ndarray:
+    """The next record beyond ``idx`` (by ``step``) that is another car: records within
+    :data:`SAME_CAR_FT` of ``idx``'s position (one car recorded twice, slightly apart, by two
+    merges' files) are stepped over; -1 where there is none."""
+    out = np.where(idx >= 0, _walk(pool, idx + step, step, group, merge), -1)
+    for _ in range(3):
+        a, b = np.clip(idx, 0, None), np.clip(out, 0, None)
+        same = (idx >= 0) & (out >= 0) & (np.abs(pool.y[b] - pool.y[a]) < SAME_CAR_FT) \
+            & (np.abs(pool.x[b] - pool.x[a]) < SAME_CAR_FT)
+        if not same.any():
+            break
+        out = np.where(same, _walk(pool, out + step, step, group, merge), out)
+    return out
 
 
 def refresh_from_pool(pool: NeighbourPool, rec, others: dict, switched: dict, *, t: int, ego_y: np.ndarray) -> None:
