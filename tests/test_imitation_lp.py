@@ -274,3 +274,16 @@ def test_ipm_superlu_path_without_qdldl(monkeypatch):
     res = distribution_matching(mdp, mu_hat, backend="ipm")
     assert res.certificates[0]["solver"] == "ipm"
     assert res.l1_optimum == pytest.approx(ref.l1_optimum, rel=1e-7, abs=1e-9)
+
+
+def test_ipm_dense_feature_rows_path():
+    """Feature rows with more than 1000 entries are formed as dense blocks of A D A'; same optimum."""
+    rng = np.random.default_rng(13)
+    grid = GridWorld(15, 15)
+    mdp = grid.to_mdp(grid.random_reward(rng))
+    mu_hat = empirical_occupancy(mdp, sample_trajectories(mdp, value_iteration(mdp).policy, 20, rng=rng))
+    phi = random_features(rng, mdp, 4)
+    a = imitate_l1(mdp, mu_hat, phi, backend="ipm", tie_break="none")
+    c = imitate_l1(mdp, mu_hat, phi, backend="clarabel", tie_break="none")
+    assert a.certificates[0]["solver"] == "ipm"
+    assert a.l1_optimum == pytest.approx(c.l1_optimum, rel=1e-6, abs=1e-8)

@@ -79,6 +79,26 @@ def _start(A, AT, b, c, U, uU):
     return x, y, z, s, w
 
 
+class _NormalMatrix:
+    """``A D A'`` for a diagonal ``D``, with the last ``k`` (dense) rows of ``A`` handled as dense blocks."""
+
+    def __init__(self, A: sp.csr_matrix, k: int) -> None:
+        m = A.shape[0]
+        self.k = k
+        self.As = A[: m - k].tocsr()
+        self.AsT = self.As.T.tocsr()
+        self.Ad = A[m - k :].toarray() if k else None
+
+    def __call__(self, D: np.ndarray) -> sp.csc_matrix:
+        Mss = (self.As @ sp.diags(D) @ self.AsT).tocsc()
+        if not self.k:
+            return Mss
+        DAdT = D[:, None] * self.Ad.T
+        Msd = np.asarray(self.As @ DAdT)
+        Mdd = self.Ad @ DAdT
+        return sp.bmat([[Mss, sp.csc_matrix(Msd)], [sp.csc_matrix(Msd.T), sp.csc_matrix(Mdd)]], format="csc")
+
+
 class _NormalSolver:
     """Factorisations of the SPD normal matrix ``A D A' + reg I``: QDLDL when importable (its symbolic
     analysis, AMD ordering included, is done once and reused, since the pattern never changes), else
@@ -168,6 +188,14 @@ def solve_standard_lp(lp: LinearProgram, *, tol: float = DEFAULT_TOL, max_iter: 
         u = lp.ub - lo
         b = lp.b_eq - A @ lo
         c = lp.c
+    # rows with many entries (feature rows) go last and their blocks of A D A' are formed densely: a
+    # sparse-times-sparse product through dense rows costs far more than the dense products
+    row_nnz = np.diff(A.indptr)
+    dense = row_nnz > max(1000, A.shape[1] // 10)
+    perm = np.concatenate([np.flatnonzero(~dense), np.flatnonzero(dense)])
+    A = A[perm].tocsr()
+    b = b[perm]
+    normal_matrix = _NormalMatrix(A, int(dense.sum()))
     AT = A.T.tocsr()
     m, n = A.shape
     U = np.isfinite(u)
@@ -215,7 +243,7 @@ def solve_standard_lp(lp: LinearProgram, *, tol: float = DEFAULT_TOL, max_iter: 
                 break
             d_inv = z / x + np.where(U, w / s, 0.0)
             D = 1.0 / d_inv
-            M = (A @ sp.diags(D) @ AT).tocsc()
+            M = normal_matrix(D)
             lu = normal.factor(M, 1e-14 * float(M.diagonal().max()))
 
             def direction(r_xz, r_sw, st=(x, z, s, w, D, lu, r_b, r_u, r_c)):
@@ -248,5 +276,7 @@ def solve_standard_lp(lp: LinearProgram, *, tol: float = DEFAULT_TOL, max_iter: 
                           f"{tol:g}; try backend='clarabel'.", solver=NAME, status=status)
     # safeopt's convention: c + A' y_eq = r (reduced costs); here c - A' y = z - w
     x_out = (np.clip(x, 0.0, np.where(U, uU, np.inf)) + lo)[:n0]
-    return verified_solution(lp, x_out, -y[:m_eq], -y[m_eq:], status=status, solver=NAME,
+    y_orig = np.empty_like(y)
+    y_orig[perm] = y
+    return verified_solution(lp, x_out, -y_orig[:m_eq], -y_orig[m_eq:], status=status, solver=NAME,
                              wall_time=time.perf_counter() - t0, iterations=it, tol=tol)
