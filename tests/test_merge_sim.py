@@ -149,3 +149,27 @@ def test_errors():
         recorded_traffic([])
     with pytest.raises(ModelError, match="extended by 5 frames but SimConfig.extra_frames is 20"):
         simulate(recorded_traffic([make_merge()], extra_frames=5), constant(0.0, 4.0))
+
+
+def test_the_filter_sees_no_vehicle_in_episodes_that_have_ended():
+    from safeopt.merge.scene import passthrough_output
+
+    seen = []
+
+    class Spy:
+        name = "spy"
+
+        def reset(self, n):
+            pass
+
+        def __call__(self, scene, a_bc):
+            seen.append([o.present.copy() for o in scene.vehicles()])
+            return passthrough_output(a_bc)
+
+    short = make_merge(T=30, mid="syn:short", front=(55.0, 640.0, 40.0))  # merges at frame 18
+    long_ = make_merge(T=60, x0=70.0, mid="syn:long", front=(55.0, 640.0, 40.0))
+    ro = simulate([short, long_], constant(-0.5, 4.0), safety_filter=Spy())
+    assert ro.steps[0] < ro.steps[1]
+    for t, pres in enumerate(seen):
+        assert pres[0][0] == (t < ro.steps[0])  # shown while the episode runs (it ends at state steps)
+    assert len(seen) > ro.steps[0] + 1

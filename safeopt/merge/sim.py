@@ -10,7 +10,9 @@ At every state t, in this order:
    **failed** at the off-ramp gore (ego Local_Y >= 1344.5 ft), **failed** when the traffic ends
    (the recording, extended by ``extra_frames`` frames at constant velocity, has no frame t + 1);
 2. features (:mod:`safeopt.merge.features`, with the ego's speed and acceleration from its
-   simulated positions) -> ``policy`` -> ``filter`` -> the ego moves by the filtered displacement;
+   simulated positions) -> ``policy`` -> ``filter`` -> the ego moves by the filtered displacement
+   (the filter gets every row of the batch; rows of episodes that have ended carry no other vehicle
+   and their action is discarded);
 3. the other vehicles move.
 
 Traffic (``SimConfig.traffic``):
@@ -296,6 +298,12 @@ def _batch(slot: dict, t: int) -> VehicleBatch:
                         length=slot["length"][idx], width=slot["width"][idx], present=slot["present"][idx])
 
 
+def _shown(vb: VehicleBatch, active: np.ndarray) -> VehicleBatch:
+    """``vb`` with the vehicles of ended episodes (``~active``) marked absent."""
+    return VehicleBatch(x=vb.x, y=vb.y, vx=vb.vx, vy=vb.vy, length=vb.length, width=vb.width,
+                        present=vb.present & active)
+
+
 def simulate(
     merges: Sequence[Merge] | RecordedTraffic,
     policy: Callable[[np.ndarray], np.ndarray],
@@ -397,9 +405,12 @@ def simulate(
         if a_bc.shape != (n, 2) or not np.all(np.isfinite(a_bc)):
             raise ModelError(f"the policy must return finite (n, 2) displacements; got shape {a_bc.shape}")
         if safety_filter is not None:
-            scene = Scene(ego=ego, front=f, back=b, leader=batches["leader"],
+            # episodes that have ended are passed without other vehicles (their action is discarded):
+            # the filter spends nothing on a frozen ego that the traffic drives through
+            scene = Scene(ego=ego, front=_shown(f, active), back=_shown(b, active),
+                          leader=_shown(batches["leader"], active),
                           lane=lane_of(ex[:, t], ey[:, t], ramp_end_y_ft=config.ramp_end_y_ft),
-                          frame=np.full(n, t), others=tuple(batches[s] for s in EXTRA_SLOTS))
+                          frame=np.full(n, t), others=tuple(_shown(batches[s], active) for s in EXTRA_SLOTS))
             fo = safety_filter(scene, a_bc)
             a, st, mod, corr = fo.action, fo.status, fo.modified, fo.correction
         else:
