@@ -9,7 +9,7 @@ iteration), 100 expert demonstrations and their empirical occupancy. Two LPs (is
 * ``identity``: distribution matching (eq. 3.17), ``Phi = I``;
 * ``random16``: the l1 minimax LP (eq. 4.10) with 16 random features in [0, 1].
 
-Backends: ``auto`` (safeopt's normal-equation IPM, :mod:`safeopt.imitation.ipm`, Clarabel fallback),
+Backends: ``auto`` (safeopt's normal-equation IPM, :mod:`safeopt.solvers.ipm_backend`, Clarabel fallback),
 ``clarabel`` (safeopt's LP layer, native Clarabel), ``highs`` (scipy HiGHS IPM), and ``cvxpy``, the
 baseline: the textbook model ``cp.norm1(Phi.T @ (mu - mu_hat))`` over the flow constraints solved by
 cvxpy + Clarabel, with no tie-break (what the issue's 5 s / 150 s figures measured).

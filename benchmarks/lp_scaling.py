@@ -116,7 +116,7 @@ def run_job(fn, args, timeout: float) -> dict:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--sizes", type=int, nargs="+", default=[5, 20, 50, 100, 200])
-    ap.add_argument("--backends", nargs="+", default=["structured", "clarabel", "cvxpy", "highs"])
+    ap.add_argument("--backends", nargs="+", default=["structured", "ipm", "clarabel", "cvxpy", "highs"])
     ap.add_argument("--timeout", type=float, default=120.0, help="seconds per job (default 120)")
     ap.add_argument("--no-imitation", action="store_true", help="skip the imitation-LP rows")
     args = ap.parse_args(argv)

@@ -243,8 +243,8 @@ def test_ipm_backend_matches_clarabel(episodic):
 
 def test_ipm_backend_refuses_what_it_cannot_solve():
     from safeopt.errors import SolverError
-    from safeopt.imitation.ipm import solve_standard_lp
     from safeopt.solvers import LinearProgram
+    from safeopt.solvers.ipm_backend import solve_standard_lp
 
     ineq = solve_standard_lp(LinearProgram([-1.0, -1.0], A_ub=[[1.0, 2.0]], b_ub=[2.0], ub=[1.0, np.inf]))
     assert ineq.x == pytest.approx([1.0, 0.5], abs=1e-7) and ineq.y_ub[0] == pytest.approx(0.5, abs=1e-7)
@@ -260,7 +260,7 @@ def test_ipm_backend_refuses_what_it_cannot_solve():
 
 def test_ipm_superlu_path_without_qdldl(monkeypatch):
     """Without qdldl the IPM factors the normal matrix with SuperLU and reaches the same optimum."""
-    import safeopt.imitation.ipm as ipm
+    import safeopt.solvers.ipm_backend as ipm
 
     mdp, _, mu_hat, _ = _problem(12, episodic=True, S=20)
     ref = distribution_matching(mdp, mu_hat, backend="ipm")

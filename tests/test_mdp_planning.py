@@ -56,11 +56,13 @@ def test_two_lp_backends_agree(mdp):
     a = solve_dual_lp(mdp, backend="clarabel")
     b = solve_dual_lp(mdp, backend="highs")
     c = solve_dual_lp(mdp, backend="structured")
+    d = solve_dual_lp(mdp, backend="ipm")
     assert a.objective == pytest.approx(b.objective, abs=1e-6, rel=1e-6)
+    assert d.objective == pytest.approx(b.objective, abs=1e-6, rel=1e-6)
     assert c.objective == pytest.approx(b.objective, abs=1e-9, rel=1e-9)
     # each policy is optimal (same value as PI) up to ties
     V = policy_iteration(mdp).V
-    for r in (a, b, c):
+    for r in (a, b, c, d):
         same_value_policy(mdp, r.policy, V)
 
 
@@ -103,7 +105,7 @@ def test_gridworld_all_methods_agree(N, slip):
     assert is_proper(mdp, pi.policy)
     vi = value_iteration(mdp, tol=1e-9)
     np.testing.assert_allclose(vi.V, pi.V, atol=1e-6)
-    for backend in ("clarabel", "highs", "cvxpy", "structured"):
+    for backend in ("clarabel", "highs", "cvxpy", "structured", "ipm"):
         for solve in (solve_dual_lp, solve_primal_lp):
             r = solve(mdp, backend=backend)
             np.testing.assert_allclose(r.V, pi.V, atol=1e-6, rtol=1e-7)

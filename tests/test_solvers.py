@@ -9,6 +9,8 @@ from safeopt.solvers import BACKENDS, LinearProgram, available_backends, certify
 from safeopt.solvers.raw import FAILED, OPTIMAL, RawResult
 
 ALL = available_backends()
+#: backends that take any LP and prove infeasibility; "ipm" needs finite lower bounds and cannot
+GENERAL = [b for b in ALL if b != "ipm"]
 
 
 def check_kkt(lp, sol, tol=1e-7):
@@ -44,6 +46,10 @@ def reference_problems():
 @pytest.mark.parametrize("backend", ALL)
 @pytest.mark.parametrize("name,lp,expected", list(reference_problems()), ids=lambda v: v if isinstance(v, str) else "")
 def test_reference_problems_on_every_backend(backend, name, lp, expected):
+    if backend == "ipm" and not np.all(np.isfinite(lp.lb)):
+        with pytest.raises(SolverError, match="finite lower bounds"):
+            solve_lp(lp, backend=backend)
+        return
     sol = solve_lp(lp, backend=backend)
     check_kkt(lp, sol)
     assert sol.duality_gap <= 1e-7 and sol.primal_residual <= 1e-7 and sol.dual_residual <= 1e-7
@@ -55,12 +61,18 @@ def test_reference_problems_on_every_backend(backend, name, lp, expected):
     assert set(cert) >= {"solver", "status", "objective", "primal_residual", "dual_residual", "duality_gap"}
 
 
-@pytest.mark.parametrize("backend", ALL)
+@pytest.mark.parametrize("backend", GENERAL)
 def test_infeasible_and_unbounded_are_reported(backend):
     with pytest.raises(InfeasibleError, match="infeasible"):
         solve_lp(LinearProgram(c=[1.0, 1.0], A_eq=[[1.0, 1.0]], b_eq=[-1.0]), backend=backend)
     with pytest.raises(InfeasibleError, match="unbounded"):
         solve_lp(LinearProgram(c=[-1.0, 0.0], A_eq=[[0.0, 1.0]], b_eq=[1.0]), backend=backend)
+
+
+def test_ipm_never_returns_an_answer_for_an_infeasible_lp():
+    with pytest.raises(SolverError) as info:
+        solve_lp(LinearProgram(c=[1.0, 1.0], A_eq=[[1.0, 1.0]], b_eq=[-1.0]), backend="ipm")
+    assert info.value.solver == "ipm"
 
 
 def test_a_wrong_optimal_answer_is_never_returned(monkeypatch):

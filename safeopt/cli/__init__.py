@@ -20,6 +20,7 @@ __all__ = ["main", "build_parser"]
 COMMAND_MODULES = (
     "safeopt.cli.reproduce",
     "safeopt.cli.plan",
+    "safeopt.cli.imitate",
     "safeopt.cli.gridworld",
     "safeopt.cli.merge",
     "safeopt.cli.data",

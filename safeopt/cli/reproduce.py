@@ -16,6 +16,7 @@ from pathlib import Path
 #: (title, "module:function") in the order they run.
 STAGES: tuple[tuple[str, str], ...] = (
     ("Planning on the gridworld (VI, PI, primal and dual LPs, every backend)", "safeopt.cli.plan:reproduce_stage"),
+    ("Imitation on the gridworld (every method, 10/100/1000 demonstrations)", "safeopt.cli.imitate:reproduce_stage"),
     ("Safety on the gridworld (unsafe sets, switching, safe imitation LP; thesis 4.3)",
      "safeopt.cli.gridworld:reproduce_stage"),
     ("Merging on the NGSIM US-101 on-ramp: BC, rule-based and QP filters (chapter 5)",

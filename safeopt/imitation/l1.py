@@ -126,7 +126,7 @@ def imitate_l1(
         ``"shortest"``, ``"closest"`` or ``"none"``; default ``"shortest"`` for an SSP, ``"closest"``
         when discounted (module docstring).
     backend, tol, options:
-        ``"auto"`` (default: safeopt's normal-equation interior-point method, :mod:`safeopt.imitation.ipm`,
+        ``"auto"`` (default: safeopt's normal-equation interior-point method, :mod:`safeopt.solvers.ipm_backend`,
         with Clarabel as fallback), ``"ipm"``, or a backend of :func:`safeopt.solvers.solve_lp`
         (``"clarabel"``, ``"highs"``, ...) with its ``options``; every LP's certificate is checked against
         ``tol``.

@@ -70,13 +70,13 @@ IMITATION_BACKENDS = ("auto", "ipm")
 def certified_solve(lp: LinearProgram, *, backend: str, tol: float, what: str, hint: str, **options) -> LPSolution:
     """Solve ``lp`` and return it only with a verified certificate.
 
-    ``backend``: ``"ipm"`` (:mod:`safeopt.imitation.ipm`, the normal-equation interior-point method),
+    ``backend``: ``"ipm"`` (:mod:`safeopt.solvers.ipm_backend`, the normal-equation interior-point method),
     ``"auto"`` (``"ipm"`` when every variable has a finite lower bound, falling back to Clarabel if it
     fails, and Clarabel for LPs with free variables; the certificate's ``solver`` names the backend that
     produced the answer), or any backend of :func:`safeopt.solvers.solve_lp`. Infeasibility is reported
     with ``what`` (the LP's name) and ``hint`` (what to change).
     """
-    from safeopt.imitation.ipm import solve_standard_lp
+    from safeopt.solvers.ipm_backend import solve_standard_lp
 
     try:
         if backend == "ipm":

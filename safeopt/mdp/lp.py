@@ -38,6 +38,8 @@ from safeopt.solvers import DEFAULT_TOL, LinearProgram, LPSolution, solve_lp, ve
 __all__ = ["MDPLPResult", "dual_lp", "primal_lp", "solve_dual_lp", "solve_primal_lp"]
 
 STRUCTURED = "structured"
+#: backends whose variables must be bounded below: they solve the primal LP through the dual LP
+BOUNDED_BACKENDS = ("ipm",)
 
 
 @dataclass(frozen=True, eq=False)
@@ -136,19 +138,26 @@ def _solve(mdp: MDP, which: str, backend: str, tol: float, options: dict) -> MDP
     else:
         k = _scale(F.b_eq)
         # Solve with the right-hand side scaled to max 1 (x -> x / k for the dual LP, the objective
-        # -> c / k for the primal), then certify the unscaled answer on the original LP.
-        if which == "dual":
-            scaled = LinearProgram(c=lp.c, A_eq=lp.A_eq, b_eq=lp.b_eq / k, lb=0.0)
+        # -> c / k for the primal), then certify the unscaled answer on the original LP. A backend that
+        # needs bounded-below variables ("ipm") solves the primal LP through its dual: the pair
+        # (V, mu) is the same, only the roles of the variables and the multipliers swap.
+        solve_as = "dual" if backend in BOUNDED_BACKENDS else which
+        if solve_as == "dual":
+            scaled = LinearProgram(c=-mdp.R.ravel()[F.pairs], A_eq=F.A_eq, b_eq=F.b_eq / k, lb=0.0)
         else:
             scaled = LinearProgram(c=lp.c / k, A_ub=lp.A_ub, b_ub=lp.b_ub, lb=-np.inf)
         try:
             s = solve_lp(scaled, backend=backend, tol=tol, **options)
         except InfeasibleError as exc:
             raise _diagnose_infeasible(mdp, exc, which) from exc
-        if which == "dual":
-            x, y_eq, y_ub = s.x * k, s.y_eq, s.y_ub
+        if solve_as == "dual":
+            mu_vec, V_vec = s.x * k, s.y_eq
         else:
-            x, y_eq, y_ub = s.x, s.y_eq, s.y_ub * k
+            V_vec, mu_vec = s.x, s.y_ub * k
+        if which == "dual":
+            x, y_eq, y_ub = mu_vec, V_vec, np.zeros(0)
+        else:
+            x, y_eq, y_ub = V_vec, np.zeros(0), mu_vec
         sol = verified_solution(lp, x, y_eq, y_ub, status=s.status, solver=s.solver, wall_time=s.wall_time,
                                 iterations=s.iterations, tol=tol)
     if which == "dual":

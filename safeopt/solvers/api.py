@@ -22,12 +22,21 @@ def _highs_ds(lp, *, tol, **opts):
     return highs_backend.solve(lp, tol=tol, method="highs-ds", **opts)
 
 
+def _ipm(lp, *, tol, **opts):
+    # the IPM certifies its own answer through verified_solution; solve_lp certifies it once more
+    from safeopt.solvers import ipm_backend  # imported here: it uses this module's verified_solution
+
+    sol = ipm_backend.solve_standard_lp(lp, tol=tol, **opts)
+    return RawResult(OPTIMAL, sol.status, sol.x, sol.y_eq, sol.y_ub, sol.iterations)
+
+
 #: name -> (solve function, availability check, install hint)
 BACKENDS: dict[str, tuple[Callable[..., RawResult], Callable[[], bool], str]] = {
     "clarabel": (clarabel_backend.solve, clarabel_backend.available, "pip install clarabel"),
     "highs": (highs_backend.solve, highs_backend.available, "pip install scipy"),
     "highs-ds": (_highs_ds, highs_backend.available, "pip install scipy"),
     "cvxpy": (cvxpy_backend.solve, cvxpy_backend.available, "pip install cvxpy"),
+    "ipm": (_ipm, lambda: True, "built in"),
 }
 
 
@@ -43,7 +52,10 @@ def solve_lp(lp: LinearProgram, *, backend: str = "clarabel", tol: float = DEFAU
     ----------
     backend:
         ``"clarabel"`` (native API, the default), ``"highs"`` (HiGHS interior point via scipy),
-        ``"highs-ds"`` (HiGHS dual simplex) or ``"cvxpy"`` (pass ``solver="CLARABEL"``, ``"ECOS"``, ...).
+        ``"highs-ds"`` (HiGHS dual simplex), ``"cvxpy"`` (pass ``solver="CLARABEL"``, ``"ECOS"``, ...) or
+        ``"ipm"`` (safeopt's normal-equation interior-point method, :mod:`safeopt.solvers.ipm_backend`:
+        fast on flow polytopes; needs finite lower bounds and cannot prove infeasibility, so it raises
+        :class:`SolverError` where the others raise :class:`InfeasibleError`).
     tol:
         Acceptance tolerance for the scaled primal residual, dual residual and duality gap
         (see :mod:`safeopt.solvers.lp`).
