@@ -162,7 +162,8 @@ def run(args) -> int:
         "merged: ego front centre left of Local_X 57.15 ft; failed: reached the gore (Local_Y 1344.5 ft) or the "
         "traffic ended (the recording, extended "
         f"{args.extra_frames} frames at constant velocity); collided: boxes overlap "
-        "(front, back or own-lane leader; others 15 ft x 6 ft; leader from Preceeding/Space_Hdwy).",
+        "(front, back, own-lane leader, and with --neighbours pool the second-nearest front2/back2; others 15 ft x "
+        "6 ft unless the data has their sizes; leader from Preceeding/Space_Hdwy).",
         f"unsafe_distance: closest-point distance to any car < {UNSAFE_DISTANCE_FT} ft at some frame; "
         f"unsafe_ttc: constant-velocity TTC < {UNSAFE_TTC_S} s (only pairs whose boxes would overlap in both axes "
         "within 10 s; velocities from Savitzky-Golay-smoothed positions, human and simulated alike).",
