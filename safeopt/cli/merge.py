@@ -18,8 +18,6 @@ The data is found via ``--data``, ``SAFEOPT_DATA``, the user cache (``safeopt da
 from __future__ import annotations
 
 import argparse
-import os
-import tempfile
 from pathlib import Path
 
 FULL_EPOCHS = 85
@@ -76,18 +74,11 @@ def data_fallbacks() -> list[Path]:
 
 
 def _atomic(path: Path, write) -> None:
-    """``write(tmp)`` into a temporary file beside ``path``, then move it into place (mode 0666 & ~umask)."""
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=path.suffix)
-    os.close(fd)
-    try:
+    """``write(tmp)`` into a temporary file beside ``path``, then move it into place."""
+    from safeopt.files import atomic_path
+
+    with atomic_path(path) as tmp:
         write(tmp)
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
 
 
 def _write_text(path: Path, text: str) -> None:

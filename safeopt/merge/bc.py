@@ -22,7 +22,6 @@ from __future__ import annotations
 import json
 import os
 import pickle  # only for its exception type: torch.load(weights_only=True) raises it
-import tempfile
 import time
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
@@ -288,18 +287,11 @@ def train_bc(merges: Sequence[Merge], config: BCConfig = BCConfig(), *, progress
 
 
 def _atomic_write_bytes(path: Path, write) -> None:
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            write(fh)
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    """``write(fh)`` into a binary file beside ``path``, then move it into place (:mod:`safeopt.files`)."""
+    from safeopt.files import atomic_path
+
+    with atomic_path(path) as tmp, open(tmp, "wb") as fh:
+        write(fh)
 
 
 def save_bc(result: BCResult, folder: str | os.PathLike, *, data_checksums: dict | None = None) -> None:
