@@ -1,8 +1,9 @@
 """``safeopt merge``: the chapter-5 experiment on the real NGSIM US-101 merges.
 
 Trains the thesis's BC network (or loads it from ``--out`` when its config and the data match),
-then runs all merges for the recorded human drivers, BC alone and BC + the rule-based safety filter
-(thesis eqs. 5.3-5.5), with replayed and with reactive (IDM) traffic. Writes into ``--out``:
+then runs all merges for the recorded human drivers, BC alone, BC + the rule-based safety filter
+(thesis eqs. 5.3-5.5) and BC + the QP safety filter (by default; ``--filters`` adds the predictive
+filter), with replayed and with reactive (IDM) traffic. Writes into ``--out``:
 ``episodes.csv``, ``summary.csv``, ``summary.md`` (every aggregate over all merges and over the
 held-out test merges alone, beside the thesis's figures), ``bc_state.pt`` + ``bc_config.json`` (the
 network), figures (``activation_bars.png``, ``comparison_bars_all.png``, ``comparison_bars_test.png``,
@@ -47,9 +48,9 @@ def register(sub) -> None:
     p.add_argument("--seed", type=int, default=0, help="seed of the split and the training (default 0)")
     p.add_argument("--retrain", action="store_true", help="train even if --out holds a matching network")
     p.add_argument("--traffic", nargs="+", choices=("replay", "reactive"), default=["replay", "reactive"])
-    p.add_argument("--filters", nargs="+", choices=tuple(FILTERS), default=["rule"],
-                   help="safety filters to compare (default: rule; qp and predictive come from "
-                   "safeopt.merge.filters.qp / .predictive)")
+    p.add_argument("--filters", nargs="+", choices=tuple(FILTERS), default=["rule", "qp"],
+                   help="safety filters to compare (default: rule qp; predictive, the casadi/IPOPT "
+                   "filter, takes minutes per traffic mode)")
     p.add_argument("--neighbours", choices=("human", "pool"), default="pool",
                    help="front/back cars of the simulated policies: chosen around the simulated car among every "
                    "target-lane car of the files, with the second-nearest ahead and behind (default; see "
@@ -246,7 +247,7 @@ def reproduce_stage(out_dir: Path, *, quick: bool) -> None:
         return
     args = argparse.Namespace(
         out=Path(out_dir) / "merge", data=folder, epochs=None, seed=0, retrain=False,
-        traffic=["replay", "reactive"], filters=["rule"], quick=quick, max_merges=None, extra_frames=20,
+        traffic=["replay", "reactive"], filters=["rule", "qp"], quick=quick, max_merges=None, extra_frames=20,
         neighbours="pool",
         save_trajectories=False,
         merge_id=None, no_figures=False, no_progress=True,
