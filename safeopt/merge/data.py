@@ -392,6 +392,19 @@ def merges_from_table(
     return merges
 
 
+def read_csv_file(path: Path, *, missing_hint: str) -> pd.DataFrame:
+    """``pandas.read_csv`` of ``path`` with a :class:`DataError` for a missing or unreadable file.
+
+    ``missing_hint`` follows "no such file;" in the message (how to get the file).
+    """
+    if not path.is_file():
+        raise DataError(f"{path}: no such file; {missing_hint}")
+    try:
+        return pd.read_csv(path)
+    except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError) as exc:
+        raise DataError(f"{path}: not a readable CSV file ({exc})") from exc
+
+
 def read_processed_csv(path: str | os.PathLike) -> list[Merge]:
     """Read and validate one processed file (``df1.csv`` ...) into its merges (sorted by Vehicle_ID).
 
@@ -402,12 +415,7 @@ def read_processed_csv(path: str | os.PathLike) -> list[Merge]:
         frame, or is in metres (the message names the file, row and column).
     """
     path = Path(path)
-    if not path.is_file():
-        raise DataError(f"{path}: no such file; {HOW_TO_GET}")
-    try:
-        df = pd.read_csv(path)
-    except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError) as exc:
-        raise DataError(f"{path}: not a readable CSV file ({exc})") from exc
+    df = read_csv_file(path, missing_hint=HOW_TO_GET)
     validate_frame_table(df, str(path), PROCESSED_COLUMNS)
     return merges_from_table(df, str(path))
 

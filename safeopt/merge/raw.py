@@ -25,7 +25,6 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from safeopt.errors import DataError
 from safeopt.merge.data import (
     BACK_PLACEHOLDER,
     DEFAULT_OTHER_LENGTH_FT,
@@ -34,6 +33,7 @@ from safeopt.merge.data import (
     MERGE_X_FT,
     Merge,
     merges_from_table,
+    read_csv_file,
     validate_frame_table,
 )
 
@@ -120,10 +120,5 @@ def read_raw_csv(path: str | os.PathLike) -> list[Merge]:
         For a missing/unreadable file or any validation failure (file, row and column named).
     """
     path = Path(path)
-    if not path.is_file():
-        raise DataError(f"{path}: no such file (the public NGSIM US-101 trajectories-*.csv)")
-    try:
-        df = pd.read_csv(path)
-    except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError) as exc:
-        raise DataError(f"{path}: not a readable CSV file ({exc})") from exc
+    df = read_csv_file(path, missing_hint="expected a public NGSIM US-101 trajectories-*.csv")
     return merges_from_raw(df, str(path))
