@@ -86,6 +86,58 @@ def test_degenerate_face_two_backends_same_policy_value(degenerate_gridworld):
     assert results["clarabel"].episode_length == pytest.approx(results["highs"].episode_length, rel=1e-5)
 
 
+def _least_episode_length(mdp) -> float:
+    """min over policies of the expected episode length from d0, by policy iteration on unit costs."""
+    from safeopt.mdp import policy_iteration
+
+    R = np.full((mdp.n_states, mdp.n_actions), -1.0)
+    R[np.setdiff1d(np.arange(mdp.n_states), mdp.transient)] = 0.0
+    return float(-(mdp.d0 @ policy_iteration(mdp.with_rewards(R)).V))
+
+
+def test_shortest_face_first_is_certified_and_agrees_with_the_two_stage_tie_break(monkeypatch):
+    """On a 30 x 30 gridworld with 4 features the l1 optimum (0) is reached on the least-length face:
+    one restricted LP, certified as an optimum of the full l1 LP, replaces the face LP."""
+    import safeopt.imitation.l1 as l1_module
+
+    rng = np.random.default_rng(5)
+    grid = GridWorld(30, 30)
+    mdp = grid.to_mdp(grid.random_reward(rng))
+    mu_hat = empirical_occupancy(mdp, sample_trajectories(mdp, value_iteration(mdp).policy, 50, rng=rng))
+    phi = random_features(rng, mdp, 4)
+    fast = imitate_l1(mdp, mu_hat, phi)
+    assert fast.certificates[0]["solver"].endswith("(shortest face first)")
+    assert fast.l1_optimum == pytest.approx(0.0, abs=1e-7)
+    assert all(c["duality_gap"] <= c["tol"] and c["primal_residual"] <= c["tol"] for c in fast.certificates)
+    least = _least_episode_length(mdp)
+    # to the interior-point accuracy (the extracted policy's exact length, and the LP's sum(mu))
+    assert fast.episode_length == pytest.approx(least, rel=1e-5)
+    assert fast.tie_break_objective == pytest.approx(least, rel=1e-5)
+    monkeypatch.setattr(l1_module, "_shortest_face_first", lambda *args, **kwargs: None)
+    slow = imitate_l1(mdp, mu_hat, phi)
+    assert slow.certificates[0]["solver"] == "ipm" and len(slow.certificates) == 2
+    assert slow.l1_optimum == pytest.approx(fast.l1_optimum, abs=1e-7)
+    assert slow.tie_break_objective == pytest.approx(fast.tie_break_objective, rel=1e-4)
+
+
+def test_shortest_face_first_falls_back_when_that_face_cannot_match_the_features(degenerate_gridworld, monkeypatch):
+    import safeopt.imitation.l1 as l1_module
+
+    mdp, _, mu_hat, phi = degenerate_gridworld
+    outcomes = []
+    original = l1_module._shortest_face_first
+
+    def spy(*args, **kwargs):
+        outcomes.append(original(*args, **kwargs))
+        return outcomes[-1]
+
+    monkeypatch.setattr(l1_module, "_shortest_face_first", spy)
+    res = imitate_l1(mdp, mu_hat, phi)
+    assert outcomes == [None]  # the least-length face misses the features here: two stages
+    assert res.certificates[0]["solver"] == "ipm"
+    assert res.episode_length > _least_episode_length(mdp) * (1 + 1e-3)
+
+
 def test_shortest_tie_break_never_lengthens_episodes(degenerate_gridworld):
     mdp, _, mu_hat, phi = degenerate_gridworld
     none = imitate_l1(mdp, mu_hat, phi, tie_break="none")
@@ -238,7 +290,7 @@ def test_ipm_backend_matches_clarabel(episodic):
         assert a.l1_optimum == pytest.approx(c.l1_optimum, rel=1e-6, abs=1e-8)
         assert a.tie_break_objective == pytest.approx(c.tie_break_objective, rel=1e-5, abs=1e-8)
         assert a.certificates[0]["duality_gap"] <= 1e-7 and a.certificates[0]["tol"] == 1e-7
-        assert all(cert["duality_gap"] <= cert["tol"] <= 1e-5 for cert in a.certificates)
+        assert all(cert["duality_gap"] <= cert["tol"] <= 1e-4 for cert in a.certificates)
 
 
 def test_ipm_backend_refuses_what_it_cannot_solve():
@@ -258,21 +310,23 @@ def test_ipm_backend_refuses_what_it_cannot_solve():
     assert sol.x == pytest.approx([0.5, 0.5], abs=1e-8) and sol.duality_gap <= 1e-7
 
 
-def test_ipm_superlu_path_without_qdldl(monkeypatch):
-    """Without qdldl the IPM factors the normal matrix with SuperLU and reaches the same optimum."""
-    import safeopt.solvers.ipm_backend as ipm
+@pytest.mark.parametrize("factor_backend", ["qdldl", "superlu"])
+def test_ipm_reaches_the_same_optimum_with_every_factorisation(factor_backend):
+    """CHOLMOD is the default; QDLDL and SuperLU (the fallbacks) give the same certified optimum."""
+    from safeopt.imitation.occupancy_lp import scaled_flow
+    from safeopt.solvers import LinearProgram
+    from safeopt.solvers.ipm_backend import solve_standard_lp
 
-    mdp, _, mu_hat, _ = _problem(12, episodic=True, S=20)
-    ref = distribution_matching(mdp, mu_hat, backend="ipm")
-    original = ipm._NormalSolver.__init__
-
-    def no_qdldl(self):
-        original(self)
-        self._qdldl = None
-
-    monkeypatch.setattr(ipm._NormalSolver, "__init__", no_qdldl)
-    res = distribution_matching(mdp, mu_hat, backend="ipm")
-    assert res.certificates[0]["solver"] == "ipm"
+    mdp, _, mu_hat, rng = _problem(12, episodic=True, S=20)
+    phi = random_features(rng, mdp, 3)
+    ref = imitate_l1(mdp, mu_hat, phi, backend="ipm", tie_break="none")
+    fl = scaled_flow(mdp)
+    lp = LinearProgram(np.ones(fl.n), A_eq=fl.A_eq, b_eq=fl.b_eq)
+    a = solve_standard_lp(lp, factor_backend=factor_backend)
+    b = solve_standard_lp(lp)
+    assert a.objective == pytest.approx(b.objective, rel=1e-8)
+    assert a.duality_gap <= 1e-7 and a.primal_residual <= 1e-7
+    res = imitate_l1(mdp, mu_hat, phi, backend="ipm", tie_break="none", factor_backend=factor_backend)
     assert res.l1_optimum == pytest.approx(ref.l1_optimum, rel=1e-7, abs=1e-9)
 
 

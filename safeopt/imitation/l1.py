@@ -101,6 +101,61 @@ def _finish(mdp, *, method, mu, Phi, mu_hat, sol_first, sols, y_feat, tie_break,
     )
 
 
+def _shortest_face_first(lp1: LinearProgram, fl, *, backend, tol, tie_tol, face_tol, what, options):
+    """The ``"shortest"`` tie-break in the reverse order, when it applies (module docstring).
+
+    1. The planning LP ``min sum(mu)`` over the flow polytope gives the least expected episode length
+       ``L*`` (certified dual bound) and its optimal face (the pairs that complementary slackness does not
+       pin to 0, :func:`~safeopt.imitation.occupancy_lp.optimal_face`).
+    2. The l1 LP ``lp1`` restricted to those pairs is solved; its point, scattered back, is certified as an
+       optimum of the FULL ``lp1`` by :func:`~safeopt.solvers.verified_solution` with the restricted duals
+       (their reduced costs on the excluded pairs included) or, when the optimum is 0, with the zero dual
+       (``c >= 0``).
+    3. Its episode length must equal ``L*`` to ``tie_tol`` (relative): then no point of the optimal face
+       is shorter, and the point is the tie-break's answer.
+
+    Returns ``(x, (full-LP solution, planning solution))`` or ``None`` when step 2 or 3 fails (the two-stage
+    path then runs). The planning LP costs about as much as one l1 LP; the face LP it replaces is the
+    slow one (47 interior-point iterations at N = 100, against 12 for the restricted LP).
+    """
+    from safeopt.errors import SolverError
+    from safeopt.solvers import verified_solution
+
+    n = fl.n
+    plan = LinearProgram(np.ones(n), A_eq=fl.A_eq, b_eq=fl.b_eq)
+    try:
+        sol_plan = certified_solve(plan, backend=backend, tol=tol, what=what + " (least episode length)",
+                                   hint=_INFEASIBLE_HINT, **options)
+    except SolverError:
+        return None
+    pinned, _, _ = optimal_face(plan, sol_plan)
+    keep = np.flatnonzero(~pinned)
+    cols = np.concatenate([keep, np.arange(n, lp1.n)])
+    restricted = LinearProgram(lp1.c[cols], A_eq=lp1.A_eq[:, cols], b_eq=lp1.b_eq)
+    try:
+        sol_r = certified_solve(restricted, backend=backend, tol=tol, what=what + " (on the shortest face)",
+                                hint=_INFEASIBLE_HINT, **options)
+    except SolverError:
+        return None
+    x = np.zeros(lp1.n)
+    x[cols] = sol_r.x
+    info = dict(status=sol_r.status, solver=f"{sol_r.solver} (shortest face first)", wall_time=sol_r.wall_time,
+                iterations=sol_r.iterations, tol=tol)
+    full = None
+    for y in (sol_r.y_eq, np.zeros(lp1.m_eq)):  # the restricted duals, then the zero dual (c >= 0)
+        try:
+            full = verified_solution(lp1, x, y, np.zeros(0), **info)
+            break
+        except SolverError:
+            continue
+    if full is None:
+        return None
+    length, least = float(x[:n].sum()), float(sol_plan.objective)
+    if length - least > tie_tol * max(abs(least), 1.0) + face_slack(0.0, fl.b_eq, face_tol):
+        return None
+    return x, (full, sol_plan)
+
+
 def imitate_l1(
     mdp: MDP,
     mu_hat,
@@ -110,7 +165,7 @@ def imitate_l1(
     backend: str = "auto",
     tol: float = DEFAULT_TOL,
     face_tol: float = 1e-6,
-    tie_tol: float = 1e-5,
+    tie_tol: float = 1e-4,
     **options,
 ) -> L1Result:
     """Minimise ``||Phi^T (mu - mu_hat)||_1`` over the flow polytope (eqs. 4.9-4.10, module docstring).
@@ -134,8 +189,10 @@ def imitate_l1(
         Relative slack of the optimal face searched by the tie-break LP.
     tie_tol:
         Certificate tolerance of the tie-break LP (the first LP's is ``tol``). The face LP is more
-        degenerate (on a 200 x 200 grid the normal equations leave a relative gap near 1e-6); its
-        secondary objective needs less accuracy, while primal feasibility of the returned
+        degenerate: on a 200 x 200 grid the distribution-matching face is nearly a point, its duals
+        reach 1.8e4, and the normal equations' primal residual (2e-12, scaled) leaves a relative gap
+        of 4.5e-5 that no further iteration removes. Its secondary objective (the episode length or
+        ``||mu - mu_hat||_1``) needs no more than 1e-4 relative accuracy, while primal feasibility of the returned
         ``mu`` is checked again by the exact evaluation of the extracted policy (``extraction_error``).
 
     Returns
@@ -168,6 +225,15 @@ def imitate_l1(
     cost = np.concatenate([np.zeros(n), np.ones(2 * k)])
     what = "imitate_l1"
     lp1 = LinearProgram(cost, A_eq=A_eq, b_eq=b_eq)
+    if tie_break == "shortest" and k < m:
+        found = _shortest_face_first(lp1, fl, backend=backend, tol=tol, tie_tol=tie_tol, face_tol=face_tol,
+                                     what=what, options=options)
+        if found is not None:
+            x, sols = found
+            mu = fl.to_full(x[:n])
+            return _finish(mdp, method="imitate_l1", mu=mu, Phi=Phi, mu_hat=mu_hat, sol_first=sols[0], sols=sols,
+                           y_feat=sols[0].y_eq[m:], tie_break=tie_break, tie_obj=float(x[:n].sum()) / fl.scale,
+                           scale=fl.scale, t0=t0)
     first = certified_solve(lp1, backend=backend, tol=tol, what=what, hint=_INFEASIBLE_HINT, **options)
     y_feat = first.y_eq[m:]
     sols = [first]
@@ -215,7 +281,7 @@ def distribution_matching(
     backend: str = "auto",
     tol: float = DEFAULT_TOL,
     face_tol: float = 1e-6,
-    tie_tol: float = 1e-5,
+    tie_tol: float = 1e-4,
     **options,
 ) -> L1Result:
     """Distribution matching (eq. 3.17): ``min_{mu in K} ||mu - mu_hat||_1``, the ``Phi = I`` case of

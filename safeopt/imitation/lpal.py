@@ -65,7 +65,7 @@ def lpal(
     backend: str = "auto",
     tol: float = DEFAULT_TOL,
     face_tol: float = 1e-6,
-    tie_tol: float = 1e-5,
+    tie_tol: float = 1e-4,
     **options,
 ) -> LPALResult:
     """LPAL (Algorithm 3): the occupancy measure with the largest margin ``beta`` over the expert.

@@ -8,8 +8,9 @@ with ``A`` the flow matrix ``F`` (one row per state) stacked with a few feature 
 get slack columns). A general conic solver factors the quasi-definite KKT system of size
 ``n + m + #bounds`` (about ``12 S`` on a gridworld), whose fill is large; here each iteration factors
 only the ``m x m`` normal matrix ``A D A'``, which for ``F`` couples states two transitions apart (a
-sparse, grid-like matrix: QDLDL with its AMD analysis done once and reused, or SuperLU with a
-minimum-degree ordering, factor it in tens of milliseconds at ``S = 10^4``). The method is Mehrotra's
+sparse, grid-like matrix; :mod:`safeopt.solvers.normal_equations` assembles it by a fixed map, keeps
+the dense feature rows out of the factor by a Schur complement and factors the rest with CHOLMOD,
+its ordering computed once: about 0.01 s per factor at ``S = 10^4``). The method is Mehrotra's
 predictor-corrector with separate primal and dual step lengths, Mehrotra's starting point, one step of
 iterative refinement per solve, and a best-iterate safeguard for the endgame, where the normal
 equations lose accuracy.
@@ -22,14 +23,13 @@ residual and duality gap and raises :class:`~safeopt.errors.SolverError` if any 
 from __future__ import annotations
 
 import time
-import warnings
 
 import numpy as np
 import scipy.sparse as sp
-import scipy.sparse.linalg as spla
 
 from safeopt.errors import SolverError
 from safeopt.solvers import DEFAULT_TOL, LinearProgram, LPSolution, verified_solution
+from safeopt.solvers.normal_equations import NormalEquations
 
 __all__ = ["solve_standard_lp", "NAME"]
 
@@ -59,10 +59,10 @@ def _newton(A, AT, U, state, r_xz, r_sw):
     return dx, dy, dz, ds, dw
 
 
-def _start(A, AT, b, c, U, uU):
+def _start(A, AT, b, c, U, uU, normal):
     """Mehrotra's starting point (least-squares primal and dual, shifted into the interior), with the
     boxes respected: ``x`` at most ``0.9 u``, slacks ``s = u - x`` and their duals ``w`` positive."""
-    lu = _factor((A @ AT).tocsc(), 1e-12)
+    lu = normal.factor(np.ones(A.shape[1]), 1e-12)
     x = AT @ lu.solve(b)
     y = lu.solve(A @ c)
     z = c - AT @ y
@@ -79,72 +79,9 @@ def _start(A, AT, b, c, U, uU):
     return x, y, z, s, w
 
 
-class _NormalMatrix:
-    """``A D A'`` for a diagonal ``D``, with the last ``k`` (dense) rows of ``A`` handled as dense blocks."""
-
-    def __init__(self, A: sp.csr_matrix, k: int) -> None:
-        m = A.shape[0]
-        self.k = k
-        self.As = A[: m - k].tocsr()
-        self.AsT = self.As.T.tocsr()
-        self.Ad = A[m - k :].toarray() if k else None
-
-    def __call__(self, D: np.ndarray) -> sp.csc_matrix:
-        Mss = (self.As @ sp.diags(D) @ self.AsT).tocsc()
-        if not self.k:
-            return Mss
-        DAdT = D[:, None] * self.Ad.T
-        Msd = np.asarray(self.As @ DAdT)
-        Mdd = self.Ad @ DAdT
-        return sp.bmat([[Mss, sp.csc_matrix(Msd)], [sp.csc_matrix(Msd.T), sp.csc_matrix(Mdd)]], format="csc")
-
-
-class _NormalSolver:
-    """Factorisations of the SPD normal matrix ``A D A' + reg I``: QDLDL when importable (its symbolic
-    analysis, AMD ordering included, is done once and reused, since the pattern never changes), else
-    SuperLU with a minimum-degree ordering."""
-
-    def __init__(self) -> None:
-        try:
-            import qdldl
-        except ImportError:  # pragma: no cover - qdldl ships with osqp
-            qdldl = None
-        self._qdldl = qdldl
-        self._solver = None
-
-    def factor(self, M: sp.csc_matrix, reg: float):
-        M = (M + reg * sp.identity(M.shape[0], format="csc")).tocsc()
-        if self._qdldl is not None:
-            try:
-                if self._solver is None:
-                    self._solver = self._qdldl.Solver(M)
-                else:
-                    self._solver.update(M)
-                return self._solver
-            except Exception:  # pattern change or numerical breakdown: start over with SuperLU
-                self._solver = None
-                self._qdldl = None
-        return _factor(M, 0.0)
-
-
-def _factor(M: sp.csc_matrix, reg: float):
-    """SuperLU factor of ``M + reg I`` (symmetric mode, minimum-degree ordering), regularising harder on
-    a singular pivot."""
-    n = M.shape[0]
-    for _ in range(6):
-        try:
-            with warnings.catch_warnings():
-                warnings.simplefilter("error")
-                return spla.splu((M + reg * sp.identity(n, format="csc")).tocsc(), permc_spec="MMD_AT_PLUS_A",
-                                 options={"SymmetricMode": True}, diag_pivot_thresh=0.0)
-        except (RuntimeError, RuntimeWarning):
-            reg = max(reg * 100.0, 1e-14 * float(abs(M.diagonal()).max()))
-    raise SolverError("the normal matrix A D A' could not be factored; try backend='clarabel'.",
-                      solver=NAME, status="singular normal matrix")
-
-
 def solve_standard_lp(lp: LinearProgram, *, tol: float = DEFAULT_TOL, max_iter: int = 150,
-                      inner_tol: float | None = None, history: list | None = None) -> LPSolution:
+                      inner_tol: float | None = None, history: list | None = None,
+                      factor_backend: str = "auto", correctors: int = 2) -> LPSolution:
     """Solve ``lp`` (finite lower bounds) by the normal-equation IPM.
 
     Parameters
@@ -159,6 +96,12 @@ def solve_standard_lp(lp: LinearProgram, *, tol: float = DEFAULT_TOL, max_iter: 
         The method's own stopping tolerance on its scaled residuals and gap (default ``tol / 10``). Near
         the end the normal equations lose accuracy; the iterate with the best worst-case measure is kept
         and returned once the tolerance holds or progress stalls (five iterations without improvement).
+    correctors:
+        At most this many Gondzio centrality correctors per iteration (0: plain Mehrotra); each costs
+        one solve with the iteration's factor and is kept only if it lengthens the steps.
+    factor_backend:
+        Factorisation of the normal matrix (:class:`~safeopt.solvers.normal_equations.NormalEquations`):
+        ``"auto"`` (CHOLMOD, then QDLDL, then SuperLU), or one of them first.
     history:
         If a list, ``(iteration, primal residual, dual residual, mu, primal objective, dual objective)``
         is appended at every iteration.
@@ -195,7 +138,7 @@ def solve_standard_lp(lp: LinearProgram, *, tol: float = DEFAULT_TOL, max_iter: 
     perm = np.concatenate([np.flatnonzero(~dense), np.flatnonzero(dense)])
     A = A[perm].tocsr()
     b = b[perm]
-    normal_matrix = _NormalMatrix(A, int(dense.sum()))
+    normal = NormalEquations(A, int(dense.sum()), backend=factor_backend)
     AT = A.T.tocsr()
     m, n = A.shape
     U = np.isfinite(u)
@@ -206,8 +149,7 @@ def solve_standard_lp(lp: LinearProgram, *, tol: float = DEFAULT_TOL, max_iter: 
     if np.any(U & (uU <= 0)):
         raise SolverError("the 'ipm' backend needs lb < ub for every variable; remove fixed variables first.",
                           solver=NAME, status="unsupported")
-    x, y, z, s, w = _start(A, AT, b, c, U, uU)
-    normal = _NormalSolver()
+    x, y, z, s, w = _start(A, AT, b, c, U, uU, normal)
     status = "max_iter"
     it = 0
     best = (np.inf, None)
@@ -243,11 +185,16 @@ def solve_standard_lp(lp: LinearProgram, *, tol: float = DEFAULT_TOL, max_iter: 
                 break
             d_inv = z / x + np.where(U, w / s, 0.0)
             D = 1.0 / d_inv
-            M = normal_matrix(D)
-            lu = normal.factor(M, 1e-14 * float(M.diagonal().max()))
+            lu = normal.factor(D)
 
             def direction(r_xz, r_sw, st=(x, z, s, w, D, lu, r_b, r_u, r_c)):
                 return _newton(A, AT, U, st, r_xz, r_sw)
+
+            def steps(d, x=x, z=z, s=s, w=w):
+                """Largest primal and dual step lengths (at most 1) that keep the iterate positive."""
+                dx, _, dz, ds, dw = d
+                return (min(_max_step(x, dx), _max_step(s[U], ds[U]) if U.any() else 1.0),
+                        min(_max_step(z, dz), _max_step(w[U], dw[U]) if U.any() else 1.0))
 
             # predictor (affine scaling)
             dx, dy, dz, ds, dw = direction(-x * z, np.where(U, -s * w, 0.0))
@@ -258,10 +205,27 @@ def solve_standard_lp(lp: LinearProgram, *, tol: float = DEFAULT_TOL, max_iter: 
             # corrector
             r_xz = sigma * mu - x * z - dx * dz
             r_sw = np.where(U, sigma * mu - s * w - ds * dw, 0.0)
-            dx, dy, dz, ds, dw = direction(r_xz, r_sw)
-            ap = 0.995 * min(_max_step(x, dx), _max_step(s[U], ds[U]) if U.any() else 1.0)
-            ad = 0.995 * min(_max_step(z, dz), _max_step(w[U], dw[U]) if U.any() else 1.0)
-            ap, ad = min(ap, 1.0), min(ad, 1.0)
+            step = direction(r_xz, r_sw)
+            ap, ad = steps(step)
+            # Gondzio's centrality correctors: push the products x z of a trial point (longer steps) back
+            # into [0.1, 10] sigma mu with the same factor; keep a corrector only if it lengthens the steps
+            for _ in range(correctors):
+                if min(ap, ad) >= 1.0:
+                    break
+                tp, td = min(1.0, 1.5 * ap + 0.1), min(1.0, 1.5 * ad + 0.1)
+                target = sigma * mu
+                dx, _, dz, ds, dw = step
+                v = (x + tp * dx) * (z + td * dz)
+                corr = np.maximum(np.clip(v, 0.1 * target, 10.0 * target) - v, -10.0 * target)
+                vs = np.where(U, (s + tp * ds) * (w + td * dw), target)
+                corr_s = np.where(U, np.maximum(np.clip(vs, 0.1 * target, 10.0 * target) - vs, -10.0 * target), 0.0)
+                trial = direction(r_xz + corr, r_sw + corr_s)
+                tap, tad = steps(trial)
+                if tap + tad < 1.01 * (ap + ad):
+                    break
+                step, ap, ad, r_xz, r_sw = trial, tap, tad, r_xz + corr, r_sw + corr_s
+            dx, dy, dz, ds, dw = step
+            ap, ad = min(0.995 * ap, 1.0), min(0.995 * ad, 1.0)
             x = x + ap * dx
             s = np.where(U, s + ap * ds, 1.0)
             y = y + ad * dy
