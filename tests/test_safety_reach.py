@@ -4,7 +4,7 @@ import itertools
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 from safety_models import end_component_mdp, random_forbidden, storm_reach
 
@@ -170,6 +170,7 @@ def test_discounted_mdp_without_terminal_states_matches_storm():
 
 @settings(max_examples=25, deadline=None)
 @given(seed=st.integers(0, 2**31 - 1), ec=st.booleans())
+@example(seed=2_147_483_646, ec=True)  # a self-loop tying with the leaving action: Pmax PI once cycled
 def test_every_policy_lies_between_pmin_and_pmax(seed, ec):
     rng = np.random.default_rng(seed)
     mdp = end_component_mdp(rng, 9, 3) if ec else random_mdp(rng, 9, 3, gamma=1.0, n_terminal=1)

@@ -27,6 +27,22 @@ __all__ = [
 ]
 
 
+def _reverse_bfs(G: sp.csr_matrix, target: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Breadth-first search of the reversed graph of ``G`` from a super-source joined to every ``target``
+    state: ``(reached (S,) bool, pred (S + 1,))``, where ``pred[s]`` is an edge ``s -> pred[s]`` of ``G``
+    one layer closer to ``target`` (the super-source ``S`` for target states)."""
+    S = G.shape[0]
+    rev = (G != 0).T.tocoo()  # edge t -> s for every edge s -> t
+    src = np.flatnonzero(target)
+    rows = np.concatenate([rev.row, np.full(src.size, S)])
+    cols = np.concatenate([rev.col, src])
+    H = sp.csr_matrix((np.ones(rows.size, dtype=np.int8), (rows, cols)), shape=(S + 1, S + 1))
+    order, pred = breadth_first_order(H, S, directed=True, return_predecessors=True)
+    reach = np.zeros(S + 1, dtype=bool)
+    reach[order] = True
+    return reach[:S], pred
+
+
 def backward_reachable(G: sp.csr_matrix, target: np.ndarray) -> np.ndarray:
     """States that can reach ``target`` in the directed graph ``G`` (``G[s, t] != 0``: an edge s -> t).
 
@@ -35,18 +51,9 @@ def backward_reachable(G: sp.csr_matrix, target: np.ndarray) -> np.ndarray:
     state. Returns a boolean mask ``(S,)`` that includes ``target``.
     """
     target = np.asarray(target, dtype=bool)
-    S = G.shape[0]
     if not target.any():
         return target.copy()
-    rev = (G != 0).T.tocoo()  # edge t -> s for every edge s -> t
-    src = np.flatnonzero(target)
-    rows = np.concatenate([rev.row, np.full(src.size, S)])
-    cols = np.concatenate([rev.col, src])
-    H = sp.csr_matrix((np.ones(rows.size, dtype=np.int8), (rows, cols)), shape=(S + 1, S + 1))
-    order = breadth_first_order(H, S, directed=True, return_predecessors=False)
-    reach = np.zeros(S + 1, dtype=bool)
-    reach[order] = True
-    return reach[:S]
+    return _reverse_bfs(G, target)[0]
 
 
 def improper_states(mdp: MDP, policy) -> np.ndarray:
@@ -135,28 +142,28 @@ def check_every_policy_proper(mdp: MDP) -> None:
 def proper_policy(mdp: MDP) -> np.ndarray:
     """A deterministic proper policy, shape ``(S,)``, or :class:`ModelError` if none exists.
 
-    Built layer by layer backwards from the terminal states: each state takes an action with positive
-    probability of moving into the set of states already known to terminate, so the layer index
-    strictly decreases with positive probability at each step and termination is certain. Terminal
-    states get action 0. For a discounted MDP returns all zeros.
+    One breadth-first search backwards from the terminal states (scipy.sparse.csgraph, in C) gives
+    every state that can terminate a successor ``t`` one layer closer to the terminal states; the state
+    takes an action that moves to ``t`` with positive probability. The layer index then strictly
+    decreases with positive probability at each step, so termination is certain. Terminal states get
+    action 0. For a discounted MDP returns all zeros.
     """
     S, A = mdp.n_states, mdp.n_actions
     policy = np.zeros(S, dtype=int)
     if not mdp.is_episodic:
         return policy
-    done = mdp.terminal.copy()
-    while not done.all():
-        hit = (mdp.P @ done.astype(float)).reshape(S, A) > 0  # action reaches `done` w.p. > 0
-        hit[done] = False
-        new = hit.any(axis=1)
-        if not new.any():
-            bad = np.flatnonzero(~done)
-            raise ModelError(
-                f"no proper policy exists: state(s) {_list(bad)} cannot reach a terminal state under any "
-                "policy (Assumption 4.1.1 fails)."
-            )
-        policy[new] = np.argmax(hit[new], axis=1)
-        done |= new
+    reached, pred = _reverse_bfs(_union_graph(mdp), mdp.terminal)
+    bad = np.flatnonzero(~reached)
+    if bad.size:
+        raise ModelError(
+            f"no proper policy exists: state(s) {_list(bad)} cannot reach a terminal state under any "
+            "policy (Assumption 4.1.1 fails)."
+        )
+    states = np.flatnonzero(~mdp.terminal)
+    succ = pred[states]  # one layer closer to termination
+    rows = (states[:, None] * A + np.arange(A)[None, :]).ravel()
+    prob = np.asarray(mdp.P[rows, np.repeat(succ, A)]).reshape(states.size, A)
+    policy[states] = np.argmax(prob > 0, axis=1)
     return policy
 
 

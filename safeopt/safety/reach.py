@@ -311,6 +311,8 @@ def _optimise(mdp: MDP, F: np.ndarray, *, maximise: bool, max_iter: int = 10_000
     first = Qsa.argmax(axis=1) if maximise else Qsa.argmin(axis=1)
     policy[maybe] = first[maybe]
     k = 0
+    seen: set[bytes] = set()
+    strict = False
     while True:
         k += 1
         if k > max_iter:
@@ -324,7 +326,17 @@ def _optimise(mdp: MDP, F: np.ndarray, *, maximise: bool, max_iter: int = 10_000
         cur = Qsa[states, policy]
         best = Qsa.argmax(axis=1) if maximise else Qsa.argmin(axis=1)
         gain = (Qsa[states, best] - cur) if maximise else (cur - Qsa[states, best])
-        switch = maybe & (gain > IMPROVE_ULPS * _EPS * (np.abs(cur) + np.abs(Qsa[states, best])))
+        noise = IMPROVE_ULPS * _EPS * (np.abs(cur) + np.abs(Qsa[states, best]))
+        # Exact policy iteration never revisits a policy, so a cycle is rounding: with end components a
+        # self-loop ties with the action that leaves (x(s) = P x), and the evaluation error can make
+        # either look better. Once a policy repeats, a switch must beat the certified evaluation error.
+        key = policy.tobytes()
+        if key in seen:
+            strict = True
+        seen.add(key)
+        if strict:
+            noise = noise + 2.0 * bound_eval
+        switch = maybe & (gain > noise)
         if not switch.any():
             break
         policy[switch] = best[switch]
