@@ -11,6 +11,16 @@ step of the 280 NGSIM merges as one scene (constraints + solve + certificate + f
 Run:  .venv/bin/python benchmarks/qp_filter.py [--n 2000] [--pass-n 25000] [--full-loops]
 (``--full-loops`` times the slow solvers on all 25,000 instances instead of extrapolating from the
 first 2,500; the targets of issue 6: exact single-step median <= 10 us, vectorised 25,000 <= 0.1 s.)
+
+What a "step" is: ONE call on one instance, from the caller's (a0, G, h, W) arrays to the answer. For the
+exact scalar path that is ``solve_qp2``, which returns the answer WITH its certificate (KKT multipliers,
+the three scaled residuals, status); its solve and its certificate cannot be timed apart, because the
+last pass of the solve over all rows is the certificate's primal-violation check and the rest of the
+certificate (stationarity, complementarity on the <= 2 active rows) is O(1). For the other solvers a
+step is the solver call through its interface (no certificate). Each latency loop is run ``--reps``
+times (default 3) and the repetition with the smallest median is reported (median and p99 of that
+repetition), which takes out most of the noise of a shared machine; the mean CPU time per call
+(``time.process_time``) of that repetition is printed as well.
 """
 
 from __future__ import annotations
@@ -62,6 +72,18 @@ def _time_loop(fn, a0, G, h, W, idx):
     return out, np.asarray(times)
 
 
+def _time_best(fn, a0, G, h, W, idx, reps):
+    """``reps`` runs of :func:`_time_loop`; the run with the smallest median, and its CPU time per call."""
+    best = None
+    for _ in range(max(1, reps)):
+        c = time.process_time()
+        out, t = _time_loop(fn, a0, G, h, W, idx)
+        cpu = (time.process_time() - c) / max(1, len(idx))
+        if best is None or np.median(t) < np.median(best[1]):
+            best = (out, t, cpu)
+    return best
+
+
 def recorded_step_scene(merges):
     """Every recorded step of the merges as ONE scene: the ego where the human was (its velocity the
     human's previous displacement), the front/back/leader vehicles as the simulator replays them
@@ -93,6 +115,7 @@ def main(argv=None) -> None:
     ap.add_argument("--pass-n", type=int, default=25_000, help="instances of the whole pass")
     ap.add_argument("--full-loops", action="store_true", help="time slow solvers on the whole pass")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--reps", type=int, default=3, help="repetitions of each latency loop (the best median is kept)")
     ap.add_argument("--data", default=None, help="NGSIM folder (default: SAFEOPT_DATA, the cache, ../shared/...)")
     args = ap.parse_args(argv)
     warnings.simplefilter("ignore")
@@ -118,27 +141,34 @@ def main(argv=None) -> None:
     rows = []
     lat = {}
     for name, fn in paths.items():
-        res, t = _time_loop(fn, a0, G, h, W, lat_idx)
+        res, t, cpu = _time_best(fn, a0, G, h, W, lat_idx, args.reps)
         xs = [r.a if hasattr(r, "a") else r for r in res]
         wrong = sum(1 for x, k in zip(xs, lat_idx) if x is None or np.abs(np.asarray(x) - exact.a[k]).max() > 1e-6)
         worst = max((np.abs(np.asarray(x) - exact.a[k]).max() for x, k in zip(xs, lat_idx) if x is not None),
                     default=np.nan)
-        ires, _ = _time_loop(fn, a0, G, h, W, inf_idx)
+        ires, ti = _time_loop(fn, a0, G, h, W, inf_idx)
         said_ok = sum(1 for r in ires if (r is not None and (not hasattr(r, "status") or r.status == "optimal")))
         lat[name] = t
-        rows.append((name, np.median(t) * 1e6, np.percentile(t, 99) * 1e6, wrong, worst, said_ok))
+        rows.append((name, np.median(t) * 1e6, np.percentile(t, 99) * 1e6, cpu * 1e6, wrong, worst, said_ok,
+                     np.median(ti) * 1e6 if len(ti) else np.nan))
+    exact_res = [r for r in _time_loop(paths["exact, scalar (Python floats)"], a0, G, h, W, lat_idx)[0]]
+    certified = sum(1 for r in exact_res if r.accepted())
     # vectorised: amortised per instance over the latency set, and the whole pass
     t = time.perf_counter()
     solve_qp2_batch(a0[lat_idx], G[lat_idx], h[lat_idx], W=W[lat_idx])
     vec_per = (time.perf_counter() - t) / len(lat_idx)
     ref = np.median(lat["osqp default (qpsolvers)"])
-    print(f"\n| path | median us | p99 us | ratio vs qpsolvers+osqp (median) | wrong (>1e-6) of {len(lat_idx)} | "
-          f"max abs diff | infeasible reported solved (of {len(inf_idx)}) |")
-    print("|---|---|---|---|---|---|---|")
-    for name, med, p99, wrong, worst, said_ok in rows:
-        print(f"| {name} | {med:.1f} | {p99:.1f} | {ref * 1e6 / med:.1f}x faster | {wrong} | {worst:.1e} | {said_ok} |")
-    print(f"| exact, vectorised (amortised) | {vec_per * 1e6:.2f} | - | {ref / vec_per:.0f}x faster | 0 (reference) "
-          f"| 0 | 0 |")
+    print(f"\n| path | median us | p99 us | CPU us/call (mean) | ratio vs qpsolvers+osqp (median) | "
+          f"wrong (>1e-6) of {len(lat_idx)} | max abs diff | infeasible reported solved (of {len(inf_idx)}) | "
+          f"median us on the infeasible |")
+    print("|---|---|---|---|---|---|---|---|---|")
+    for name, med, p99, cpu, wrong, worst, said_ok, med_inf in rows:
+        print(f"| {name} | {med:.1f} | {p99:.1f} | {cpu:.1f} | {ref * 1e6 / med:.1f}x faster | {wrong} | {worst:.1e} "
+              f"| {said_ok} | {med_inf:.0f} |")
+    print(f"| exact, vectorised (amortised) | {vec_per * 1e6:.2f} | - | - | {ref / vec_per:.0f}x faster | "
+          f"0 (reference) | 0 | 0 | - |")
+    print(f"\n(exact scalar: a step = solve + certificate; {certified} of {len(lat_idx)} answers certified at 1e-9; "
+          f"best of {args.reps} repetitions per path)")
 
     # the whole pass
     print(f"\n## {args.pass_n}-instance pass (10% infeasible)")

@@ -14,6 +14,7 @@ from safeopt.merge.filters.qp_solver import (
     QP_FAILED,
     QP_INFEASIBLE,
     QP_OPTIMAL,
+    QPCertificate,
     qp2_residuals,
     random_qp2_instances,
     solve_qp2,
@@ -173,3 +174,166 @@ def test_empty_batch_and_chunking():
     assert np.array_equal(whole.a, parts.a) and np.array_equal(whole.status, parts.status)
     empty = solve_qp2_batch(np.zeros((0, 2)), np.zeros((0, 3, 2)), np.zeros((0, 3)))
     assert empty.n == 0 and empty.multipliers.shape == (0, 3)
+
+
+# ----------------------------------------------------------------------------------------------------
+# the scalar path: its fast path, its certificate, its inputs
+# ----------------------------------------------------------------------------------------------------
+def _same_certificate(c, d) -> bool:
+    return (c.status == d.status and np.array_equal(c.a, d.a) and np.array_equal(c.multipliers, d.multipliers)
+            and c.active == d.active and c.max_violation == d.max_violation and c.stationarity == d.stationarity
+            and c.complementarity == d.complementarity and c.objective == d.objective
+            and np.array_equal(c.farkas, d.farkas) and c.infeasibility == d.infeasibility)
+
+
+def test_scalar_fast_path_gives_the_general_certificate(instances, monkeypatch):
+    """a0 strictly inside (the optimum of rows tightened by 0.05 |g_i|) and a0 on the boundary (the
+    optimum itself): the early return and the general path give the same certificate, bit for bit."""
+    from safeopt.merge.filters import qp_solver
+
+    a0, G, h, W, infeasible, sol = instances
+    f = np.flatnonzero(~infeasible)[:3000]
+    tight = solve_qp2_batch(a0[f], G[f], h[f] - 0.05 * np.linalg.norm(G[f], axis=2), W=W[f])
+    inside = [(tight.a[i], G[k], h[k], W[k]) for i, k in enumerate(f) if tight.status[i] == QP_OPTIMAL]
+    boundary = [(sol.a[k], G[k], h[k], W[k]) for k in f[:1000]]
+    assert len(inside) > 2000
+    fast = [solve_qp2(x, g, hh, W=w) for x, g, hh, w in inside + boundary]
+    monkeypatch.setattr(qp_solver, "_FAST_PATH", False)
+    general = [solve_qp2(x, g, hh, W=w) for x, g, hh, w in inside + boundary]
+    assert all(_same_certificate(c, d) for c, d in zip(fast, general))
+    for c, (x, *_rest) in zip(fast[: len(inside)], inside):  # strictly inside: a0 itself, nothing active
+        assert c.accepted() and c.active == () and np.array_equal(c.a, x) and not c.multipliers.any()
+        assert c.max_violation == c.stationarity == c.complementarity == c.objective == 0.0
+    assert all(c.accepted() for c in fast[len(inside):])
+
+
+def test_scalar_certificate_is_qp2_residuals_of_its_answer(instances):
+    """The scalar residuals (computed in floats) are those of qp2_residuals on the returned (a, lambda),
+    and the scalar answer is the vectorised one on every feasible instance."""
+    a0, G, h, W, infeasible, sol = instances
+    f = np.flatnonzero(~infeasible)
+    cs = [solve_qp2(a0[k], G[k], h[k], W=W[k]) for k in f]
+    A = np.array([c.a for c in cs])
+    L = np.array([c.multipliers for c in cs])
+    mv, st, co = qp2_residuals(a0[f], G[f], h[f], W[f], A, L)
+    got = np.array([(c.max_violation, c.stationarity, c.complementarity) for c in cs])
+    assert np.abs(got - np.stack([mv, st, co], axis=1)).max() <= 1e-15
+    assert all(c.status == "optimal" and c.accepted() for c in cs)
+    assert np.abs(A - sol.a[f]).max() <= 1e-12
+    assert np.all(L >= 0.0)
+    assert all(c.active == tuple(np.flatnonzero(sol.active[k])) for c, k in zip(cs, f))
+    obj = np.einsum("ni,nij,nj->n", A - a0[f], W[f], A - a0[f])
+    assert np.abs(np.array([c.objective for c in cs]) - obj).max() <= 1e-12 * max(1.0, obj.max())
+
+
+def test_scalar_accepts_lists_identity_weight_and_zero_rows():
+    rng = np.random.default_rng(7)
+    a0, G, h, W, infeasible = random_qp2_instances(rng, 300, infeasible_share=0.0)
+    # a zero row 0 <= 5 must not enter the length scale R (h_i / |g_i| is taken over non-zero rows only)
+    h[:, -1] = 5.0
+    ref = solve_qp2_batch(a0, G, h)  # W = identity
+    for k in range(300):
+        c = solve_qp2(a0[k].tolist(), [tuple(r) for r in G[k].tolist()], list(h[k]))
+        assert _same_certificate(c, solve_qp2(a0[k], G[k], h[k], W=None))
+        assert c.accepted() and np.abs(c.a - ref.a[k]).max() <= 1e-12
+        mv, st, co = qp2_residuals(a0[k][None], G[k][None], h[k][None], np.eye(2)[None], c.a[None],
+                                   c.multipliers[None])
+        assert abs(c.max_violation - mv[0]) <= 1e-15 and abs(c.complementarity - co[0]) <= 1e-15
+        assert abs(c.stationarity - st[0]) <= 1e-15
+    # integers are numbers too
+    c = solve_qp2([3, 3], [[1, 0], [0, 1]], [1, 1], W=[[2, 0], [0, 1]])
+    assert c.accepted() and c.a.tolist() == [1.0, 1.0]
+
+
+def test_scalar_certificate_is_a_frozen_qpcertificate():
+    import dataclasses
+
+    c = solve_qp2([3.0, 3.0], [[1.0, 0.0], [0.0, 1.0]], [1.0, 1.0])
+    assert type(c) is QPCertificate
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        c.status = "failed"
+    d = dataclasses.replace(c, status="failed")
+    assert d.status == "failed" and not d.accepted() and c.accepted()
+    assert c.active == (0, 1) and np.allclose(c.multipliers, [4.0, 4.0])
+
+
+def test_scalar_bad_input_says_what_to_fix():
+    G, h = [[1.0, 0.0]], [1.0]
+    for a0, GG, hh, W in (
+        ([0.0, 0.0], [[1.0, 0.0, 2.0]], h, None),  # G (m, 3)
+        ([0.0, 0.0], G, [[1.0]], None),  # h (m, 1)
+        ([0.0, 0.0], G, [1.0, 2.0], None),  # m mismatch
+        ([0.0, 0.0], G, h, [1.0, 0.0, 0.0, 1.0]),  # W (4,)
+        ([0.0, 0.0], [[1.0, 0.0], [1.0]], [1.0, 1.0], None),  # ragged
+        ([0.0, 0.0], G, ["x"], None),  # not a number
+        ([[0.0, 0.0]], G, h, None),  # a0 (1, 2)
+    ):
+        with pytest.raises(ModelError, match="expects a0"):
+            solve_qp2(a0, GG, hh, W=W)
+    for a0, GG, hh, W in (
+        ([0.0, np.inf], G, h, None),
+        ([0.0, 0.0], G, [np.nan], None),
+        ([0.0, 0.0], [[np.nan, 0.0]], h, None),
+        ([0.0, 0.0], [[0.0, 0.0]], [np.inf], None),  # a zero row with an infinite bound
+        ([0.0, 0.0], G, h, [[1.0, 0.0], [0.0, np.nan]]),
+    ):
+        with pytest.raises(ModelError, match="must be finite"):
+            solve_qp2(a0, GG, hh, W=W)
+
+
+def test_infeasibility_is_the_smallest_uniform_relaxation(instances):
+    """``infeasibility`` (the best Farkas triple) equals the LP min_z max_i (u_i z - beta_i) over the unit
+    rows of the Cholesky variables z = L^T (a - a0), solved by HiGHS."""
+    from scipy.optimize import linprog
+
+    a0, G, h, W, infeasible, sol = instances
+    for k in np.flatnonzero(infeasible)[:60]:
+        L = np.linalg.cholesky(W[k])
+        C = np.linalg.solve(L, G[k].T).T  # rows c_i = L^{-1} g_i
+        nc = np.linalg.norm(C, axis=1)
+        U, beta = C / nc[:, None], (h[k] - G[k] @ a0[k]) / nc
+        r = linprog([0.0, 0.0, 1.0], A_ub=np.c_[U, -np.ones(len(beta))], b_ub=beta,
+                    bounds=[(None, None)] * 3, method="highs")
+        assert r.status == 0
+        assert sol.infeasibility[k] == pytest.approx(r.fun, abs=1e-9)
+        c = solve_qp2(a0[k], G[k], h[k], W=W[k])
+        assert c.status == "infeasible" and c.infeasibility == sol.infeasibility[k]
+        assert np.array_equal(c.farkas, sol.farkas[k])
+
+
+def test_scalar_infeasible_certificate_is_the_vectorised_one(instances):
+    """Every infeasible instance: the scalar Farkas search (Python floats) returns the vectorised
+    solver's Farkas vector and relaxation bit for bit, and the residuals of a0 with zero multipliers."""
+    a0, G, h, W, infeasible, sol = instances
+    f = np.flatnonzero(infeasible)
+    cs = [solve_qp2(a0[k], G[k], h[k], W=W[k]) for k in f]
+    assert all(c.status == "infeasible" and not c.accepted() for c in cs)
+    assert np.array_equal(np.array([c.farkas for c in cs]), sol.farkas[f])
+    assert np.array_equal(np.array([c.infeasibility for c in cs]), sol.infeasibility[f])
+    assert all(_farkas_ok(G[k], h[k], c.farkas) for c, k in zip(cs, f))
+    assert np.array_equal(np.array([c.a for c in cs]), a0[f])
+    mv, st, co = qp2_residuals(a0[f], G[f], h[f], W[f], a0[f], np.zeros((f.size, G.shape[1])))
+    assert np.abs(np.array([c.max_violation for c in cs]) - mv).max() <= 1e-15
+    assert all(c.stationarity == 0.0 and c.complementarity == 0.0 and c.objective == 0.0 for c in cs)
+
+
+def test_vertex_far_out_between_nearly_parallel_rows():
+    """Two nearly antiparallel rows (a strip 0.06 degrees from parallel) at |a| ~ 1e7: the vertex is on
+    its own rows only to ~5e-6 in z (rounding of eps |z| / sin(angle)), above the old |beta|-scaled
+    selection tolerance, so the vectorised solver used to report "failed". The tolerance now grows
+    with |z|; both solvers certify the same vertex, which daqp confirms."""
+    def x(*hexes):
+        return np.array([float.fromhex(v) for v in hexes])
+
+    a0 = x("-0x1.1ab32d4e440dap+27", "-0x1.2994aeeaad8bep+24")
+    G = x("0x1.4b649b52bb747p-10", "-0x1.7e0ad11d79064p-11", "-0x1.23059e87d0a8ap-9", "0x1.4d5421ec657cap-10",
+          "0x1.b9e108dc8b393p-8", "-0x1.578f9a84c9607p-7").reshape(3, 2)
+    h = x("0x1.3b218b2ba40b4p+13", "-0x1.141b8743cf7c0p+14", "0x1.898dab4b5e372p+16")
+    W = x("0x1.c6061864afd06p-2", "0x1.a26f9ce1e38f1p-1", "0x1.a26f9ce1e38f1p-1", "0x1.23843f1f67641p+1").reshape(2, 2)
+    c = solve_qp2(a0, G, h, W=W)
+    for method in ("active-set", "enumerate"):
+        b = solve_qp2_batch(a0[None], G[None], h[None], W=W, method=method).certificate(0)
+        assert b.accepted() and b.active == (0, 1) and np.array_equal(b.a, c.a)
+    assert c.accepted() and c.active == (0, 1)
+    r = qpsolvers.solve_problem(qpsolvers.Problem(2 * W, -2 * W @ a0, G, h), solver="daqp")
+    assert r.found and np.abs(r.x - c.a).max() <= 1e-10 * np.abs(c.a).max()

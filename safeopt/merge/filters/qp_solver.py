@@ -13,10 +13,13 @@ row's line, or the intersection of two rows' lines. A candidate that is primal f
 non-negative multipliers satisfies the KKT conditions, which for a strictly convex QP are sufficient:
 it is THE optimum. Both solvers (:func:`solve_qp2` in Python floats, :func:`solve_qp2_batch`
 vectorised) run dual active-set iterations over these candidates (Goldfarb-Idnani in the plane: add
-the most violated row, move to the minimiser over the active rows plus that row, at most three
-candidates per step; ``|z|`` increases strictly, so no active set repeats). ``method="enumerate"``
-evaluates every candidate of every instance and takes the cheapest KKT point (the reference, and
-the fallback for an instance that does not converge).
+a violated row, move to the minimiser over the active rows plus that row, at most three candidates
+per step; ``|z|`` increases strictly, so no active set repeats). The vectorised solver adds the row
+most violated in z (distance in the W metric), the scalar one the row most violated in the original
+variables (Euclidean distance, the quantity its certificate reports); both compute the candidates
+from the same formulas, so a common final active set gives the same answer bit for bit.
+``method="enumerate"`` evaluates every candidate of every instance and takes the cheapest KKT point
+(the reference, and the fallback for an instance that does not converge).
 
 Infeasibility is detected explicitly: when no KKT point exists, a Farkas certificate
 ``y >= 0, G^T y = 0, h^T y < 0`` is searched among triples of rows (by Helly's theorem, an empty
@@ -25,14 +28,18 @@ rows normalised to unit length and ``sum(y) = 1``, ``-h^T y`` maximised over tho
 smallest uniform relaxation of every row that makes the polygon non-empty (``infeasibility``, ft/frame).
 
 The certificate (:func:`qp2_residuals`) is computed from (a, lambda) in the ORIGINAL variables,
-independently of how they were found, with the scalings stated there.
+independently of how they were found, with the scalings stated there; :func:`solve_qp2` computes the
+same quantities in Python floats (its last pass over all rows is both its stopping test and the
+certificate's primal violation), and the same Farkas search as the vectorised code.
 """
 
 from __future__ import annotations
 
+import functools
 import itertools
 import math
 from dataclasses import dataclass
+from operator import itemgetter
 
 import numpy as np
 
@@ -63,6 +70,7 @@ ACCEPT_TOL = 1e-9
 _SEL_FEAS = 1e-13
 _SEL_DUAL = 1e-13
 _DET_EPS = 1e-14
+_K2 = itemgetter(2)
 
 
 @dataclass(frozen=True)
@@ -280,11 +288,21 @@ def _solve_pair(uix, uiy, bi, ujx, ujy, bj):
     return ok, zx, zy, li, lj
 
 
+@functools.lru_cache(maxsize=64)
+def _farkas_index(m: int):
+    """Row triples (i, j, k) of m rows with the flat (m * m) positions of the pairs (j, k), (k, i), (i, j),
+    and the row pairs (i, j); cached per m."""
+    T, P = _triples(m), _pairs(m)
+    return T, T[:, 1] * m + T[:, 2], T[:, 2] * m + T[:, 0], T[:, 0] * m + T[:, 1], P
+
+
 def _farkas_batch(U, beta, zero):
     """Best Farkas vector over triples, antiparallel pairs and zero rows of the unit rows.
 
     Returns ``(y (n, m), t (n,))`` with y >= 0, sum(y) = 1 (unit rows), ``U^T y = 0`` and
     ``t = -beta^T y``; t > 0 certifies infeasibility (t = 0 where nothing was found).
+    For a triple (i, j, k) the vector is ``y ~ (u_j x u_k, u_k x u_i, u_i x u_j)`` (2-D cross products,
+    taken from the (n, m, m) table of all of them), kept when its entries share one sign.
     """
     n, m = beta.shape
     y_best = np.zeros((n, m))
@@ -296,37 +314,46 @@ def _farkas_batch(U, beta, zero):
         r = np.flatnonzero(zbad.any(axis=1))
         y_best[r, k[r]] = 1.0
         t_best[r] = -beta[r, k[r]]
-    T = _triples(m)
+    T, jk, ki, ij, P = _farkas_index(m)
+    ux, uy = U[..., 0], U[..., 1]
     if T.size:
-        ux, uy, bt = U[:, T, 0], U[:, T, 1], beta[:, T]  # (n, T, 3)
-        y = np.stack([ux[..., 1] * uy[..., 2] - ux[..., 2] * uy[..., 1],
-                      ux[..., 2] * uy[..., 0] - ux[..., 0] * uy[..., 2],
-                      ux[..., 0] * uy[..., 1] - ux[..., 1] * uy[..., 0]], axis=-1)
-        s = y.sum(axis=-1)
-        y = y * np.where(s < 0.0, -1.0, 1.0)[..., None]
-        s = np.abs(s)
-        ok = (s > _DET_EPS) & np.all(y >= -1e-15 * s[..., None], axis=-1)
-        y = np.maximum(y, 0.0) / np.where(ok, s, 1.0)[..., None]
-        t = np.where(ok, -(y * bt).sum(axis=-1), -np.inf)
-        kb = np.argmax(t, axis=1)
-        tb = t[rows, kb]
-        better = tb > t_best
-        r = np.flatnonzero(better)
-        y_best[r] = 0.0
-        for c in range(3):
-            y_best[r, T[kb[r], c]] = y[r, kb[r], c]
-        t_best[r] = tb[r]
-    P = _pairs(m)
-    if P.size:
-        ui, uj = U[:, P[:, 0]], U[:, P[:, 1]]
-        anti = (np.abs(ui + uj).max(axis=-1) <= 1e-14) & ~zero[:, P[:, 0]] & ~zero[:, P[:, 1]]
-        t = np.where(anti, -0.5 * (beta[:, P[:, 0]] + beta[:, P[:, 1]]), -np.inf)
+        X = (ux[:, :, None] * uy[:, None, :] - ux[:, None, :] * uy[:, :, None]).reshape(n, m * m)
+        y0, y1, y2 = X[:, jk], X[:, ki], X[:, ij]  # (n, T) each
+        s = y0 + y1 + y2
+        neg = s < 0.0
+        for y in (y0, y1, y2):
+            np.negative(y, out=y, where=neg)
+        np.abs(s, out=s)
+        thr = -1e-15 * s
+        ok = (s > _DET_EPS) & (y0 >= thr) & (y1 >= thr) & (y2 >= thr)
+        d = np.where(ok, s, 1.0)
+        for y in (y0, y1, y2):
+            np.maximum(y, 0.0, out=y)
+            y /= d
+        t = y0 * beta[:, T[:, 0]]
+        t += y1 * beta[:, T[:, 1]]
+        t += y2 * beta[:, T[:, 2]]
+        np.negative(t, out=t)
+        t[~ok] = -np.inf
         kb = np.argmax(t, axis=1)
         tb = t[rows, kb]
         r = np.flatnonzero(tb > t_best)
         y_best[r] = 0.0
-        y_best[r, P[kb[r], 0]] = 0.5
-        y_best[r, P[kb[r], 1]] = 0.5
+        for c, y in enumerate((y0, y1, y2)):
+            y_best[r, T[kb[r], c]] = y[r, kb[r]]
+        t_best[r] = tb[r]
+    if P.size:
+        p0, p1 = P[:, 0], P[:, 1]
+        sx, sy = np.abs(ux[:, p0] + ux[:, p1]), np.abs(uy[:, p0] + uy[:, p1])
+        nz = ~zero
+        anti = (np.maximum(sx, sy) <= 1e-14) & nz[:, p0] & nz[:, p1]
+        t = np.where(anti, -0.5 * (beta[:, p0] + beta[:, p1]), -np.inf)
+        kb = np.argmax(t, axis=1)
+        tb = t[rows, kb]
+        r = np.flatnonzero(tb > t_best)
+        y_best[r] = 0.0
+        y_best[r, p0[kb[r]]] = 0.5
+        y_best[r, p1[kb[r]]] = 0.5
         t_best[r] = tb[r]
     return y_best, t_best
 
@@ -355,7 +382,9 @@ def _dual_active_set(U, beta, tol_f, *, max_iter: int):
         r = Ul[..., 0] * zl[:, 0, None] + Ul[..., 1] * zl[:, 1, None] - bl
         j = np.argmax(r, axis=1)
         k = np.arange(live.size)
-        conv = r[k, j] <= tol_f[live]
+        # the feasibility tolerance grows with |z| too: a vertex far out (nearly parallel rows) is on its
+        # own rows only to rounding of order eps |z| / sin(angle)
+        conv = r[k, j] <= np.maximum(tol_f[live], _SEL_FEAS * (np.abs(zl[:, 0]) + np.abs(zl[:, 1])))
         state[live[conv]] = 0
         keep = ~conv
         live, j, Ul, bl, k = live[keep], j[keep], Ul[keep], bl[keep], np.arange(int(keep.sum()))
@@ -369,7 +398,7 @@ def _dual_active_set(U, beta, tol_f, *, max_iter: int):
         def row_ok(zx, zy, idx, Ul=Ul, bl=bl, k=k, ftol=ftol):
             safe = np.maximum(idx, 0)
             v = Ul[k, safe, 0] * zx + Ul[k, safe, 1] * zy - bl[k, safe]
-            return (idx < 0) | (v <= ftol)
+            return (idx < 0) | (v <= np.maximum(ftol, _SEL_FEAS * (np.abs(zx) + np.abs(zy))))
 
         # candidate {j}
         z0x, z0y = bj * ujx, bj * ujy
@@ -415,7 +444,8 @@ def _enumerate(U, beta, zero, tol_f):
     viol = (Z[:, :, None, 0] * U[:, None, :, 0] + Z[:, :, None, 1] * U[:, None, :, 1]
             - beta[:, None, :]).max(axis=2)
     znorm2 = (Z**2).sum(axis=2)
-    kkt = struct_ok & (viol <= tol_f[:, None]) & (lam_min >= -_SEL_DUAL * np.maximum(1.0, np.sqrt(znorm2)))
+    ftol = np.maximum(tol_f[:, None], _SEL_FEAS * np.abs(Z).sum(axis=2))
+    kkt = struct_ok & (viol <= ftol) & (lam_min >= -_SEL_DUAL * np.maximum(1.0, np.sqrt(znorm2)))
     obj = np.where(kkt, znorm2, np.inf)
     kb = np.argmin(obj, axis=1)
     rows = np.arange(n)
@@ -529,139 +559,341 @@ def _solve_block(a0, G, h, W, method, want_farkas=True) -> QPBatchSolution:
 # ----------------------------------------------------------------------------------------------------
 # the scalar solver (pure Python floats: the per-step latency path)
 # ----------------------------------------------------------------------------------------------------
-def solve_qp2(a0, G, h, *, W=None) -> QPCertificate:
-    """Solve one QP ``min (a - a0)^T W (a - a0) s.t. G a <= h`` exactly (pure-Python fast path).
+_FAST_PATH = True  # the "a0 already feasible" early return of solve_qp2 (tests switch it off to compare)
+_INF = math.inf
+_new_object = object.__new__
 
-    Parameters: ``a0`` (2,), ``G`` (m, 2), ``h`` (m,), ``W`` (2, 2) SPD or None (identity); lists or
-    arrays. The dual active-set iterations of :func:`solve_qp2_batch` in Python floats (no numpy
-    call on the way), with the same certificate. Infeasible instances, and any that do not converge,
-    are handed to the vectorised code (Farkas certificate, enumeration).
-    """
-    a0l = a0.tolist() if isinstance(a0, np.ndarray) else list(a0)
-    Gl = G.tolist() if isinstance(G, np.ndarray) else [list(r) for r in G]
-    hl = h.tolist() if isinstance(h, np.ndarray) else list(h)
-    m = len(hl)
+
+def _make_certificate(status, a, multipliers, active, max_violation, stationarity, complementarity, objective,
+                      farkas, infeasibility) -> QPCertificate:
+    """A :class:`QPCertificate` without the frozen dataclass's ten ``object.__setattr__`` calls (the hot
+    path of :func:`solve_qp2`); the same object as ``QPCertificate(...)`` with these fields."""
+    c = _new_object(QPCertificate)
+    d = c.__dict__
+    d["status"] = status
+    d["a"] = a
+    d["multipliers"] = multipliers
+    d["active"] = active
+    d["max_violation"] = max_violation
+    d["stationarity"] = stationarity
+    d["complementarity"] = complementarity
+    d["objective"] = objective
+    d["farkas"] = farkas
+    d["infeasibility"] = infeasibility
+    return c
+
+
+def _shape_error(a0, G, h, W) -> ModelError:
+    def shape(x):
+        try:
+            return np.shape(x)
+        except ValueError:  # ragged nested lists
+            return "ragged"
+
+    return ModelError(f"solve_qp2 expects a0 (2,), G (m, 2), h (m,), W (2, 2) of real numbers; got a0 {shape(a0)}, "
+                      f"G {shape(G)}, h {shape(h)}, W {None if W is None else shape(W)}")
+
+
+def _float_array(x, a0, G, h, W) -> np.ndarray:
     try:
-        ax0, ay0 = a0l
-        if len(Gl) != m:
-            raise ValueError
-        gsum = sum([gx + gy for gx, gy in Gl])  # unpacking also checks that every row has 2 entries
-        if W is None:
-            w11, w12, w21, w22 = 1.0, 0.0, 0.0, 1.0
-        else:
-            (w11, w12), (w21, w22) = W.tolist() if isinstance(W, np.ndarray) else W
+        return np.asarray(x, dtype=float)
     except (ValueError, TypeError):
-        raise ModelError(f"solve_qp2 expects a0 (2,), G (m, 2), h (m,), W (2, 2); got {len(a0l)} entries, "
-                         f"{len(Gl)} rows and {m} right-hand sides") from None
-    total = ax0 + ay0 + w11 + w12 + w21 + w22 + sum(hl) + gsum
-    if not math.isfinite(total):  # NaN and inf propagate into the sum (overflow is re-checked)
-        flat = [ax0, ay0, w11, w12, w21, w22, *hl, *(v for r in Gl for v in r)]
-        if not all(math.isfinite(v) for v in flat):
-            raise ModelError("a0, G, h and W must be finite (got NaN or inf); every QP datum must be finite")
-    if abs(w12 - w21) > 1e-12 * max(1.0, abs(w11), abs(w22), abs(w12)):
+        raise _shape_error(a0, G, h, W) from None
+
+
+def _nonfinite(*arrays) -> bool:
+    return not all(np.all(np.isfinite(np.asarray(x, dtype=float))) for x in arrays if x is not None)
+
+
+def solve_qp2(a0, G, h, *, W=None) -> QPCertificate:
+    """Solve one QP ``min (a - a0)^T W (a - a0) s.t. G a <= h`` exactly (the per-step latency path).
+
+    Parameters: ``a0`` (2,) ft/frame, ``G`` (m, 2), ``h`` (m,), ``W`` (2, 2) SPD or None (identity);
+    lists or arrays. Returns the :class:`QPCertificate` of the answer (optimal, or infeasible with its
+    Farkas vector); raises :class:`~safeopt.errors.ModelError` on bad shapes, NaN/inf or a W that is not SPD.
+
+    The dual active-set iterations of :func:`solve_qp2_batch` in Python floats (numpy only for the
+    conversions and the output arrays). The rows are normalised once in the original variables,
+    ``n_i = g_i / |g_i|``, ``e_i = h_i / |g_i|``, and every iterate ``a`` is checked against ALL rows
+    through ``v_i = n_i a - e_i`` (the violation of row i at ``a`` as a distance, ft/frame). The most
+    violated row j is added; the candidates {j}, {j, i1}, {j, i2} are computed in the Cholesky variables
+    with the formulas of the vectorised solver (so the same final active set gives bitwise the same
+    ``a`` and multipliers). The iterations stop when ``max_i v_i <= 1e-13 R`` (R the certificate's
+    length scale); that last pass is the certificate's primal violation, and the stationarity and
+    complementarity residuals are computed from (a, lambda) and G, h, W in the original variables, with
+    the scalings of :func:`qp2_residuals`. ``a0`` already feasible (every ``v_i <= 0`` at ``a0``) returns
+    at once with zero multipliers and zero residuals (the general path gives the same certificate).
+    Infeasible instances get the Farkas search of :func:`_farkas_batch` in floats
+    (:func:`_infeasible_scalar`, the same vector and relaxation); the rare instance that does not
+    converge in ``4 m + 4`` steps, or has no certificate either way, goes to the vectorised code.
+    """
+    ndarray = np.ndarray
+    if type(a0) is not ndarray:
+        a0 = _float_array(a0, a0, G, h, W)
+    if type(G) is not ndarray:
+        G = _float_array(G, a0, G, h, W)
+    if type(h) is not ndarray:
+        h = _float_array(h, a0, G, h, W)
+    if W is not None and type(W) is not ndarray:
+        W = _float_array(W, a0, G, h, W)
+    try:  # wrong shapes and non-numbers surface as ValueError/TypeError here or in the row pass below
+        ax0, ay0 = a0.tolist()
+        hl = h.tolist()
+        m = len(hl)
+        if G.shape != (m, 2) and (m or G.size):
+            raise ValueError
+        if W is None:
+            w11 = w22 = 1.0
+            w12 = w21 = 0.0
+        else:
+            (w11, w12), (w21, w22) = W.tolist()
+        finite = math.isfinite(ax0 + ay0 + w11 + w12 + w21 + w22)
+    except (ValueError, TypeError):
+        raise _shape_error(a0, G, h, W) from None
+    if not finite:
+        raise ModelError("a0, G, h and W must be finite (got NaN or inf); every QP datum must be finite")
+    if w12 != w21 and abs(w12 - w21) > 1e-12 * max(1.0, abs(w11), abs(w22), abs(w12), abs(w21)):
         raise ModelError("W must be symmetric (W[0, 1] == W[1, 0])")
     if w11 <= 0.0 or w11 * w22 - w12 * w12 <= 0.0:
         raise ModelError("W must be positive definite (W[0, 0] > 0 and det(W) > 0)")
+    if not m:  # no row: a0 is optimal
+        return _make_certificate("optimal", np.array((ax0, ay0)), np.zeros(0), (), 0.0, 0.0, 0.0, 0.0, np.zeros(0),
+                                 0.0)
+    Gf = G.ravel().tolist()
+    # unit rows (n_x, n_y, e) in the original variables; a zero row 0 <= h is (0, 0, 0) when h >= 0 (never
+    # violated, no part of R) and (0, 0, -inf) otherwise (then infeasible: its Farkas search)
+    it = iter(Gf)
+    hypot = math.hypot
+    try:
+        N = [(gx / g, gy / g, hi / g) if (g := hypot(gx, gy)) else (0.0, 0.0, 0.0 if 0.0 <= hi < _INF else -_INF)
+             for gx, gy, hi in zip(it, it, hl)]
+        v = [x * ax0 + y * ay0 - e for x, y, e in N]
+        finite = math.isfinite(sum(v))
+    except (ValueError, TypeError):
+        raise _shape_error(a0, G, h, W) from None
+    if not finite:  # NaN/inf in G or h, a violated zero row 0 <= h < 0, or an overflow
+        if _nonfinite(G, h):
+            raise ModelError("a0, G, h and W must be finite (got NaN or inf); every QP datum must be finite")
+        return _infeasible_scalar(a0, G, h, W, Gf, hl, ax0, ay0, w11, w21, w22)
+    mx = max(v)
+    if mx <= 0.0 and _FAST_PATH:  # a0 is feasible: no QP, and the certificate is exactly zero
+        return _make_certificate("optimal", np.array((ax0, ay0)), np.zeros(m), (), 0.0, 0.0, 0.0, 0.0,
+                                 np.zeros(m), 0.0)
+    R = R0 = max(1.0, abs(ax0), abs(ay0), max(map(abs, map(_K2, N))))
+    # W = L L^T in closed form (as _transform); T = L^{-T} = [[i11, t01], [0, i22]]
     l11 = math.sqrt(w11)
-    l21 = w12 / l11
-    l22 = math.sqrt(w22 - l21 * l21)
+    l21 = w21 / l11
+    l22 = w22 - l21 * l21
+    if not l22 > 0.0:
+        raise ModelError("W must be positive definite (W[0, 0] > 0 and det(W) > 0); it is numerically singular")
+    l22 = math.sqrt(l22)
     i11, t01, i22 = 1.0 / l11, -l21 / (l11 * l22), 1.0 / l22
-    # unit rows (ux, uy, beta) in z-space; sc = |c_i|
+    # dual active-set iterations in z = L^T (a - a0): the active rows i1 (the last added) and i2 as z-space
+    # unit rows (u_x, u_y, beta) with |c| = |L^{-1} g| and their unit-row multipliers l1, l2
     sqrt = math.sqrt
-    C = [(gx * i11, gx * t01 + gy * i22, hi - gx * ax0 - gy * ay0) for (gx, gy), hi in zip(Gl, hl)]
-    sc = [sqrt(cx * cx + cy * cy) for cx, cy, _ in C]
-    if 0.0 in sc:
-        if any(b < 0.0 for (_, _, b), c in zip(C, sc) if c == 0.0):
-            return _via_batch(a0, G, h, W)  # a zero row 0 <= b < 0: infeasible, with its certificate
-        sc = [c if c > 0.0 else 1.0 for c in sc]  # zero rows stay (0, 0, b >= 0): never violated
-    rows = [(cx / c, cy / c, b / c) for (cx, cy, b), c in zip(C, sc)] or [(0.0, 0.0, 0.0)]
-    tol = _SEL_FEAS * max(1.0, max([abs(r[2]) for r in rows]))
-    # dual active-set iterations (as _dual_active_set, in floats)
-    zx = zy = 0.0
+    sel_feas, sel_dual, det_eps = _SEL_FEAS, _SEL_DUAL, _DET_EPS
+    ax, ay = ax0, ay0
     i1 = i2 = -1
     l1 = l2 = 0.0
-    for _ in range(4 * m + 4):
-        v = [x * zx + y * zy - b for x, y, b in rows]
-        rj = max(v)
-        if rj <= tol:
-            break
-        j = v.index(rj)
-        ujx, ujy, bj = rows[j]
-        best = None
-        cx, cy = bj * ujx, bj * ujy  # candidate {j}
-        if -2.0 * bj >= -_SEL_DUAL * max(1.0, abs(bj)) and all(
-            rows[i][0] * cx + rows[i][1] * cy - rows[i][2] <= tol for i in (i1, i2) if i >= 0
-        ):
-            best = (cx * cx + cy * cy, cx, cy, -2.0 * bj, -1, 0.0)
-        for ia, ib in ((i1, i2), (i2, i1)):
-            if ia < 0:
-                continue
-            uix, uiy, bi = rows[ia]
-            det = ujx * uiy - ujy * uix
-            if abs(det) <= _DET_EPS:
-                continue
-            cx = (bj * uiy - bi * ujy) / det
-            cy = (ujx * bi - uix * bj) / det
-            lj = (-2.0 * cx * uiy + 2.0 * cy * uix) / det
-            li = (-2.0 * cy * ujx + 2.0 * cx * ujy) / det
-            dt = -_SEL_DUAL * max(1.0, abs(cx) + abs(cy))
-            if lj < dt or li < dt:
-                continue
-            if ib >= 0 and rows[ib][0] * cx + rows[ib][1] * cy - rows[ib][2] > tol:
-                continue
-            obj = cx * cx + cy * cy
-            if best is None or obj < best[0]:
-                best = (obj, cx, cy, lj, ia, li)
-        if best is None:  # the <= 3-row sub-problem is infeasible: so is the whole
+    u1x = u1y = b1 = c1 = u2x = u2y = b2 = c2 = 0.0
+    left = 4 * m + 4
+    if mx > sel_feas * R:  # the first step: the projection onto the most violated row j (bj < 0)
+        j = v.index(mx)
+        gx, gy = Gf[j + j], Gf[j + j + 1]
+        cx = gx * i11
+        cy = gx * t01 + gy * i22
+        c1 = sqrt(cx * cx + cy * cy)
+        if c1 == 0.0:  # only an underflowing row: the vectorised code decides
             return _via_batch(a0, G, h, W)
-        _, zx, zy, l1, i2, l2 = best
-        i1 = j
-        l1, l2 = max(l1, 0.0), max(l2, 0.0)
-    else:
-        return _via_batch(a0, G, h, W)
-    # --- certificate in the original variables (qp2_residuals, in floats) -----------------------------
-    ax, ay = ax0 + i11 * zx + t01 * zy, ay0 + i22 * zy
+        u1x, u1y, b1 = cx / c1, cy / c1, (hl[j] - gx * ax0 - gy * ay0) / c1
+        bx, by, l1, i1 = b1 * u1x, b1 * u1y, -2.0 * b1, j
+        if l1 < 0.0:
+            return _via_batch(a0, G, h, W)
+        ax = ax0 + i11 * bx + t01 * by
+        ay = ay0 + i22 * by
+        v = [x * ax + y * ay - e for x, y, e in N]
+        mx = max(v)
+        R = max(R0, abs(ax), abs(ay))
+    while mx > 0.0 and mx > sel_feas * R:
+        left -= 1
+        if left < 0:
+            return _via_batch(a0, G, h, W)
+        j = v.index(mx)
+        gx, gy = Gf[j + j], Gf[j + j + 1]
+        cx = gx * i11
+        cy = gx * t01 + gy * i22
+        cj = sqrt(cx * cx + cy * cy)
+        if cj == 0.0:
+            return _via_batch(a0, G, h, W)
+        ujx, ujy, bj = cx / cj, cy / cj, (hl[j] - gx * ax0 - gy * ay0) / cj
+        best = 0
+        # candidate {j} (drops i1 and i2)
+        if bj <= 0.0 or 2.0 * bj <= sel_dual * max(1.0, bj):
+            px, py = bj * ujx, bj * ujy
+            r1 = u1x * px + u1y * py - b1
+            r2 = u2x * px + u2y * py - b2 if i2 >= 0 else 0.0
+            if r1 <= 0.0 and r2 <= 0.0 or max(r1, r2) <= sel_feas * max(1.0, abs(bj), abs(b1), abs(b2)):
+                best = 1
+                bo, bx, by, blj, bli = px * px + py * py, px, py, -2.0 * bj, 0.0
+        if not best:  # ({j} is the nearest point of row j: when it is admissible, no pair is nearer)
+            # candidate {j, i1} (drops i2)
+            det = ujx * u1y - ujy * u1x
+            if det > det_eps or det < -det_eps:
+                px = (bj * u1y - b1 * ujy) / det
+                py = (ujx * b1 - u1x * bj) / det
+                lj = (-2.0 * px * u1y + 2.0 * py * u1x) / det
+                li = (-2.0 * py * ujx + 2.0 * px * ujy) / det
+                s = abs(px) + abs(py)
+                dt = -sel_dual * (s if s > 1.0 else 1.0)
+                if lj >= dt and li >= dt and (i2 < 0 or (r := u2x * px + u2y * py - b2) <= 0.0
+                                              or r <= sel_feas * max(1.0, s, abs(b2))):
+                    o = px * px + py * py
+                    if not best or o < bo:
+                        best = 2
+                        bo, bx, by, blj, bli = o, px, py, lj, li
+            # candidate {j, i2} (drops i1)
+            if i2 >= 0:
+                det = ujx * u2y - ujy * u2x
+                if det > det_eps or det < -det_eps:
+                    px = (bj * u2y - b2 * ujy) / det
+                    py = (ujx * b2 - u2x * bj) / det
+                    lj = (-2.0 * px * u2y + 2.0 * py * u2x) / det
+                    li = (-2.0 * py * ujx + 2.0 * px * ujy) / det
+                    s = abs(px) + abs(py)
+                    dt = -sel_dual * (s if s > 1.0 else 1.0)
+                    if lj >= dt and li >= dt and ((r := u1x * px + u1y * py - b1) <= 0.0
+                                                  or r <= sel_feas * max(1.0, s, abs(b1))):
+                        o = px * px + py * py
+                        if not best or o < bo:
+                            best = 3
+                            bo, bx, by, blj, bli = o, px, py, lj, li
+        if not best:  # the <= 3-row sub-problem is infeasible: so is the whole
+            return _infeasible_scalar(a0, G, h, W, Gf, hl, ax0, ay0, w11, w21, w22)
+        if best == 1:
+            i2, l2 = -1, 0.0
+            u2x = u2y = b2 = c2 = 0.0
+        elif best == 2:
+            i2, l2, u2x, u2y, b2, c2 = i1, (bli if bli > 0.0 else 0.0), u1x, u1y, b1, c1
+        else:
+            l2 = bli if bli > 0.0 else 0.0
+        i1, l1, u1x, u1y, b1, c1 = j, (blj if blj > 0.0 else 0.0), ujx, ujy, bj, cj
+        # the new iterate in the original variables (as solve_qp2_batch), and every row's violation there
+        ax = ax0 + i11 * bx + t01 * by
+        ay = ay0 + i22 * by
+        v = [x * ax + y * ay - e for x, y, e in N]
+        mx = max(v)
+        R = max(R0, abs(ax), abs(ay))
+    # --- the certificate in the original variables (qp2_residuals, in floats) -----------------------------
     dx, dy = ax - ax0, ay - ay0
-    grx, gry = 2.0 * (w11 * dx + w12 * dy), 2.0 * (w12 * dx + w22 * dy)
-    gn = [sqrt(gx * gx + gy * gy) for gx, gy in Gl]
-    slack = [hi - gx * ax - gy * ay for (gx, gy), hi in zip(Gl, hl)]
-    if 0.0 in gn:
-        R = max([1.0, abs(ax0), abs(ay0), abs(ax), abs(ay)] + [abs(hi) / g for hi, g in zip(hl, gn) if g > 0.0])
-        viol = max([0.0] + [-sl / g if g > 0.0 else -hi for sl, g, hi in zip(slack, gn, hl)])
+    grx = 2.0 * (w11 * dx + w12 * dy)
+    gry = 2.0 * (w21 * dx + w22 * dy)
+    lam = np.zeros(m)
+    if i1 >= 0:
+        lo = l1 / c1
+        lam[i1] = lo
+        gx, gy = Gf[i1 + i1], Gf[i1 + i1 + 1]
+        rx, ry = grx + gx * lo, gry + gy * lo
+        lam_g = lo * hypot(gx, gy)
+        comp = lo * abs(hl[i1] - gx * ax - gy * ay)
+        if i2 >= 0:
+            lo = l2 / c2
+            lam[i2] = lo
+            gx, gy = Gf[i2 + i2], Gf[i2 + i2 + 1]
+            rx += gx * lo
+            ry += gy * lo
+            lam_g += lo * hypot(gx, gy)
+            c = lo * abs(hl[i2] - gx * ax - gy * ay)
+            if c > comp:
+                comp = c
+            active = (i1, i2) if i1 < i2 else (i2, i1)
+        else:
+            active = (i1,)
     else:
-        R = max([1.0, abs(ax0), abs(ay0), abs(ax), abs(ay)] + [abs(hi) / g for hi, g in zip(hl, gn)])
-        viol = max([0.0] + [-sl / g for sl, g in zip(slack, gn)])
-    lam = [0.0] * m
-    rx, ry, lam_g, comp = grx, gry, 0.0, 0.0
-    active = []
-    for i, li in ((i1, l1), (i2, l2)):
-        if i < 0:
-            continue
-        lo = li / sc[i]
-        lam[i] = lo
-        active.append(i)
-        gx, gy = Gl[i]
-        rx += gx * lo
-        ry += gy * lo
-        lam_g += lo * gn[i]
-        comp = max(comp, lo * abs(slack[i]))
+        rx, ry, lam_g, comp, active = grx, gry, 0.0, 0.0, ()
     D = max(1.0, abs(grx), abs(gry), lam_g)
-    return QPCertificate(
-        status="optimal",
-        a=np.array((ax, ay)),
-        multipliers=np.array(lam),
-        active=tuple(sorted(active)),
-        max_violation=viol / R,
-        stationarity=max(abs(rx), abs(ry)) / D,
-        complementarity=comp / (D * R),
-        objective=0.5 * (dx * grx + dy * gry),
-        farkas=np.zeros(m),
-        infeasibility=0.0,
-    )
+    return _make_certificate("optimal", np.array((ax, ay)), lam, active, (mx if mx > 0.0 else 0.0) / R,
+                             max(abs(rx), abs(ry)) / D, comp / (D * R), 0.5 * (dx * grx + dy * gry), np.zeros(m),
+                             0.0)
+
+
+def _infeasible_scalar(a0, G, h, W, Gf, hl, ax0, ay0, w11, w21, w22) -> QPCertificate:
+    """The certificate of an instance without a KKT point, in Python floats: the Farkas search of
+    :func:`_farkas_batch` (zero rows, then every triple, then antiparallel pairs, over the unit rows of the
+    Cholesky variables; the same formulas, so the same ``farkas`` and ``infeasibility``), and the residuals
+    of :func:`qp2_residuals` at ``a = a0``, ``lambda = 0``. Without a certificate the vectorised code decides."""
+    sqrt = math.sqrt
+    m = len(hl)
+    l11 = sqrt(w11)
+    l21 = w21 / l11
+    l22 = sqrt(w22 - l21 * l21)
+    t00, t01, t11 = 1.0 / l11, -l21 / (l11 * l22), 1.0 / l22
+    UX, UY, B, S = [], [], [], []
+    for k in range(m):
+        gx, gy = Gf[k + k], Gf[k + k + 1]
+        cx = gx * t00
+        cy = gx * t01 + gy * t11
+        b = hl[k] - gx * ax0 - gy * ay0
+        c = sqrt(cx * cx + cy * cy)
+        if c == 0.0:
+            UX.append(cx), UY.append(cy), B.append(b), S.append(0.0)
+        else:
+            UX.append(cx / c), UY.append(cy / c), B.append(b / c), S.append(c)
+    t_best, y_best = 0.0, {}
+    kz = -1
+    for k in range(m):  # a zero row 0 <= b < 0 (the most negative)
+        if S[k] == 0.0 and B[k] < 0.0 and (kz < 0 or B[k] < B[kz]):
+            kz = k
+    if kz >= 0:
+        t_best, y_best = -B[kz], {kz: 1.0}
+    tb, yb = -_INF, None
+    # X[i][j] = u_i x u_j for i < j (u_k x u_i = -(u_i x u_k) exactly)
+    X = [[UX[i] * UY[j] - UX[j] * UY[i] for j in range(m)] for i in range(m)]
+    for i, j, k in itertools.combinations(range(m), 3):
+        y0 = X[j][k]
+        y1 = -X[i][k]
+        y2 = X[i][j]
+        s = y0 + y1 + y2
+        if s < 0.0:
+            y0, y1, y2, s = -y0, -y1, -y2, -s
+        thr = -1e-15 * s
+        if s > _DET_EPS and y0 >= thr and y1 >= thr and y2 >= thr:
+            y0 = (y0 if y0 > 0.0 else 0.0) / s
+            y1 = (y1 if y1 > 0.0 else 0.0) / s
+            y2 = (y2 if y2 > 0.0 else 0.0) / s
+            t = -(y0 * B[i] + y1 * B[j] + y2 * B[k])
+            if t > tb:
+                tb, yb = t, {i: y0, j: y1, k: y2}
+    if tb > t_best:
+        t_best, y_best = tb, yb
+    tb, yb = -_INF, None
+    for i, j in itertools.combinations(range(m), 2):
+        if S[i] != 0.0 and S[j] != 0.0 and abs(UX[i] + UX[j]) <= 1e-14 and abs(UY[i] + UY[j]) <= 1e-14:
+            t = -0.5 * (B[i] + B[j])
+            if t > tb:
+                tb, yb = t, {i: 0.5, j: 0.5}
+    if tb > t_best:
+        t_best, y_best = tb, yb
+    if not t_best > 0.0:
+        return _via_batch(a0, G, h, W)
+    farkas = np.zeros(m)
+    for k, y in y_best.items():
+        farkas[k] = y / S[k] if S[k] != 0.0 else y
+    # the residuals of a = a0, lambda = 0 (qp2_residuals): only the primal violation can be non-zero
+    R, viol = max(1.0, abs(ax0), abs(ay0)), 0.0
+    for k in range(m):
+        gx, gy = Gf[k + k], Gf[k + k + 1]
+        g = sqrt(gx * gx + gy * gy)
+        if g > 0.0:
+            R = max(R, abs(hl[k]) / g)
+            viol = max(viol, -(hl[k] - gx * ax0 - gy * ay0) / g)
+        else:
+            viol = max(viol, -hl[k])
+    return _make_certificate("infeasible", np.array((ax0, ay0)), np.zeros(m), (), viol / R, 0.0, 0.0, 0.0, farkas,
+                             t_best)
 
 
 def _via_batch(a0, G, h, W) -> QPCertificate:
-    sol = solve_qp2_batch(np.asarray(a0, float)[None], np.asarray(G, float)[None],
+    sol = solve_qp2_batch(np.asarray(a0, float)[None], np.asarray(G, float).reshape(-1, 2)[None],
                           np.asarray(h, float)[None], W=None if W is None else np.asarray(W, float))
     return sol.certificate(0)
 
