@@ -120,3 +120,9 @@ def test_every_filter_choice_builds_a_safety_filter():
         flt = merge_cli.make_filter(name)
         assert isinstance(flt, SafetyFilter) and flt.name
     assert parse(["merge", "--filters", "rule", "qp"]).filters == ["rule", "qp"]
+
+
+def test_the_default_comparison_has_the_minimal_qp_filter_and_the_merge_assist():
+    assert parse(["merge"]).filters == ["rule", "qp", "qp-assist"]
+    assert merge_cli.make_filter("qp").config.seek_hold == 0  # never changes a safe BC action
+    assert merge_cli.make_filter("qp-assist").config.seek_hold == 40

@@ -9,14 +9,17 @@ from hypothesis import strategies as st
 
 from safeopt.errors import ModelError
 from safeopt.merge.filters.qp import (
+    ASSIST_HOLD,
     MODE_CORRECTED,
     MODE_EMERGENCY,
     MODE_PASSED,
     MODE_SOFT,
     OTHERS,
+    SEEK_TARGETS,
     QPFilterConfig,
     QPSafetyFilter,
     build_constraints,
+    qp_assist_filter_factory,
     qp_filter_factory,
     soft_qp,
 )
@@ -150,7 +153,11 @@ def test_gap_seek_properties(states, halfplane):
     ref, target = info["reference"], info["seek_target"]
     assert np.all(np.isfinite(a)) and ref.shape == (scene.n, 2)
     seek = target > 0
-    assert np.array_equal(ref[~seek], a_bc[~seek]) and np.array_equal(ref[seek, 0], a_bc[seek, 0])
+    assert np.array_equal(ref[~seek], a_bc[~seek])
+    # a_x of the reference: BC's, or the lateral reference min(a_bc_x, -seek_lateral) (never less left)
+    lateral = np.minimum(a_bc[seek, 0], -cfg.seek_lateral)
+    assert np.all((ref[seek, 0] == a_bc[seek, 0]) | (ref[seek, 0] == lateral))
+    assert not np.any(target == SEEK_TARGETS.index("lateral_hold"))  # a first call has no stall to hold
     assert np.all(a_bc[seek, 0] < 0.0) and np.all(scene.lane[seek] != 5)
     assert filt.counts["seek"] == seek.sum()
     cons_bc = build_constraints(scene, a_bc, cfg)
@@ -188,6 +195,90 @@ def test_a_merge_blocked_by_a_short_gap_seeks_the_nearest_gap():
     assert out.info["seek_target"][0] > 0 and out.action[0, 0] >= 0.0
     assert out.action[0, 1] != pytest.approx(4.0)  # moves towards a gap, within the comfort limits
     assert abs(out.action[0, 1] - 4.0) <= max(QPFilterConfig().seek_accel, QPFilterConfig().seek_decel) + 1e-12
+
+
+NO_CAR = (0.0, 0.0, 0.0, False)
+HOLD = SEEK_TARGETS.index("lateral_hold")
+
+
+def _at_frame(scene: Scene, frame: int) -> Scene:
+    return Scene(scene.ego, scene.front, scene.back, scene.leader, scene.lane, np.full(scene.n, frame), scene.others)
+
+
+def test_lateral_hold_after_a_stall_and_only_then():
+    """After a stalled step the merge keeps the lateral reference (-seek_lateral, a_bc_y) for seek_hold
+    frames; a merge that never stalled passes the same safe a_bc unchanged."""
+    base = {"x": 62.0, "y": 700.0, "vy": 4.0, "lane": 6, "a_bc": (-0.3, 4.0), "zero_gap": False,
+            "front": NO_CAR, "back": NO_CAR, "leader": NO_CAR}
+    stall, _ = make_scene([dict(base, front=(-10.5, 12.0, 0.0, True), back=(-10.5, -8.0, 0.0, True))])
+    free, _ = make_scene([base])
+    slow = np.array([[-0.1, 4.0]])  # safe, but BC's lateral rate is slow
+    cfg = qp_assist_filter_factory().config
+    assert QPFilterConfig().seek_hold == 0  # the default filter never changes a safe a_bc
+
+    def run(filt, steps):
+        filt.reset(1)
+        return [filt(_at_frame(sc, t), a) for t, (sc, a) in steps]
+
+    held = QPSafetyFilter(cfg)
+    s0, s1, s_end, s_after = run(held, [(0, (stall, np.array([[-0.3, 4.0]]))), (1, (free, slow)),
+                                        (cfg.seek_hold, (free, slow)), (cfg.seek_hold + 1, (free, slow))])
+    assert s0.info["seek_target"][0] not in (0, HOLD)
+    for out in (s1, s_end):  # within seek_hold frames of the stall: the certified optimum around the hold
+        assert out.info["seek_target"][0] == HOLD and out.status[0] == STATUS_CORRECTED
+        assert np.array_equal(out.info["reference"][0], [-cfg.seek_lateral, 4.0])
+        assert out.action[0] == pytest.approx([-cfg.seek_lateral, 4.0]) and out.info["max_violation"][0] <= ACCEPT_TOL
+    assert s_after.status[0] == STATUS_PASSED and np.array_equal(s_after.action, slow)  # the hold has expired
+    assert held.counts["hold"] == 2
+    never = QPSafetyFilter(cfg)  # the same safe steps without the stall before them: unchanged
+    for out in run(never, [(1, (free, slow)), (2, (free, slow))]):
+        assert out.status[0] == STATUS_PASSED and np.array_equal(out.action, slow)
+    off = QPSafetyFilter(QPFilterConfig(seek_hold=0))
+    assert run(off, [(0, (stall, np.array([[-0.3, 4.0]]))), (1, (free, slow))])[1].status[0] == STATUS_PASSED
+    # BC already faster laterally than the hold, or a new episode (frame 0): nothing to hold
+    fast = np.array([[-0.5, 4.0]])
+    assert run(QPSafetyFilter(cfg), [(0, (stall, np.array([[-0.3, 4.0]]))), (1, (free, fast))])[1].status[0] \
+        == STATUS_PASSED
+    assert run(QPSafetyFilter(cfg), [(0, (stall, np.array([[-0.3, 4.0]]))), (0, (free, slow))])[1].status[0] \
+        == STATUS_PASSED
+
+
+def test_lateral_hold_is_dropped_where_it_would_shorten_the_time_to_collision():
+    # after a stall, a target-lane car 22 ft ahead and 3 ft to the left, 0.8 ft/frame slower: moving left
+    # at 0.3 ft/frame meets it after 2.75 s (BC's 0.1 ft/frame: 3.0 s), under seek_ttc = 3 s
+    base = {"x": 62.0, "y": 700.0, "vy": 4.0, "lane": 6, "a_bc": (-0.3, 4.0), "zero_gap": False,
+            "front": NO_CAR, "back": NO_CAR, "leader": NO_CAR}
+    stall, _ = make_scene([dict(base, front=(-10.5, 12.0, 0.0, True), back=(-10.5, -8.0, 0.0, True))])
+    ahead, _ = make_scene([dict(base, front=(-9.0, 37.0, -0.8, True))])
+    slow = np.array([[-0.1, 4.0]])
+    for ttc, expect in ((3.0, STATUS_PASSED), (0.0, STATUS_CORRECTED)):
+        filt = QPSafetyFilter(QPFilterConfig(seek_ttc=ttc, seek_hold=ASSIST_HOLD))
+        filt.reset(1)
+        filt(_at_frame(stall, 0), np.array([[-0.3, 4.0]]))
+        out = filt(_at_frame(ahead, 1), slow)
+        assert out.status[0] == expect
+        assert (out.info["seek_target"][0] == HOLD) == (expect == STATUS_CORRECTED)
+    # a target-lane car 3 ft/frame slower than the ego: no lateral reference (seek_dv = 2.5 ft/frame)
+    crawl, _ = make_scene([dict(base, front=(-9.0, 95.0, -3.0, True))])
+    filt = QPSafetyFilter(QPFilterConfig(seek_ttc=0.0, seek_hold=ASSIST_HOLD))
+    filt.reset(1)
+    filt(_at_frame(stall, 0), np.array([[-0.3, 4.0]]))
+    assert filt(_at_frame(crawl, 1), slow).status[0] == STATUS_PASSED
+
+
+def test_seek_margin_moves_the_target_past_the_boundary():
+    base = {"x": 62.0, "y": 700.0, "vy": 4.0, "lane": 6, "a_bc": (-0.3, 4.0), "zero_gap": False,
+            "front": (-10.5, 12.0, 0.0, True), "back": (-10.5, -8.0, 0.0, True), "leader": NO_CAR}
+    scene, a_bc = make_scene([base])
+    shifts = {}
+    for margin in (0.0, 3.0):
+        filt = QPSafetyFilter(QPFilterConfig(seek_margin=margin))
+        filt.reset(1)
+        out = filt(scene, a_bc)
+        assert out.info["seek_target"][0] > 0
+        shifts[margin] = out.info["seek_shift"][0]
+    # the chosen shift is 3 ft longer in the same direction
+    assert abs(shifts[3.0]) == pytest.approx(abs(shifts[0.0]) + 3.0) and np.sign(shifts[3.0]) == np.sign(shifts[0.0])
 
 
 def test_vehicles_in_scene_others_get_distance_rows():
@@ -306,6 +397,11 @@ def test_bad_input_raises():
     ({"rate_limit": (0.1, -0.1)}, "rate_limit must be a positive"),
     ({"weight": (1.0, 0.0)}, "weight must be a positive"),
     ({"halfplane": "round"}, "halfplane must be 'face' or 'tangent'"),
+    ({"seek_margin": -1.0}, "seek_margin must be a finite number >= 0"),
+    ({"seek_lateral": np.nan}, "seek_lateral must be a finite number >= 0"),
+    ({"seek_dv": -0.5}, "seek_dv must be a finite number >= 0"),
+    ({"seek_hold": 2.5}, "seek_hold must be an integer >= 0"),
+    ({"seek_hold": -1}, "seek_hold must be an integer >= 0"),
 ])
 def test_config_validation(kwargs, match):
     with pytest.raises(ModelError, match=match):

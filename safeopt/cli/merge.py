@@ -2,14 +2,17 @@
 
 Trains the thesis's BC network (or loads it from ``--out`` when its config and the data match),
 then runs all merges for the recorded human drivers, BC alone, BC + the rule-based safety filter
-(thesis eqs. 5.3-5.5) and BC + the QP safety filter (by default; ``--filters`` adds the predictive
-filter), with replayed and with reactive (IDM) traffic. Writes into ``--out``:
+(thesis eqs. 5.3-5.5), BC + the QP safety filter (``qp``: never changes a safe BC action) and BC + the
+QP filter with the merge assist (``qp-assist``: after a stall, 4 s of lateral reference), by default;
+``--filters`` chooses, and adds the predictive filter; with replayed and with reactive (IDM) traffic.
+Writes into ``--out``:
 ``episodes.csv``, ``summary.csv``, ``summary.md`` (every aggregate over all merges and over the
 held-out test merges alone, beside the thesis's figures), ``bc_state.pt`` + ``bc_config.json`` (the
 network), figures (``activation_bars.png``, ``comparison_bars_all.png``, ``comparison_bars_test.png``,
-``scene_<merge>.png``, ``scene_<merge>.gif``; with ``--filters`` including qp: ``goals.csv`` and
-``goal_misses.csv`` (issue 6's goals and every merge that misses one, also in summary.md),
-``missed_<merge>.png`` (one merge that misses a goal) and, with rule too, ``paired_rule_qp_<traffic>.png``)
+``scene_<merge>.png``, ``scene_<merge>.gif``; with ``--filters`` including qp or qp-assist: ``goals.csv`` and
+``goal_misses.csv`` (issue 6's goals and every merge that misses one, per QP filter, also in summary.md),
+``missed_<merge>.png`` (one merge that misses a goal) and, with rule too, ``paired_rule_qp_<traffic>.png``
+and ``paired_rule_qp_assist_<traffic>.png``)
 and, with ``--save-trajectories``, ``trajectories.csv``.
 
 The data is found via ``--data``, ``SAFEOPT_DATA``, the user cache (``safeopt data fetch``), or
@@ -27,8 +30,15 @@ QUICK_EPOCHS = 10
 FILTERS = {
     "rule": "safeopt.merge.filters.rule:RuleBasedFilter",
     "qp": "safeopt.merge.filters.qp:qp_filter_factory",
+    "qp-assist": "safeopt.merge.filters.qp:qp_assist_filter_factory",
     "predictive": "safeopt.merge.filters.predictive:predictive_filter_factory",
 }
+
+
+#: Filters of ``safeopt merge`` and of the ``safeopt reproduce`` merge stage by default.
+DEFAULT_FILTERS = ("rule", "qp", "qp-assist")
+#: The QP filters whose issue-6 goals are checked against the rule-based filter (summary.md, goals.csv).
+QP_FILTERS = ("qp", "qp-assist")
 
 
 def make_filter(name: str):
@@ -48,9 +58,10 @@ def register(sub) -> None:
     p.add_argument("--seed", type=int, default=0, help="seed of the split and the training (default 0)")
     p.add_argument("--retrain", action="store_true", help="train even if --out holds a matching network")
     p.add_argument("--traffic", nargs="+", choices=("replay", "reactive"), default=["replay", "reactive"])
-    p.add_argument("--filters", nargs="+", choices=tuple(FILTERS), default=["rule", "qp"],
-                   help="safety filters to compare (default: rule qp; predictive, the casadi/IPOPT "
-                   "filter, takes minutes per traffic mode)")
+    p.add_argument("--filters", nargs="+", choices=tuple(FILTERS), default=list(DEFAULT_FILTERS),
+                   help="safety filters to compare (default: rule qp qp-assist; qp never changes a safe BC "
+                   "action, qp-assist keeps a lateral reference for 4 s after a stall; predictive, the "
+                   "casadi/IPOPT filter, takes minutes per traffic mode)")
     p.add_argument("--neighbours", choices=("human", "pool"), default="pool",
                    help="front/back cars of the simulated policies: chosen around the simulated car among every "
                    "target-lane car of the files, with the second-nearest ahead and behind (default; see "
@@ -181,13 +192,20 @@ def run(args) -> int:
     _atomic(out / "episodes.csv", lambda tmp: res.episodes.to_csv(tmp, index=False))
     _atomic(out / "summary.csv", lambda tmp: res.summary.to_csv(tmp, index=False))
     goals_md, missed = None, None
-    if "qp" in args.filters:
-        goals, misses = report.filter_goals(res.episodes), report.goal_misses(res.episodes)
+    checked = [f for f in QP_FILTERS if f in args.filters]
+    if checked:
+        import pandas as pd
+
+        goals = pd.concat([report.filter_goals(res.episodes, qp=f"bc+{f}").assign(policy=f"bc+{f}") for f in checked],
+                          ignore_index=True)
+        misses = pd.concat([report.goal_misses(res.episodes, qp=f"bc+{f}").assign(policy=f"bc+{f}") for f in checked],
+                           ignore_index=True)
         _atomic(out / "goals.csv", lambda tmp: goals.to_csv(tmp, index=False))
         _atomic(out / "goal_misses.csv", lambda tmp: misses.to_csv(tmp, index=False))
-        missed = report.pick_missed_merge(res.episodes, policy="bc+qp", traffic=args.traffic[0])
+        missed = report.pick_missed_merge(res.episodes, policy=f"bc+{checked[0]}", traffic=args.traffic[0])
         fig_name = None if (missed is None or args.no_figures) else f"missed_{missed.replace(':', '_')}.png"
-        goals_md = report.goals_markdown(res.episodes, figure=fig_name)
+        goals_md = "\n".join(report.goals_markdown(res.episodes, qp=f"bc+{f}", figure=fig_name if i == 0 else None)
+                             for i, f in enumerate(checked))
     _write_text(out / "summary.md", report.summary_markdown(res.summary, bc_errors=bc.errors,
                                                             sim_seconds=res.sim_seconds, notes=notes,
                                                             goals=goals_md))
@@ -203,11 +221,13 @@ def run(args) -> int:
 
         save(report.activation_bars(res.summary), "activation_bars.png")
         if missed is not None:
-            ro_q = res.rollouts[("bc+qp", args.traffic[0])]
+            ro_q = res.rollouts[(f"bc+{checked[0]}", args.traffic[0])]
             save(report.scene_snapshot(ro_q, ro_q.merge_ids.index(missed)), f"missed_{missed.replace(':', '_')}.png")
-        if "qp" in args.filters and "rule" in args.filters:
-            for traffic in args.traffic:
-                save(report.paired_filter_figure(res.episodes, traffic=traffic), f"paired_rule_qp_{traffic}.png")
+        if "rule" in args.filters:
+            for f in (f for f in ("qp", "qp-assist") if f in args.filters):
+                for traffic in args.traffic:
+                    save(report.paired_filter_figure(res.episodes, traffic=traffic, b=f"bc+{f}"),
+                         f"paired_rule_{f.replace('-', '_')}_{traffic}.png")
         for sub in ("all", "test"):
             save(report.comparison_bars(res.summary, subset=sub), f"comparison_bars_{sub}.png")
         traffic = args.traffic[0]
@@ -247,7 +267,7 @@ def reproduce_stage(out_dir: Path, *, quick: bool) -> None:
         return
     args = argparse.Namespace(
         out=Path(out_dir) / "merge", data=folder, epochs=None, seed=0, retrain=False,
-        traffic=["replay", "reactive"], filters=["rule", "qp"], quick=quick, max_merges=None, extra_frames=20,
+        traffic=["replay", "reactive"], filters=list(DEFAULT_FILTERS), quick=quick, max_merges=None, extra_frames=20,
         neighbours="pool",
         save_trajectories=False,
         merge_id=None, no_figures=False, no_progress=True,

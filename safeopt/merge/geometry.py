@@ -55,7 +55,7 @@ def boxes_overlap(a: VehicleBatch, b: VehicleBatch) -> np.ndarray:
 
 def _contact_interval(p: np.ndarray, v: np.ndarray, lo: np.ndarray, hi: np.ndarray):
     """Times t (frames) with ``lo < p + v t < hi``, as an open interval (t0, t1); empty if t0 >= t1."""
-    with np.errstate(divide="ignore", invalid="ignore"):
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):  # tiny v: t = +-inf
         ta = (lo - p) / v
         tb = (hi - p) / v
     moving = v != 0.0

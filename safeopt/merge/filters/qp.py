@@ -21,6 +21,13 @@ this order: (1) a soft QP with one slack per distance row (bounds and gap row st
 (2) the emergency action
 (a_x = 0: abort the lateral move; a_y braked by ``emergency_brake`` within the bounds). Every fallback
 is counted in :attr:`QPSafetyFilter.counts`.
+
+Where a merge stalls (the QP blocks BC's lateral move beside a car or at a short gap), the same QP is
+solved around a modified reference instead of a_bc (:func:`gap_seek_reference`, docs/qp_filter.md
+section 9): the applied action is then the certified optimum of the QP around that reference
+(``info["reference"]``). The default filter never changes a safe a_bc. The merge assist
+(:func:`qp_assist_filter_factory`) also keeps a lateral reference for ``seek_hold = 40`` frames after
+a stall, so a safe but slow BC lateral move may be replaced by a faster certified one.
 """
 
 from __future__ import annotations
@@ -33,6 +40,7 @@ import numpy as np
 
 from safeopt.errors import ModelError
 from safeopt.merge.filters.qp_solver import ACCEPT_TOL, QP_FAILED, QP_OPTIMAL, solve_qp2_batch
+from safeopt.merge.geometry import time_to_collision
 from safeopt.merge.scene import (
     STATUS_CORRECTED,
     STATUS_FALLBACK,
@@ -90,8 +98,9 @@ class QPFilterConfig:
         Minimum closest-point distance kept to every present vehicle, ft.
     gamma:
         Barrier rate in (0, 1]: a margin h may shrink by at most the share gamma per frame. The
-        default 1/16 makes the one-step time to reach the row's boundary at least 15 frames = 1.5 s,
-        the unsafe-TTC threshold (docs/qp_filter.md, section 3).
+        one-step time to reach the row's boundary is at least (1 - gamma)/gamma frames: 15 frames =
+        1.5 s (the unsafe-TTC threshold) for 1/16; the default 0.05 gives 19 frames = 1.9 s, a 0.4 s
+        margin over the metrics' threshold (docs/qp_filter.md, sections 3 and 9).
     gap_min:
         The target-lane gap (rear of the front car minus front of the back car) below which lateral
         progress is blocked, ft (the thesis's delta_gap = 37 ft).
@@ -123,6 +132,34 @@ class QPFilterConfig:
         was measured too: fewer merges, docs/qp_filter.md).
     seek_jerk:
         Largest change of that acceleration per frame, ft/frame^3 (0.01355: nuPlan's 13.55 ft/s^3).
+    seek_margin:
+        Extra longitudinal clearance, ft, beyond ``d_safe`` of the position the reference aims at
+        (behind / ahead of the chosen car; default 3): with 0 the proportional reference approaches
+        the boundary itself only asymptotically, so the lateral face keeps binding for many frames.
+    seek_lateral:
+        Lateral speed, ft/frame, of the lateral reference (default 0.3 = 3 ft/s, inside the recorded
+        human steps): on seeking steps ``a_ref_x = min(a_bc_x, -seek_lateral)``; 0 turns the lateral
+        reference (and the hold) off. The QP still decides how much of it is admissible.
+    seek_hold:
+        Frames after a stalled step during which a merge that is no longer stalled is solved around
+        ``(-seek_lateral, a_bc_y)`` where BC moves left more slowly than that and the ego is not in
+        lane 5 (``info["seek_target"]`` "lateral_hold"): BC's own lateral rate after a stall is often
+        too slow to finish before the traffic ends. Default 0: the filter never changes a safe a_bc
+        (only stalled steps, whose a_bc is unsafe, get a modified reference). The merge assist
+        (:func:`qp_assist_filter_factory`, ``safeopt merge --filters qp-assist``) uses 40 frames = 4 s,
+        trading that minimality for fewer failed merges (docs/qp_filter.md section 9). A merge that
+        never stalled is never held.
+    seek_ttc:
+        A lateral reference (seeking or hold) is used only where, with the ego moving at the reference
+        and every vehicle at constant velocity, the time to collision with each present vehicle is at
+        least ``seek_ttc`` seconds (default 1.5: the metrics' unsafe-TTC threshold) or no shorter than
+        with a_bc (0: no check); elsewhere the
+        reference's a_x stays a_bc_x (seeking) or there is no hold; a seeking reference whose a_y
+        fails the same check is not used (the step keeps the QP around a_bc).
+    seek_dv:
+        A lateral reference is used only where the target-lane gap is at least ``gap_min`` (or open)
+        and the ego's longitudinal speed is within ``seek_dv`` ft/frame of the present target-lane
+        front and back cars' (2.5 ft/frame = 25 ft/s).
     halfplane:
         ``"face"``: each distance row is a face of the vehicle's inflated box (the face that a_bc's next
         position meets best), its barrier margin h the separation from that face; ``"tangent"``: the
@@ -132,7 +169,7 @@ class QPFilterConfig:
     """
 
     d_safe: float = 4.0
-    gamma: float = 0.0625
+    gamma: float = 0.05
     gap_min: float = 37.0
     gap_zone: float = 3.0
     lane_line_x: float = 57.15
@@ -148,6 +185,11 @@ class QPFilterConfig:
     seek_accel: float = 0.0787
     seek_decel: float = 0.1329
     seek_jerk: float = 0.01355
+    seek_margin: float = 3.0
+    seek_lateral: float = 0.3
+    seek_hold: int = 0
+    seek_ttc: float = 1.5
+    seek_dv: float = 2.5
 
     def __post_init__(self) -> None:
         def positive(name: str, v: float) -> None:
@@ -160,6 +202,12 @@ class QPFilterConfig:
         for name in ("gap_min", "gap_zone", "soft_penalty", "emergency_brake", "seek_horizon", "seek_accel",
                      "seek_decel", "seek_jerk"):
             positive(name, getattr(self, name))
+        for name in ("seek_margin", "seek_lateral", "seek_ttc", "seek_dv"):
+            v = getattr(self, name)
+            if not (np.isfinite(v) and v >= 0.0):
+                raise ModelError(f"QPFilterConfig.{name} must be a finite number >= 0, got {v!r}")
+        if isinstance(self.seek_hold, bool) or not isinstance(self.seek_hold, (int, np.integer)) or self.seek_hold < 0:
+            raise ModelError(f"QPFilterConfig.seek_hold must be an integer >= 0 (frames), got {self.seek_hold!r}")
         if self.halfplane not in ("face", "tangent"):
             raise ModelError(f"QPFilterConfig.halfplane must be 'face' or 'tangent', got {self.halfplane!r}")
         if not np.isfinite(self.lane_line_x):
@@ -347,8 +395,43 @@ def build_constraints(scene: Scene, a_bc: np.ndarray, config: QPFilterConfig,
     return QPConstraints(G, h, normal, offset, side, dist_now, req, present, gap_active, lo, hi)
 
 
+def _lateral_ok(scene: Scene, config: QPFilterConfig) -> np.ndarray:
+    """(n,) True where a lateral reference may be used: the target-lane gap is at least ``gap_min``
+    long (or open: a car absent) and the ego's speed is within ``seek_dv`` of the present front and
+    back cars' (a merge into a lane it passes at high relative speed is left to BC's own rate)."""
+    e, F, B = scene.ego, scene.front, scene.back
+    gap = np.where(F.present & B.present, F.rear - B.y, np.inf)
+    dv = config.seek_dv
+    return ((gap >= config.gap_min) & (~F.present | (np.abs(F.vy - e.vy) <= dv))
+            & (~B.present | (np.abs(B.vy - e.vy) <= dv)))
+
+
+def _ttc_ok(scene: Scene, a_ref: np.ndarray, a_bc: np.ndarray, ttc_min: float, where: np.ndarray) -> np.ndarray:
+    """(n,) bool: ``where`` and, there, moving at ``a_ref`` keeps every present vehicle's
+    constant-velocity time to collision at least ``ttc_min`` s or no shorter than moving at ``a_bc``
+    (``ttc_min`` = 0: no check). Only the merges in ``where`` (n,) bool are evaluated."""
+    idx = np.flatnonzero(where)
+    ok = np.asarray(where, bool).copy()
+    if ttc_min <= 0.0 or idx.size == 0:
+        return ok
+    sub = scene.take(idx)
+    e = sub.ego
+
+    def moving(a: np.ndarray) -> VehicleBatch:
+        return VehicleBatch(x=e.x, y=e.y, vx=a[:, 0], vy=a[:, 1], length=e.length, width=e.width, present=e.present)
+
+    ref, bc = moving(a_ref[idx]), moving(a_bc[idx])
+    good = np.ones(idx.size, bool)
+    with np.errstate(over="ignore"):  # a tiny relative speed overflows a contact time to inf: no contact
+        for o in sub.vehicles():
+            t_ref = time_to_collision(ref, o)
+            good &= (t_ref >= ttc_min) | (t_ref >= time_to_collision(bc, o))
+    ok[idx] = good
+    return ok
+
+
 #: ``info["seek_target"]`` codes of :func:`gap_seek_reference` (0: no modification).
-SEEK_TARGETS = ("none", "behind_back", "ahead_of_front", "behind_front", "ahead_of_back")
+SEEK_TARGETS = ("none", "behind_back", "ahead_of_front", "behind_front", "ahead_of_back", "lateral_hold")
 
 
 def gap_seek_reference(scene: Scene, a_bc: np.ndarray, cons: QPConstraints, a_qp: np.ndarray,
@@ -358,20 +441,24 @@ def gap_seek_reference(scene: Scene, a_bc: np.ndarray, cons: QPConstraints, a_qp
     A merge is **stalled** when BC moves left (``a_bc_x < 0``), the QP's action ``a_qp`` moves left
     less, the ego is not yet in lane 5, and the reason is the gap rule or a binding lateral ("right")
     face row of the target-lane front or back car. For it the candidate longitudinal shifts of the
-    ego's front (ft, now) that would make the lateral move admissible are: behind the back car
-    (``back.rear - d - y``), ahead of the front car (``front.y + d + L_e - y``) and, when the gap is at
-    least ``gap_min`` long, into it (behind the front car / ahead of the back car). The smallest
-    ``|shift|`` is chosen; the reference speed is the chosen car's ``vy + shift / seek_horizon``,
-    reached from the ego's last displacement ``scene.ego.vy`` with the change of a_y limited to
-    ``[-seek_decel, seek_accel]`` and to ``acc_prev +- seek_jerk`` (``acc_prev`` (n,): the last change
-    of a_y, ft/frame^2, NaN or None when unknown), then clipped to the a_y bounds. a_x stays a_bc_x.
+    ego's front (ft, now) that would make the lateral move admissible are, with
+    ``d = d_safe + seek_margin``: behind the back car (``back.rear - d - y``), ahead of the front car
+    (``front.y + d + L_e - y``) and, when the gap is at least ``gap_min`` long, into it (behind the
+    front car / ahead of the back car). The smallest ``|shift|`` is chosen; the reference speed is
+    the chosen car's ``vy + shift / seek_horizon``, reached from the ego's last displacement
+    ``scene.ego.vy`` with the change of a_y limited to ``[-seek_decel, seek_accel]`` and to
+    ``acc_prev +- seek_jerk`` (``acc_prev`` (n,): the last change of a_y, ft/frame^2, NaN or None when
+    unknown), then clipped to the a_y bounds. A reference that fails the time-to-collision check
+    (``seek_ttc``, :func:`_ttc_ok`) is dropped. Its a_x is ``min(a_bc_x, -seek_lateral)`` where the
+    gap and the relative speeds admit a lateral reference (:func:`_lateral_ok`) and that passes the
+    same check, else a_bc_x.
 
     Returns ``(a_ref (n, 2), stalled (n,) bool, target (n,) int (:data:`SEEK_TARGETS`), shift (n,) ft)``;
-    ``a_ref = a_bc`` and target 0 where not stalled (or no candidate exists).
+    ``stalled`` is True where a reference is returned; ``a_ref = a_bc`` and target 0 elsewhere.
     """
     n = scene.n
     ego, F, B = scene.ego, scene.front, scene.back
-    d = config.d_safe
+    d = config.d_safe + config.seek_margin
     margins = cons.margins(a_qp)
     lateral = np.zeros(n, bool)
     for r in (0, 1):  # front, back: the ego right of the car's box, that row binding
@@ -401,7 +488,14 @@ def gap_seek_reference(scene: Scene, a_bc: np.ndarray, cons: QPConstraints, a_qp
         hi = np.where(known, np.clip(ap + config.seek_jerk, lo, hi), hi)
     ay = np.clip(base + np.clip(v_target - base, lo, hi), config.ay_bounds[0], config.ay_bounds[1])
     a_ref = a_bc.copy()
-    a_ref[has, 1] = ay[has]
+    a_ref[:, 1] = np.where(has, ay, a_bc[:, 1])
+    has = _ttc_ok(scene, a_ref, a_bc, config.seek_ttc, has)  # a reference that would close in on a car: none
+    a_ref[~has] = a_bc[~has]
+    if config.seek_lateral > 0.0:
+        lat = a_ref.copy()
+        lat[:, 0] = np.minimum(a_bc[:, 0], -config.seek_lateral)
+        use = _ttc_ok(scene, lat, a_bc, config.seek_ttc, has & _lateral_ok(scene, config))
+        a_ref[use, 0] = lat[use, 0]
     target = np.where(has, pick + 1, 0)
     return a_ref, has, target, np.where(has, shift, 0.0)
 
@@ -538,10 +632,15 @@ class QPSafetyFilter:
     ``slack`` (n, q) of the distance rows (soft QP),
     ``side`` (n, q), ``margins_bc`` / ``margins`` (n, q) next separations with a_bc / with the action,
     ``required`` (n, q), ``infeasibility`` (n,) (the hard QP's smallest uniform relaxation),
-    ``reference`` (n, 2) the reference the QP was solved around (a_bc, or the gap-seeking reference of
-    :func:`gap_seek_reference` where the merge stalled; the certificate is that QP's),
-    ``seek_target`` (n,) (:data:`SEEK_TARGETS` index, 0 none) and ``seek_shift`` (n,) ft, and
+    ``reference`` (n, 2) the reference the QP was solved around (a_bc, the gap-seeking reference of
+    :func:`gap_seek_reference` where the merge stalled, or the lateral hold ``(-seek_lateral, a_bc_y)``
+    within ``seek_hold`` frames after a stall; the certificate is that QP's),
+    ``seek_target`` (n,) (:data:`SEEK_TARGETS` index, 0 none, "lateral_hold" for the hold) and
+    ``seek_shift`` (n,) ft, and
     ``solve_time`` (n,) the wall time of the call divided over its n merges, s.
+    :attr:`counts` counts the steps of every mode, the modified references (``seek``, hold steps
+    included) and the hold steps (``hold``). The filter remembers, per merge, the frame of its last
+    stall (for the hold; forgotten at :meth:`reset` and at frame 0).
     """
 
     name = "BC + QP filter"
@@ -549,17 +648,19 @@ class QPSafetyFilter:
     def __init__(self, config: QPFilterConfig | None = None) -> None:
         self.config = config if config is not None else QPFilterConfig()
         self.W = np.diag(np.asarray(self.config.weight, float))
-        self.counts = {"steps": 0, "passed": 0, "corrected": 0, "soft": 0, "emergency": 0, "seek": 0}
+        self.counts = {"steps": 0, "passed": 0, "corrected": 0, "soft": 0, "emergency": 0, "seek": 0, "hold": 0}
         self.seconds = 0.0  # wall time spent in calls (solve time per step = seconds / calls)
         self.calls = 0
         self._prev: np.ndarray | None = None
         self._prev2: np.ndarray | None = None
+        self._last_stall: np.ndarray | None = None
 
     def reset(self, n: int) -> None:
         """Start a batch of n episodes: forget the previous actions (rate limits) and restart
         :attr:`counts`, :attr:`seconds` and :attr:`calls` (so that they describe one simulation run)."""
         self._prev = np.full((int(n), 2), np.nan)
         self._prev2 = np.full((int(n), 2), np.nan)
+        self._last_stall = np.full(int(n), -np.inf)
         self.counts = dict.fromkeys(self.counts, 0)
         self.seconds, self.calls = 0.0, 0
 
@@ -608,6 +709,22 @@ class QPSafetyFilter:
             if prev is not None and prev2 is not None:
                 acc_prev = np.where(scene.frame >= 2, prev[:, 1] - prev2[:, 1], np.nan)
             a_ref, seek, target, shift = gap_seek_reference(scene, a_bc, r.cons, r.action, self.config, acc_prev)
+            cfg = self.config
+            if cfg.seek_hold > 0 and cfg.seek_lateral > 0.0:
+                last = self._last_stall if (self._last_stall is not None and self._last_stall.shape[0] == n) \
+                    else np.full(n, -np.inf)
+                last = np.where(scene.frame == 0, -np.inf, last)
+                frame = scene.frame.astype(float)
+                # the lateral hold: a merge that stalled within seek_hold frames keeps the lateral reference
+                hold = (~seek & (frame - last <= cfg.seek_hold) & (a_bc[:, 0] < -1e-9) & (scene.lane != 5)
+                        & (a_bc[:, 0] > -cfg.seek_lateral))
+                lat = a_bc.copy()
+                lat[:, 0] = -cfg.seek_lateral
+                hold = _ttc_ok(scene, lat, a_bc, cfg.seek_ttc, hold & _lateral_ok(scene, cfg))
+                a_ref[hold, 0] = -cfg.seek_lateral
+                target = np.where(hold, SEEK_TARGETS.index("lateral_hold"), target)
+                self._last_stall = np.where(seek, frame, last)
+                seek = seek | hold
             idx = np.flatnonzero(seek)
             if idx.size:
                 r2 = self._solve(scene.take(idx), a_ref[idx], None if prev is None else prev[idx])
@@ -615,7 +732,8 @@ class QPSafetyFilter:
                 k = idx[use]
                 for f in ("action", "mv", "st", "co", "lam", "slack", "active", "infeasibility"):
                     getattr(r, f)[k] = getattr(r2, f)[use]
-                r.mode[k] = np.where(r2.mode[use] == MODE_SOFT, MODE_SOFT, MODE_CORRECTED)
+                r.mode[k] = np.where(r2.mode[use] == MODE_SOFT, MODE_SOFT,
+                                     np.where(np.all(r2.action[use] == a_bc[k], axis=1), MODE_PASSED, MODE_CORRECTED))
                 reference[k] = a_ref[k]
                 seek_target[k] = target[k]
                 seek_shift[k] = shift[k]
@@ -634,6 +752,7 @@ class QPSafetyFilter:
             self.counts[key] += int(np.sum(mode == code))
         self.counts["steps"] += n
         self.counts["seek"] += int(np.sum(seek_target > 0))
+        self.counts["hold"] += int(np.sum(seek_target == SEEK_TARGETS.index("lateral_hold")))
         elapsed = time.perf_counter() - t0
         self.seconds += elapsed
         self.calls += 1
@@ -660,5 +779,18 @@ class QPSafetyFilter:
 
 
 def qp_filter_factory(config: QPFilterConfig | None = None) -> QPSafetyFilter:
-    """A fresh :class:`QPSafetyFilter` (the registration point for ``safeopt merge``)."""
+    """A fresh :class:`QPSafetyFilter` (the registration point of ``safeopt merge --filters qp``)."""
     return QPSafetyFilter(config)
+
+
+#: Frames of the merge assist's lateral hold (``safeopt merge --filters qp-assist``).
+ASSIST_HOLD = 40
+
+
+def qp_assist_filter_factory(config: QPFilterConfig | None = None) -> QPSafetyFilter:
+    """The QP filter with the merge assist: ``seek_hold = ASSIST_HOLD`` frames of lateral reference after
+    a stall (``safeopt merge --filters qp-assist``). Within a hold a safe a_bc may be replaced; every
+    applied action is still the certified optimum of the same QP (docs/qp_filter.md section 9)."""
+    from dataclasses import replace
+
+    return QPSafetyFilter(replace(config or QPFilterConfig(), seek_hold=ASSIST_HOLD))
