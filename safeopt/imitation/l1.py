@@ -30,6 +30,12 @@ units), chosen by ``tie_break``:
 * ``"closest"`` (discounted default, where ``sum(mu) = 1``): minimise ``||mu - mu_hat||_1`` over the face,
   staying as near the demonstrated state-action distribution as the features allow;
 * ``"none"``: return the first LP's point as the backend gives it (backend-dependent on a large face).
+
+Shortest face first. With ``"shortest"`` and fewer features than flow rows, ``imitate_l1`` first tries
+the two stages in the reverse order (:func:`_shortest_face_first`): the least-length face of the flow
+polytope (a planning LP), then the l1 LP on that face, whose point is certified as an optimum of the
+full l1 LP and whose length equals the least length. When the least-length face holds no l1 optimum
+the two-stage path runs. Both give a point of the optimal face of least length (docs/imitation.md).
 """
 
 from __future__ import annotations

@@ -93,9 +93,11 @@ def solve_standard_lp(lp: LinearProgram, *, tol: float = DEFAULT_TOL, max_iter: 
     tol:
         Acceptance tolerance of safeopt's certificate (:func:`safeopt.solvers.verified_solution`).
     inner_tol:
-        The method's own stopping tolerance on its scaled residuals and gap (default ``tol / 10``). Near
+        The method's own stopping tolerance on its scaled residuals and gap (default
+        ``min(tol / 10, 1e-6)``: a loose acceptance ``tol`` does not make the method stop early). Near
         the end the normal equations lose accuracy; the iterate with the best worst-case measure is kept
-        and returned once the tolerance holds or progress stalls (five iterations without improvement).
+        and returned once the tolerance holds or progress stalls (five iterations without improvement);
+        it is accepted if its certificate meets ``tol``.
     correctors:
         At most this many Gondzio centrality correctors per iteration (0: plain Mehrotra); each costs
         one solve with the iteration's factor and is kept only if it lengthens the steps.
@@ -116,7 +118,7 @@ def solve_standard_lp(lp: LinearProgram, *, tol: float = DEFAULT_TOL, max_iter: 
     if not np.all(np.isfinite(lp.lb)):
         raise SolverError("the 'ipm' backend needs finite lower bounds; use backend='clarabel'.",
                           solver=NAME, status="unsupported")
-    eps = tol / 10.0 if inner_tol is None else inner_tol
+    eps = min(tol / 10.0, 1e-6) if inner_tol is None else inner_tol
     n0, m_eq, m_ub = lp.n, lp.m_eq, lp.m_ub
     if m_ub:  # slack columns: [A_eq 0; A_ub I] (x, s) = (b_eq, b_ub), s >= 0
         A = sp.bmat([[lp.A_eq, sp.csr_matrix((m_eq, m_ub))], [lp.A_ub, sp.identity(m_ub, format="csr")]],
