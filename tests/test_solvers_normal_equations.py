@@ -79,3 +79,13 @@ def test_a_failing_backend_falls_back_to_the_next(monkeypatch):
     assert ne_.backend != first
     M = (A @ sp.diags(D) @ A.T).toarray()
     assert np.abs(M @ x - 1.0).max() <= 1e-8 * np.linalg.cond(M)
+
+
+def test_an_lp_whose_every_row_is_dense_is_still_solved():
+    """The IPM keeps rows with > 1000 entries out of the factor, unless no sparse row is left."""
+    from safeopt.solvers import LinearProgram
+    from safeopt.solvers.ipm_backend import solve_standard_lp
+
+    c = np.random.default_rng(3).uniform(1.0, 2.0, size=2000)
+    sol = solve_standard_lp(LinearProgram(c, A_eq=np.ones((1, 2000)), b_eq=[1.0]))  # min c.x on the simplex
+    assert sol.objective == pytest.approx(c.min(), rel=1e-7)

@@ -137,6 +137,8 @@ def solve_standard_lp(lp: LinearProgram, *, tol: float = DEFAULT_TOL, max_iter: 
     # sparse-times-sparse product through dense rows costs far more than the dense products
     row_nnz = np.diff(A.indptr)
     dense = row_nnz > max(1000, A.shape[1] // 10)
+    if dense.all():  # nothing sparse to factor: treat every row as sparse
+        dense[:] = False
     perm = np.concatenate([np.flatnonzero(~dense), np.flatnonzero(dense)])
     A = A[perm].tocsr()
     b = b[perm]

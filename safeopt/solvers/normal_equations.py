@@ -51,12 +51,25 @@ def _cholmod():
     return cvxopt
 
 
+def _lower_pattern(As: sp.csr_matrix) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Rows, columns and keys ``col * m + row`` (increasing: CCS order) of ``tril(|A_s| |A_s|' + I)``,
+    a superset of the pattern of ``tril(A_s D A_s')`` for every ``D`` (no cancellation can hide an entry)
+    with the whole diagonal (where the regularisation goes)."""
+    m = As.shape[0]
+    absA = abs(As)
+    pattern = sp.tril(absA @ absA.T + sp.identity(m), format="csc")
+    pattern.sort_indices()
+    rows = pattern.indices.astype(np.int64)
+    cols = np.repeat(np.arange(m, dtype=np.int64), np.diff(pattern.indptr))
+    return rows, cols, cols * m + rows
+
+
 def _lower_pattern_map(As: sp.csr_matrix) -> tuple[np.ndarray, np.ndarray, sp.csr_matrix] | None:
     """Rows, columns (CCS order: by column, then row) of ``tril(A_s A_s')`` with its full diagonal, and
     the map ``B`` with ``values = B @ D``; ``None`` when ``B`` would be too large (module docstring).
 
-    The pattern is that of ``|A_s| |A_s|' + I`` (no cancellation can hide an entry); each product
-    ``A_ij A_kj`` of a column ``j`` is placed by a binary search of its key in that pattern.
+    The pattern is :func:`_lower_pattern`'s; each product ``A_ij A_kj`` of a column ``j`` is placed by a
+    binary search of its key in it.
     """
     m, n = As.shape
     Ac = As.tocsc()
@@ -65,12 +78,7 @@ def _lower_pattern_map(As: sp.csr_matrix) -> tuple[np.ndarray, np.ndarray, sp.cs
     n_pairs = int((deg * (deg + 1) // 2).sum())
     if n_pairs > _MAP_GROWTH * max(As.nnz, 1) + 10**6:
         return None
-    absA = abs(As)
-    pattern = sp.tril(absA @ absA.T + sp.identity(m), format="csc")
-    pattern.sort_indices()
-    rows = pattern.indices.astype(np.int64)
-    cols = np.repeat(np.arange(m, dtype=np.int64), np.diff(pattern.indptr))
-    keys = cols * m + rows  # increasing: CCS order
+    rows, cols, keys = _lower_pattern(As)
     start, ri, vals = Ac.indptr[:-1], Ac.indices.astype(np.int64), Ac.data
     I_parts, K_parts, J_parts, V_parts = [], [], [], []
     dmax = int(deg.max(initial=0))
@@ -116,16 +124,9 @@ class NormalEquations:
         self.AsT = self.As.T.tocsr()
         self.Ad = A[self.ms :].toarray() if self.k else np.zeros((0, A.shape[1]))
         mapped = _lower_pattern_map(self.As)
-        if mapped is None:  # the pattern of |A_s| |A_s|' (a superset: no cancellation), filled by products
+        if mapped is None:  # the same pattern, filled from a direct product every time
             self._map = None
-            absA = abs(self.As)
-            full = (absA @ absA.T).tocoo()
-            diag = np.arange(self.ms, dtype=np.int64)
-            low = full.row >= full.col
-            key = full.col[low].astype(np.int64) * self.ms + full.row[low]
-            key = np.unique(np.concatenate([key, diag * (self.ms + 1)]))
-            self._rows, self._cols = key % self.ms, key // self.ms
-            self._keys = key
+            self._rows, self._cols, self._keys = _lower_pattern(self.As)
         else:
             self._rows, self._cols, self._map = mapped
         self._diag_pos = np.flatnonzero(self._rows == self._cols)
