@@ -14,9 +14,11 @@ Backends: ``auto`` (safeopt's normal-equation IPM, :mod:`safeopt.solvers.ipm_bac
 baseline: the textbook model ``cp.norm1(Phi.T @ (mu - mu_hat))`` over the flow constraints solved by
 cvxpy + Clarabel, with no tie-break (what the issue's 5 s / 150 s figures measured).
 
-Columns: ``first_s`` (the l1 LP: model build + solve + certificate), ``tie_s`` (the shortest-episode
-tie-break on the optimal face; 0 for the baseline, which has none), ``total_s``, ``x_cvxpy``
-(``first_s`` / the baseline's at the same N and features, same run), ``l1_opt``, ``regret``
+Columns: ``first_s`` (the l1 LP: model build + solve + certificate; on the shortest-face-first path,
+the restricted l1 LP), ``tie_s`` (the second LP's wall time: the face LP of the shortest-episode
+tie-break, or on the shortest-face-first path the least-length planning LP; 0 for the baseline, which
+has none), ``total_s`` (the whole call), ``x_cvxpy`` (``total_s`` / the baseline's at the same N and
+features, same run), ``l1_opt``, ``regret``
 (``J(expert) - J(pi)`` by exact policy evaluation), ``episode_length`` (of the returned policy, from d0)
 and ``gap`` (the largest scaled duality gap of the LPs, recomputed by safeopt; for cvxpy, safeopt's
 gap of the baseline's primal point against the dual of its constraints is not available: ``-``).
@@ -129,7 +131,7 @@ def _run(fn, args, timeout):
 
 
 def bench_rows(sizes, backends=BACKENDS, *, timeout: float = 300.0) -> list[dict]:
-    """Run every (N, features, backend) cell; rows carry ``x_cvxpy`` = ``first_s`` / the baseline's."""
+    """Run every (N, features, backend) cell; rows carry ``x_cvxpy`` = ``total_s`` / the baseline's."""
     rows = []
     for N in sizes:
         for features in FEATURES:
@@ -139,9 +141,9 @@ def bench_rows(sizes, backends=BACKENDS, *, timeout: float = 300.0) -> list[dict
                 print(f"  N={N:4d} {features:9s} {backend:9s} {r.get('status', '?'):8s} "
                       f"total {r.get('total_s', float('nan')):.3f} s", file=sys.stderr, flush=True)
     for r in rows:
-        base = next((q.get("first_s", float("nan")) for q in rows if q["N"] == r["N"]
+        base = next((q.get("total_s", float("nan")) for q in rows if q["N"] == r["N"]
                      and q["features"] == r["features"] and q["backend"] == "cvxpy"), float("nan"))
-        r["x_cvxpy"] = r.get("first_s", float("nan")) / base if base == base else float("nan")
+        r["x_cvxpy"] = r.get("total_s", float("nan")) / base if base == base else float("nan")
     return rows
 
 
@@ -172,7 +174,8 @@ def main(argv=None) -> int:
 
     rows = bench_rows(args.sizes, args.backends, timeout=args.timeout)
     print(format_rows(rows))
-    print("\nx_cvxpy: first_s / cvxpy+Clarabel's (same N, same features, same run). regret and episode_length "
+    print("\nx_cvxpy: total_s (both LPs) / cvxpy+Clarabel's (one LP, no tie-break; same N, same features, "
+          "same run). regret and episode_length "
           "by exact evaluation of the returned policy; gap: the largest scaled duality gap safeopt recomputed.")
     return 0
 

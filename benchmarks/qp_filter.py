@@ -2,7 +2,8 @@
 
 Question: per-step latency (median, p99) and a 25,000-step pass of the merge filter's QP (2
 variables, 4 random rows + 4 bounds + 1 padding/contradiction row, random SPD W), for the exact
-solver (scalar Python and vectorised), daqp, quadprog, OSQP and Clarabel through qpsolvers, and
+solver (scalar: the numba-compiled kernel and the pure-Python fallback, as two rows; and vectorised),
+daqp, quadprog, OSQP and Clarabel through qpsolvers, and
 casadi's conic interface (daqp plugin); each path's disagreement with the exact answer
 (> 1e-6 counts as wrong) and, on infeasible instances, what it reports. Ratios are against
 qpsolvers + OSQP measured in the same run. Then the filter itself on real data: every recorded
@@ -20,7 +21,10 @@ certificate (stationarity, complementarity on the <= 2 active rows) is O(1). For
 step is the solver call through its interface (no certificate). Each latency loop is run ``--reps``
 times (default 3) and the repetition with the smallest median is reported (median and p99 of that
 repetition), which takes out most of the noise of a shared machine; the mean CPU time per call
-(``time.process_time``) of that repetition is printed as well.
+(``time.process_time``) of that repetition is printed as well. The two exact scalar rows are the same
+``solve_qp2`` call with the module switch ``qp_solver._USE_NUMBA`` on (the compiled kernel; its first
+call, which compiles or loads numba's cache, is made and reported before any timing) and off (the
+pure-Python path, what ``SAFEOPT_NO_NUMBA=1`` selects).
 """
 
 from __future__ import annotations
@@ -31,7 +35,28 @@ import warnings
 
 import numpy as np
 
+from safeopt.merge.filters import qp_solver
 from safeopt.merge.filters.qp_solver import QP_OPTIMAL, random_qp2_instances, solve_qp2, solve_qp2_batch
+
+COMPILED = "exact, scalar (numba kernel)"
+PYTHON = "exact, scalar (Python floats)"
+
+
+def _scalar_path(use_numba: bool):
+    """One ``solve_qp2`` call on the compiled (``use_numba``) or the pure-Python path; the switch is set
+    before each timing loop (:func:`_switch`), so the call itself is the plain ``solve_qp2``."""
+
+    def run(a0, G, h, W):
+        return solve_qp2(a0, G, h, W=W)
+
+    run.use_numba = use_numba
+    return run
+
+
+def _switch(fn) -> None:
+    """Put qp_solver on the path of ``fn`` (a :func:`_scalar_path` function; no-op for the others)."""
+    if hasattr(fn, "use_numba"):
+        qp_solver._USE_NUMBA = fn.use_numba
 
 
 def _qpsolvers_path(solver: str, **opts):
@@ -63,6 +88,7 @@ def _casadi_path():
 
 
 def _time_loop(fn, a0, G, h, W, idx):
+    _switch(fn)
     out, times = [], []
     for k in idx:
         t = time.perf_counter()
@@ -126,8 +152,17 @@ def main(argv=None) -> None:
     lat_idx = feas[: args.n]
     inf_idx = np.flatnonzero(infeasible)[:500]
 
-    paths = {
-        "exact, scalar (Python floats)": lambda a0_, G_, h_, W_: solve_qp2(a0_, G_, h_, W=W_),
+    paths = {}
+    use_numba = qp_solver._USE_NUMBA
+    if qp_solver._USE_NUMBA and qp_solver._load_kernel() is not None:
+        t = time.perf_counter()
+        solve_qp2(a0[0], G[0], h[0], W=W[0])
+        first = time.perf_counter() - t
+        paths[COMPILED] = _scalar_path(True)
+    else:
+        first = None
+    paths.update({
+        PYTHON: _scalar_path(False),
         "daqp (qpsolvers)": _qpsolvers_path("daqp"),
         "quadprog (qpsolvers)": _qpsolvers_path("quadprog"),
         "osqp default (qpsolvers)": _qpsolvers_path("osqp", verbose=False),
@@ -135,9 +170,14 @@ def main(argv=None) -> None:
                                                              verbose=False),
         "clarabel (qpsolvers)": _qpsolvers_path("clarabel"),
         "casadi conic (daqp plugin)": _casadi_path(),
-    }
+    })
     print(f"# QP filter solver benchmark: {args.n} feasible instances for latency, {len(inf_idx)} infeasible, "
           f"pass of {args.pass_n}")
+    if first is None:
+        print("- numba kernel: not available (numba not importable, or SAFEOPT_NO_NUMBA set)")
+    else:
+        print(f"- numba kernel: first solve_qp2 call (compile, or load from numba's cache; numba imported before) "
+              f"{first:.3f} s")
     rows = []
     lat = {}
     for name, fn in paths.items():
@@ -151,8 +191,8 @@ def main(argv=None) -> None:
         lat[name] = t
         rows.append((name, np.median(t) * 1e6, np.percentile(t, 99) * 1e6, cpu * 1e6, wrong, worst, said_ok,
                      np.median(ti) * 1e6 if len(ti) else np.nan))
-    exact_res = [r for r in _time_loop(paths["exact, scalar (Python floats)"], a0, G, h, W, lat_idx)[0]]
-    certified = sum(1 for r in exact_res if r.accepted())
+    certified = {name: sum(1 for r in _time_loop(paths[name], a0, G, h, W, lat_idx)[0] if r.accepted())
+                 for name in (COMPILED, PYTHON) if name in paths}
     # vectorised: amortised per instance over the latency set, and the whole pass
     t = time.perf_counter()
     solve_qp2_batch(a0[lat_idx], G[lat_idx], h[lat_idx], W=W[lat_idx])
@@ -167,7 +207,8 @@ def main(argv=None) -> None:
               f"| {said_ok} | {med_inf:.0f} |")
     print(f"| exact, vectorised (amortised) | {vec_per * 1e6:.2f} | - | - | {ref / vec_per:.0f}x faster | "
           f"0 (reference) | 0 | 0 | - |")
-    print(f"\n(exact scalar: a step = solve + certificate; {certified} of {len(lat_idx)} answers certified at 1e-9; "
+    cert = "; ".join(f"{name}: {c} of {len(lat_idx)}" for name, c in certified.items())
+    print(f"\n(exact scalar: a step = one solve_qp2 call = solve + certificate; answers certified at 1e-9: {cert}; "
           f"best of {args.reps} repetitions per path)")
 
     # the whole pass
@@ -187,7 +228,9 @@ def main(argv=None) -> None:
     n_loop = args.pass_n if args.full_loops else min(2500, args.pass_n)
     scale = args.pass_n / n_loop
     loops = {}
-    for name in ("daqp (qpsolvers)", "osqp default (qpsolvers)", "exact, scalar (Python floats)"):
+    for name in ("daqp (qpsolvers)", "osqp default (qpsolvers)", COMPILED, PYTHON):
+        if name not in paths:
+            continue
         _, tt = _time_loop(paths[name], a0, G, h, W, range(n_loop))
         loops[name] = tt.sum() * scale
     note = "" if args.full_loops else f" (timed on {n_loop}, scaled x{scale:.0f})"
@@ -199,6 +242,7 @@ def main(argv=None) -> None:
     for name, tt in loops.items():
         print(f"- {name} loop: {tt:.2f} s{note}; vectorised exact is {tt / t_vec:.0f}x faster")
     print(f"- ratio qpsolvers+osqp loop / exact vectorised: {loops['osqp default (qpsolvers)'] / t_vec:.0f}x")
+    qp_solver._USE_NUMBA = use_numba
 
     # the filter on every recorded step of the 280 merges
     try:

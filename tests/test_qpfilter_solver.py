@@ -97,7 +97,7 @@ def test_scalar_and_enumeration_agree_with_the_vectorised_solver(instances):
         assert c.accepted() == bool(sol.accepted()[k])
 
 
-def test_degenerate_geometry():
+def test_degenerate_geometry(scalar_path):
     # three lines through the vertex (1, 1), a duplicated row and a parallel redundant row
     G = np.array([[1.0, 0.0], [0.0, 1.0], [1.0, 1.0], [1.0, 0.0], [2.0, 0.0]])
     h = np.array([1.0, 1.0, 2.0, 1.0, 3.0])
@@ -115,7 +115,7 @@ def test_degenerate_geometry():
     assert c.accepted() and np.allclose(c.a, [1.0, 0.0], atol=1e-12)
 
 
-def test_infeasibility_is_detected_with_its_certificate():
+def test_infeasibility_is_detected_with_its_certificate(scalar_path):
     # x <= 0.5 and x >= 0.7: the smallest uniform relaxation is 0.1
     c = solve_qp2([1.0, 2.0], [[1.0, 0.0], [-1.0, 0.0]], [0.5, -0.7])
     assert c.status == "infeasible" and not c.accepted()
@@ -134,7 +134,7 @@ def test_infeasibility_is_detected_with_its_certificate():
     assert c.accepted() and c.a.tolist() == [1.0, 2.0]
 
 
-def test_bad_input_raises_model_errors():
+def test_bad_input_raises_model_errors(scalar_path):
     G, h = np.array([[1.0, 0.0]]), np.array([1.0])
     with pytest.raises(ModelError, match="must be finite"):
         solve_qp2([np.nan, 0.0], G, h)
@@ -226,7 +226,7 @@ def test_scalar_certificate_is_qp2_residuals_of_its_answer(instances):
     assert np.abs(np.array([c.objective for c in cs]) - obj).max() <= 1e-12 * max(1.0, obj.max())
 
 
-def test_scalar_accepts_lists_identity_weight_and_zero_rows():
+def test_scalar_accepts_lists_identity_weight_and_zero_rows(scalar_path):
     rng = np.random.default_rng(7)
     a0, G, h, W, infeasible = random_qp2_instances(rng, 300, infeasible_share=0.0)
     # a zero row 0 <= 5 must not enter the length scale R (h_i / |g_i| is taken over non-zero rows only)
@@ -245,7 +245,7 @@ def test_scalar_accepts_lists_identity_weight_and_zero_rows():
     assert c.accepted() and c.a.tolist() == [1.0, 1.0]
 
 
-def test_scalar_certificate_is_a_frozen_qpcertificate():
+def test_scalar_certificate_is_a_frozen_qpcertificate(scalar_path):
     import dataclasses
 
     c = solve_qp2([3.0, 3.0], [[1.0, 0.0], [0.0, 1.0]], [1.0, 1.0])
@@ -257,7 +257,7 @@ def test_scalar_certificate_is_a_frozen_qpcertificate():
     assert c.active == (0, 1) and np.allclose(c.multipliers, [4.0, 4.0])
 
 
-def test_scalar_bad_input_says_what_to_fix():
+def test_scalar_bad_input_says_what_to_fix(scalar_path):
     G, h = [[1.0, 0.0]], [1.0]
     for a0, GG, hh, W in (
         ([0.0, 0.0], [[1.0, 0.0, 2.0]], h, None),  # G (m, 3)
@@ -317,7 +317,7 @@ def test_scalar_infeasible_certificate_is_the_vectorised_one(instances):
     assert all(c.stationarity == 0.0 and c.complementarity == 0.0 and c.objective == 0.0 for c in cs)
 
 
-def test_vertex_far_out_between_nearly_parallel_rows():
+def test_vertex_far_out_between_nearly_parallel_rows(scalar_path):
     """Two nearly antiparallel rows (a strip 0.06 degrees from parallel) at |a| ~ 1e7: the vertex is on
     its own rows only to ~5e-6 in z (rounding of eps |z| / sin(angle)), above the old |beta|-scaled
     selection tolerance, so the vectorised solver used to report "failed". The tolerance now grows
@@ -337,3 +337,187 @@ def test_vertex_far_out_between_nearly_parallel_rows():
     assert c.accepted() and c.active == (0, 1)
     r = qpsolvers.solve_problem(qpsolvers.Problem(2 * W, -2 * W @ a0, G, h), solver="daqp")
     assert r.found and np.abs(r.x - c.a).max() <= 1e-10 * np.abs(c.a).max()
+
+
+# ----------------------------------------------------------------------------------------------------
+# the compiled kernel (numba) and the pure-Python fallback: one algorithm, the same certificate bit for bit
+# ----------------------------------------------------------------------------------------------------
+@pytest.fixture(params=["compiled", "python"])
+def scalar_path(request, monkeypatch):
+    """Run a test on the compiled kernel and on the pure-Python path of solve_qp2."""
+    from safeopt.merge.filters import qp_solver
+
+    if request.param == "compiled":
+        pytest.importorskip("numba")
+        monkeypatch.setattr(qp_solver, "_USE_NUMBA", True)
+    else:
+        monkeypatch.setattr(qp_solver, "_USE_NUMBA", False)
+    return request.param
+
+
+def _counting_kernel(monkeypatch):
+    """Wrap the compiled kernel in a call counter (so a test knows which path solve_qp2 took)."""
+    from safeopt.merge.filters import qp_solver
+
+    kernel = qp_solver._KERNEL or qp_solver._load_kernel()
+    calls = []
+
+    def counted(*args):
+        calls.append(1)
+        return kernel(*args)
+
+    monkeypatch.setattr(qp_solver, "_KERNEL", counted)
+    return calls
+
+
+def _degenerate_variants(a0, G, h, W, sol, k):
+    """Degenerate versions of instance k: a0 on the optimum (boundary), row 0 duplicated and scaled x2, and
+    (two active rows) the sum of the active rows, a third line through the optimal vertex."""
+    out = [(sol.a[k], G[k], h[k], W[k])]
+    out.append((a0[k], np.vstack([G[k], G[k][:1], 2.0 * G[k][:1]]), np.r_[h[k], h[k][:1], 2.0 * h[k][:1]], W[k]))
+    act = np.flatnonzero(sol.active[k])
+    if act.size == 2:
+        i, j = act
+        out.append((a0[k], np.vstack([G[k], G[k][i] + G[k][j]]), np.r_[h[k], h[k][i] + h[k][j]], W[k]))
+    return out
+
+
+def test_compiled_and_python_paths_give_the_same_certificate(instances, monkeypatch):
+    """All 10^4 instances (10% infeasible), with and without the a0-feasible early return, and degenerate
+    variants of 1500 of them: the compiled kernel and the Python path return the same certificate bit for
+    bit (status, a, multipliers, active set, the three residuals, objective, Farkas vector, relaxation)."""
+    pytest.importorskip("numba")
+    from safeopt.merge.filters import qp_solver
+
+    a0, G, h, W, infeasible, sol = instances
+    calls = _counting_kernel(monkeypatch)
+    monkeypatch.setattr(qp_solver, "_USE_NUMBA", True)
+    cases = [(a0[k], G[k], h[k], W[k]) for k in range(N)]
+    for k in range(0, N, 7)[:1500]:
+        cases += _degenerate_variants(a0, G, h, W, sol, k)
+    python_farkas = []
+    infeasible_scalar = qp_solver._infeasible_scalar
+
+    def counted_infeasible_scalar(*args):
+        python_farkas.append(1)
+        return infeasible_scalar(*args)
+
+    monkeypatch.setattr(qp_solver, "_infeasible_scalar", counted_infeasible_scalar)
+    statuses = []
+    for fast in (True, False):
+        monkeypatch.setattr(qp_solver, "_FAST_PATH", fast)
+        n0, f0 = len(calls), 0
+        for x, g, hh, w in cases:
+            p0 = len(python_farkas)
+            c = solve_qp2(x, g, hh, W=w)
+            f0 += len(python_farkas) - p0
+            d = qp_solver._solve_qp2_python(x, g, hh, w)
+            assert _same_certificate(c, d), (x, g, hh, w)
+            statuses.append(c.status)
+        assert len(calls) - n0 == len(cases)  # every case went through the kernel
+        assert f0 == 0  # and every infeasible one through the compiled Farkas search
+    assert statuses.count("infeasible") >= 2 * int(infeasible.sum()) and "optimal" in statuses
+    # and the compiled answers are those of the vectorised solver on the original instances
+    got = [solve_qp2(a0[k], G[k], h[k], W=W[k]) for k in range(N)]
+    assert np.array_equal(np.array([c.status for c in got]) == "infeasible", sol.status == QP_INFEASIBLE)
+    assert np.abs(np.array([c.a for c in got]) - sol.a).max() <= 1e-12
+    assert np.abs(np.array([c.multipliers for c in got]) - sol.multipliers).max() <= 1e-9 * max(
+        1.0, float(sol.multipliers.max()))
+
+
+def test_compiled_and_python_paths_agree_on_special_instances(scalar_path):
+    """Hand-made degenerate, infeasible and far-out instances through both paths (fixture), checked for the
+    expected answers; with the other path's certificate compared bit for bit."""
+    from safeopt.merge.filters import qp_solver
+
+    G = np.array([[1.0, 0.0], [0.0, 1.0], [1.0, 1.0], [1.0, 0.0], [2.0, 0.0]])
+    h = np.array([1.0, 1.0, 2.0, 1.0, 3.0])
+    cases = [
+        ([3.0, 3.0], G, h, None),
+        ([3.0, 3.0], G, h, np.array([[2.0, 0.5], [0.5, 1.0]])),
+        ([5.0, -4.0], np.array([[1.0, 0.0], [-1.0, 0.0], [0.0, 1.0], [0.0, -1.0]]), np.array([1.0, -1.0, 0.0, 0.0]),
+         None),
+        ([1.0, 2.0], np.array([[1.0, 0.0], [-1.0, 0.0]]), np.array([0.5, -0.7]), None),  # infeasible strip
+        ([0.0, 0.0], np.array([[0.0, 0.0], [1.0, 0.0]]), np.array([-1.0, 1.0]), None),  # zero row 0 <= -1
+        ([0.0, 0.0], np.array([[0.0, 0.0], [1.0, 0.0]]), np.array([5.0, -1.0]), None),  # zero row 0 <= 5
+        ([2.0, 0.0], np.array([[1e-100, 0.0], [1.0, 0.0]]), np.array([1e-100, 2.0]), None),  # tiny row norm
+    ]
+    want = ["optimal", "optimal", "optimal", "infeasible", "infeasible", "optimal", "optimal"]
+    for (x, g, hh, w), status in zip(cases, want):
+        c = solve_qp2(x, g, hh, W=w)
+        assert c.status == status
+        assert c.accepted() == (status == "optimal")
+        other = qp_solver._solve_qp2_python if scalar_path == "compiled" else None
+        if other is not None:
+            assert _same_certificate(c, other(np.asarray(x, float), g, hh, w))
+    assert np.allclose(solve_qp2(*cases[0][:3]).a, [1.0, 1.0], atol=1e-12)
+    assert solve_qp2(*cases[6][:3]).a.tolist() == [1.0, 0.0]
+
+
+def test_python_fallback_is_used_when_switched_off_or_numba_is_missing(monkeypatch):
+    import sys
+
+    from safeopt.merge.filters import qp_solver
+
+    pytest.importorskip("numba")
+    calls = _counting_kernel(monkeypatch)
+    x, g, hh = [3.0, 3.0], [[1.0, 0.0], [0.0, 1.0]], [1.0, 1.0]
+    monkeypatch.setattr(qp_solver, "_USE_NUMBA", True)
+    c = solve_qp2(x, g, hh)
+    assert len(calls) == 1 and c.accepted() and c.a.tolist() == [1.0, 1.0]
+    monkeypatch.setattr(qp_solver, "_USE_NUMBA", False)  # the switch
+    d = solve_qp2(x, g, hh)
+    assert len(calls) == 1 and _same_certificate(c, d)
+    # numba (here: the kernel module) not importable: the first call falls back for good
+    monkeypatch.setattr(qp_solver, "_USE_NUMBA", True)
+    monkeypatch.setattr(qp_solver, "_KERNEL", None)
+    monkeypatch.setitem(sys.modules, "safeopt.merge.filters.qp_kernel", None)
+    e = solve_qp2(x, g, hh)
+    assert qp_solver._USE_NUMBA is False and qp_solver._KERNEL is None and _same_certificate(c, e)
+
+
+def test_import_compiles_nothing_and_the_environment_switch():
+    """``import safeopt`` and the solver module import neither numba nor the kernel; SAFEOPT_NO_NUMBA=1
+    keeps solve_qp2 on the Python path (fresh interpreters)."""
+    import os
+    import subprocess
+    import sys
+
+    code = ("import sys, importlib.util, safeopt, safeopt.merge.filters.qp_solver as Q; "
+            "print('numba' in sys.modules, 'safeopt.merge.filters.qp_kernel' in sys.modules); "
+            "c = Q.solve_qp2([3.0, 3.0], [[1.0, 0.0], [0.0, 1.0]], [1.0, 1.0]); "
+            "print(Q._USE_NUMBA, Q._KERNEL is not None, c.accepted()); "
+            "print(importlib.util.find_spec('numba') is not None)")
+    env = {k: v for k, v in os.environ.items() if k != "SAFEOPT_NO_NUMBA"}
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True).stdout
+    lines = out.split("\n")
+    assert lines[0] == "False False"  # nothing of numba at import
+    if lines[2] == "True":  # numba installed: the first call took the kernel
+        assert lines[1] == "True True True"
+    else:
+        assert lines[1] == "False False True"
+    env["SAFEOPT_NO_NUMBA"] = "1"
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True).stdout
+    assert out.split("\n")[:2] == ["False False", "False False True"]
+
+
+def test_kernel_hypot_is_cpythons_and_constants_agree():
+    """The kernel's hypot is CPython's math.hypot bit for bit (normal, subnormal, huge, zero, inf, NaN), and its
+    selection tolerances are the solver's."""
+    import math
+
+    pytest.importorskip("numba")
+    from safeopt.merge.filters import qp_kernel, qp_solver
+
+    assert (qp_kernel._SEL_FEAS, qp_kernel._SEL_DUAL, qp_kernel._DET_EPS) == (
+        qp_solver._SEL_FEAS, qp_solver._SEL_DUAL, qp_solver._DET_EPS)
+    rng = np.random.default_rng(11)
+    xs, ys = [], []
+    for scale in (1.0, 1e-3, 1e6, 1e-310, 1e-160, 1e300):
+        xs += (rng.normal(0.0, 1.0, 500) * rng.uniform(0.2, 5.0, 500) * scale).tolist()
+        ys += (rng.normal(0.0, 1.0, 500) * scale).tolist()
+    xs += [0.0, 0.0, 3.0, -0.0, math.inf, math.nan, math.inf, 1.0, 5e-324, 1.7e308]
+    ys += [0.0, 4.0, 0.0, -2.0, math.nan, 1.0, -math.inf, math.nan, 5e-324, 1.7e308]
+    for x, y in zip(xs, ys):
+        p, q = math.hypot(x, y), qp_kernel.py_hypot(x, y)
+        assert p == q or (math.isnan(p) and math.isnan(q)), (x, y)

@@ -31,6 +31,13 @@ The certificate (:func:`qp2_residuals`) is computed from (a, lambda) in the ORIG
 independently of how they were found, with the scalings stated there; :func:`solve_qp2` computes the
 same quantities in Python floats (its last pass over all rows is both its stopping test and the
 certificate's primal violation), and the same Farkas search as the vectorised code.
+
+:func:`solve_qp2` runs numba-compiled kernels (:mod:`safeopt.merge.filters.qp_kernel`, the same operations
+in the same order, so the same certificate bit for bit) when numba is importable, and the pure-Python
+code otherwise. The switch: the environment variable ``SAFEOPT_NO_NUMBA=1`` (read when this module is
+imported) or ``qp_solver._USE_NUMBA = False`` at run time selects the Python path. numba is imported,
+and the kernels compiled (or loaded from numba's on-disk cache, ``cache=True``), on the first call that
+needs them; ``import safeopt`` imports no numba.
 """
 
 from __future__ import annotations
@@ -38,6 +45,7 @@ from __future__ import annotations
 import functools
 import itertools
 import math
+import os
 from dataclasses import dataclass
 from operator import itemgetter
 
@@ -605,6 +613,100 @@ def _nonfinite(*arrays) -> bool:
     return not all(np.all(np.isfinite(np.asarray(x, dtype=float))) for x in arrays if x is not None)
 
 
+# the compiled kernel (safeopt.merge.filters.qp_kernel): imported and compiled on the first solve_qp2 call
+_USE_NUMBA = os.environ.get("SAFEOPT_NO_NUMBA", "").strip().lower() in ("", "0", "false", "no")
+_KERNEL = None
+_FARKAS = None  # qp_kernel.farkas_kernel (the Farkas search of _infeasible_scalar, compiled)
+_F8 = np.dtype(float)
+
+
+def _load_kernel():
+    """Import the numba kernel (None, and the Python path from then on, where numba is not importable)."""
+    global _KERNEL, _FARKAS, _USE_NUMBA
+    try:
+        from safeopt.merge.filters.qp_kernel import farkas_kernel, qp2_kernel
+    except ImportError:
+        _USE_NUMBA = False
+        return None
+    _KERNEL, _FARKAS = qp2_kernel, farkas_kernel
+    return qp2_kernel
+
+
+def _f8(x, a0, G, h, W) -> np.ndarray:
+    """x as a float64 array (one numba specialisation for every caller); the shape error otherwise."""
+    if type(x) is np.ndarray and x.dtype is _F8:
+        return x
+    try:
+        return np.asarray(x, dtype=float)
+    except (ValueError, TypeError):
+        raise _shape_error(a0, G, h, W) from None
+
+
+def _solve_qp2_compiled(kernel, a0, G, h, W) -> QPCertificate:
+    """:func:`solve_qp2` with the solve and certificate in the compiled kernel; validation and the rare
+    paths as :func:`_solve_qp2_python` (the same checks, messages and results)."""
+    if type(a0) is not np.ndarray or a0.dtype is not _F8:
+        a0 = _f8(a0, a0, G, h, W)
+    if type(G) is not np.ndarray or G.dtype is not _F8:
+        G = _f8(G, a0, G, h, W)
+    if type(h) is not np.ndarray or h.dtype is not _F8:
+        h = _f8(h, a0, G, h, W)
+    if W is not None and (type(W) is not np.ndarray or W.dtype is not _F8):
+        W = _f8(W, a0, G, h, W)
+    try:
+        ax0, ay0 = a0.tolist()
+        if h.ndim != 1:
+            raise ValueError
+        m = h.shape[0]
+        if G.shape != (m, 2) and (m or G.size):
+            raise ValueError
+        if W is None:
+            w11 = w22 = 1.0
+            w12 = w21 = 0.0
+        else:
+            (w11, w12), (w21, w22) = W.tolist()
+        finite = math.isfinite(ax0 + ay0 + w11 + w12 + w21 + w22)
+    except (ValueError, TypeError):
+        raise _shape_error(a0, G, h, W) from None
+    if not finite:
+        raise ModelError("a0, G, h and W must be finite (got NaN or inf); every QP datum must be finite")
+    if w12 != w21 and abs(w12 - w21) > 1e-12 * max(1.0, abs(w11), abs(w22), abs(w12), abs(w21)):
+        raise ModelError("W must be symmetric (W[0, 1] == W[1, 0])")
+    if w11 <= 0.0 or w11 * w22 - w12 * w12 <= 0.0:
+        raise ModelError("W must be positive definite (W[0, 0] > 0 and det(W) > 0)")
+    if not m:  # no row: a0 is optimal
+        return _make_certificate("optimal", np.array((ax0, ay0)), np.zeros(0), (), 0.0, 0.0, 0.0, 0.0, np.zeros(0),
+                                 0.0)
+    code, ax, ay, i1, lo1, i2, lo2, mv, st, co, obj = kernel(ax0, ay0, G.ravel(), h.ravel(), w11, w12, w21, w22,
+                                                             _FAST_PATH)
+    if code == 0:  # qp_kernel.K_OPTIMAL
+        lam = np.zeros(m)
+        if i1 >= 0:
+            lam[i1] = lo1
+            if i2 >= 0:
+                lam[i2] = lo2
+                active = (i1, i2) if i1 < i2 else (i2, i1)
+            else:
+                active = (i1,)
+        else:
+            active = ()
+        return _make_certificate("optimal", np.array((ax, ay)), lam, active, mv, st, co, obj, np.zeros(m), 0.0)
+    if code == 1:  # K_FEASIBLE_A0: a0 is feasible, the certificate is exactly zero
+        return _make_certificate("optimal", np.array((ax0, ay0)), np.zeros(m), (), 0.0, 0.0, 0.0, 0.0,
+                                 np.zeros(m), 0.0)
+    if code == 3 and _nonfinite(G, h):  # K_NONFINITE: NaN/inf data, or else a violated zero row or an overflow
+        raise ModelError("a0, G, h and W must be finite (got NaN or inf); every QP datum must be finite")
+    if code == 2 or code == 3:  # K_INFEASIBLE (or a non-finite row pass of finite data): the Farkas search
+        y = np.zeros(m)
+        found, t, mv = _FARKAS(ax0, ay0, G.ravel(), h.ravel(), w11, w21, w22, y)
+        if found:
+            return _make_certificate("infeasible", np.array((ax0, ay0)), np.zeros(m), (), mv, 0.0, 0.0, 0.0, y, t)
+        return _infeasible_scalar(a0, G, h, W, G.ravel().tolist(), h.tolist(), ax0, ay0, w11, w21, w22)
+    if code == 5:  # K_SINGULAR_W
+        raise ModelError("W must be positive definite (W[0, 0] > 0 and det(W) > 0); it is numerically singular")
+    return _via_batch(a0, G, h, W)  # K_BATCH
+
+
 def solve_qp2(a0, G, h, *, W=None) -> QPCertificate:
     """Solve one QP ``min (a - a0)^T W (a - a0) s.t. G a <= h`` exactly (the per-step latency path).
 
@@ -626,7 +728,26 @@ def solve_qp2(a0, G, h, *, W=None) -> QPCertificate:
     Infeasible instances get the Farkas search of :func:`_farkas_batch` in floats
     (:func:`_infeasible_scalar`, the same vector and relaxation); the rare instance that does not
     converge in ``4 m + 4`` steps, or has no certificate either way, goes to the vectorised code.
+
+    Two implementations of this one algorithm: numba-compiled kernels (:mod:`~safeopt.merge.filters.qp_kernel`:
+    the solve and certificate, and the Farkas search; used when numba is importable, compiled or loaded
+    from numba's cache on the first call that needs them, never at import) and the pure-Python code
+    (the fallback; forced by ``SAFEOPT_NO_NUMBA=1`` in the environment when this module is imported, or
+    by setting ``qp_solver._USE_NUMBA = False``). They perform the same floating-point operations in the
+    same order and return the same certificate bit for bit. Input validation is Python for both (the
+    same checks and messages); the instances the kernels hand back (not converged in ``4 m + 4``
+    steps, a row whose Cholesky-variable norm underflows, a numerically singular W) take the Python
+    route described above.
     """
+    if _USE_NUMBA:
+        kernel = _KERNEL or _load_kernel()
+        if kernel is not None:
+            return _solve_qp2_compiled(kernel, a0, G, h, W)
+    return _solve_qp2_python(a0, G, h, W)
+
+
+def _solve_qp2_python(a0, G, h, W) -> QPCertificate:
+    """:func:`solve_qp2` in Python floats (the fallback of the compiled kernel; the reference it is tested against)."""
     ndarray = np.ndarray
     if type(a0) is not ndarray:
         a0 = _float_array(a0, a0, G, h, W)
