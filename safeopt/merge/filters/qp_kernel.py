@@ -110,6 +110,26 @@ def py_hypot(x, y):
     return _vector_norm2(ax, ay, mx)
 
 
+@njit(cache=True, inline="always")
+def _move(ax0, ay0, i11, t01, i22, bx, by, nx, ny, ne, m, R0):
+    """The action of the step point ``(bx, by)`` (z-space), its most violated row ``j`` with violation
+    ``mx`` (unit rows ``nx, ny, ne``) and the length scale ``R`` updated with ``|a|``."""
+    ax = ax0 + i11 * bx + t01 * by
+    ay = ay0 + i22 * by
+    j = 0
+    mx = -math.inf
+    for i in range(m):
+        vi = nx[i] * ax + ny[i] * ay - ne[i]
+        if i == 0 or vi > mx:
+            mx, j = vi, i
+    R = R0
+    if abs(ax) > R:
+        R = abs(ax)
+    if abs(ay) > R:
+        R = abs(ay)
+    return ax, ay, j, mx, R
+
+
 @njit(cache=True)
 def qp2_kernel(ax0, ay0, G, h, w11, w12, w21, w22, fast):
     """Solve and certify one instance as ``solve_qp2`` does (see the module docstring).
@@ -184,19 +204,7 @@ def qp2_kernel(ax0, ay0, G, h, w11, w12, w21, w22, fast):
         bx, by, l1, i1 = b1 * u1x, b1 * u1y, -2.0 * b1, j
         if l1 < 0.0:
             return K_BATCH, ax0, ay0, -1, 0.0, -1, 0.0, 0.0, 0.0, 0.0, 0.0
-        ax = ax0 + i11 * bx + t01 * by
-        ay = ay0 + i22 * by
-        j = 0
-        mx = -inf
-        for i in range(m):
-            vi = nx[i] * ax + ny[i] * ay - ne[i]
-            if i == 0 or vi > mx:
-                mx, j = vi, i
-        R = R0
-        if abs(ax) > R:
-            R = abs(ax)
-        if abs(ay) > R:
-            R = abs(ay)
+        ax, ay, j, mx, R = _move(ax0, ay0, i11, t01, i22, bx, by, nx, ny, ne, m, R0)
     while mx > 0.0 and mx > sel_feas * R:
         left -= 1
         if left < 0:
@@ -265,19 +273,7 @@ def qp2_kernel(ax0, ay0, G, h, w11, w12, w21, w22, fast):
         else:
             l2 = bli if bli > 0.0 else 0.0
         i1, l1, u1x, u1y, b1, c1 = j, (blj if blj > 0.0 else 0.0), ujx, ujy, bj, cj
-        ax = ax0 + i11 * bx + t01 * by
-        ay = ay0 + i22 * by
-        j = 0
-        mx = -inf
-        for i in range(m):
-            vi = nx[i] * ax + ny[i] * ay - ne[i]
-            if i == 0 or vi > mx:
-                mx, j = vi, i
-        R = R0
-        if abs(ax) > R:
-            R = abs(ax)
-        if abs(ay) > R:
-            R = abs(ay)
+        ax, ay, j, mx, R = _move(ax0, ay0, i11, t01, i22, bx, by, nx, ny, ne, m, R0)
     # the certificate in the original variables (qp2_residuals, in floats)
     dx, dy = ax - ax0, ay - ay0
     grx = 2.0 * (w11 * dx + w12 * dy)

@@ -602,13 +602,6 @@ def _shape_error(a0, G, h, W) -> ModelError:
                       f"G {shape(G)}, h {shape(h)}, W {None if W is None else shape(W)}")
 
 
-def _float_array(x, a0, G, h, W) -> np.ndarray:
-    try:
-        return np.asarray(x, dtype=float)
-    except (ValueError, TypeError):
-        raise _shape_error(a0, G, h, W) from None
-
-
 def _nonfinite(*arrays) -> bool:
     return not all(np.all(np.isfinite(np.asarray(x, dtype=float))) for x in arrays if x is not None)
 
@@ -642,9 +635,9 @@ def _f8(x, a0, G, h, W) -> np.ndarray:
         raise _shape_error(a0, G, h, W) from None
 
 
-def _solve_qp2_compiled(kernel, a0, G, h, W) -> QPCertificate:
-    """:func:`solve_qp2` with the solve and certificate in the compiled kernel; validation and the rare
-    paths as :func:`_solve_qp2_python` (the same checks, messages and results)."""
+def _checked_inputs(a0, G, h, W):
+    """The validation both scalar paths share: float64 arrays, shapes, finiteness, W symmetric positive
+    definite. Returns ``(a0, G, h, ax0, ay0, w11, w12, w21, w22, m)``; raises :class:`ModelError`."""
     if type(a0) is not np.ndarray or a0.dtype is not _F8:
         a0 = _f8(a0, a0, G, h, W)
     if type(G) is not np.ndarray or G.dtype is not _F8:
@@ -653,7 +646,7 @@ def _solve_qp2_compiled(kernel, a0, G, h, W) -> QPCertificate:
         h = _f8(h, a0, G, h, W)
     if W is not None and (type(W) is not np.ndarray or W.dtype is not _F8):
         W = _f8(W, a0, G, h, W)
-    try:
+    try:  # wrong shapes and non-numbers surface as ValueError/TypeError here
         ax0, ay0 = a0.tolist()
         if h.ndim != 1:
             raise ValueError
@@ -674,9 +667,20 @@ def _solve_qp2_compiled(kernel, a0, G, h, W) -> QPCertificate:
         raise ModelError("W must be symmetric (W[0, 1] == W[1, 0])")
     if w11 <= 0.0 or w11 * w22 - w12 * w12 <= 0.0:
         raise ModelError("W must be positive definite (W[0, 0] > 0 and det(W) > 0)")
-    if not m:  # no row: a0 is optimal
-        return _make_certificate("optimal", np.array((ax0, ay0)), np.zeros(0), (), 0.0, 0.0, 0.0, 0.0, np.zeros(0),
-                                 0.0)
+    return a0, G, h, ax0, ay0, w11, w12, w21, w22, m
+
+
+def _no_rows_certificate(ax0: float, ay0: float) -> QPCertificate:
+    """No row: a0 is optimal."""
+    return _make_certificate("optimal", np.array((ax0, ay0)), np.zeros(0), (), 0.0, 0.0, 0.0, 0.0, np.zeros(0), 0.0)
+
+
+def _solve_qp2_compiled(kernel, a0, G, h, W) -> QPCertificate:
+    """:func:`solve_qp2` with the solve and certificate in the compiled kernel; validation and the rare
+    paths as :func:`_solve_qp2_python` (the same checks, messages and results)."""
+    a0, G, h, ax0, ay0, w11, w12, w21, w22, m = _checked_inputs(a0, G, h, W)
+    if not m:
+        return _no_rows_certificate(ax0, ay0)
     code, ax, ay, i1, lo1, i2, lo2, mv, st, co, obj = kernel(ax0, ay0, G.ravel(), h.ravel(), w11, w12, w21, w22,
                                                              _FAST_PATH)
     if code == 0:  # qp_kernel.K_OPTIMAL
@@ -748,38 +752,10 @@ def solve_qp2(a0, G, h, *, W=None) -> QPCertificate:
 
 def _solve_qp2_python(a0, G, h, W) -> QPCertificate:
     """:func:`solve_qp2` in Python floats (the fallback of the compiled kernel; the reference it is tested against)."""
-    ndarray = np.ndarray
-    if type(a0) is not ndarray:
-        a0 = _float_array(a0, a0, G, h, W)
-    if type(G) is not ndarray:
-        G = _float_array(G, a0, G, h, W)
-    if type(h) is not ndarray:
-        h = _float_array(h, a0, G, h, W)
-    if W is not None and type(W) is not ndarray:
-        W = _float_array(W, a0, G, h, W)
-    try:  # wrong shapes and non-numbers surface as ValueError/TypeError here or in the row pass below
-        ax0, ay0 = a0.tolist()
-        hl = h.tolist()
-        m = len(hl)
-        if G.shape != (m, 2) and (m or G.size):
-            raise ValueError
-        if W is None:
-            w11 = w22 = 1.0
-            w12 = w21 = 0.0
-        else:
-            (w11, w12), (w21, w22) = W.tolist()
-        finite = math.isfinite(ax0 + ay0 + w11 + w12 + w21 + w22)
-    except (ValueError, TypeError):
-        raise _shape_error(a0, G, h, W) from None
-    if not finite:
-        raise ModelError("a0, G, h and W must be finite (got NaN or inf); every QP datum must be finite")
-    if w12 != w21 and abs(w12 - w21) > 1e-12 * max(1.0, abs(w11), abs(w22), abs(w12), abs(w21)):
-        raise ModelError("W must be symmetric (W[0, 1] == W[1, 0])")
-    if w11 <= 0.0 or w11 * w22 - w12 * w12 <= 0.0:
-        raise ModelError("W must be positive definite (W[0, 0] > 0 and det(W) > 0)")
-    if not m:  # no row: a0 is optimal
-        return _make_certificate("optimal", np.array((ax0, ay0)), np.zeros(0), (), 0.0, 0.0, 0.0, 0.0, np.zeros(0),
-                                 0.0)
+    a0, G, h, ax0, ay0, w11, w12, w21, w22, m = _checked_inputs(a0, G, h, W)
+    if not m:
+        return _no_rows_certificate(ax0, ay0)
+    hl = h.tolist()
     Gf = G.ravel().tolist()
     # unit rows (n_x, n_y, e) in the original variables; a zero row 0 <= h is (0, 0, 0) when h >= 0 (never
     # violated, no part of R) and (0, 0, -inf) otherwise (then infeasible: its Farkas search)
