@@ -521,3 +521,20 @@ def test_kernel_hypot_is_cpythons_and_constants_agree():
     for x, y in zip(xs, ys):
         p, q = math.hypot(x, y), qp_kernel.py_hypot(x, y)
         assert p == q or (math.isnan(p) and math.isnan(q)), (x, y)
+
+
+def test_a_numerically_singular_weight_is_a_model_error_on_every_scalar_path(monkeypatch):
+    """det(W) > 0 in floating point, but the Cholesky pivot w22 - (w21 / sqrt(w11))^2 rounds to <= 0."""
+    import math
+
+    import safeopt.merge.filters.qp_solver as qs
+
+    w11, w21, w22 = 0.5056378869683275, -9.669447289429417, 184.91140259216874  # found by a search
+    assert w11 * w22 - w21 * w21 > 0.0 and not w22 - (w21 / math.sqrt(w11)) ** 2 > 0.0
+    W = np.array([[w11, w21], [w21, w22]])
+    for use_numba in (True, False):
+        monkeypatch.setattr(qs, "_USE_NUMBA", use_numba)
+        for G, h in ((np.array([[1.0, 0.0]]), np.array([-1.0])), (np.array([[1.0, 0.0], [-1.0, 0.0]]),
+                                                                    np.array([-1.0, -1.0]))):  # infeasible too
+            with pytest.raises(ModelError, match="numerically singular"):
+                qs.solve_qp2(np.zeros(2), G, h, W=W)

@@ -667,6 +667,9 @@ def _checked_inputs(a0, G, h, W):
         raise ModelError("W must be symmetric (W[0, 1] == W[1, 0])")
     if w11 <= 0.0 or w11 * w22 - w12 * w12 <= 0.0:
         raise ModelError("W must be positive definite (W[0, 0] > 0 and det(W) > 0)")
+    l21 = w21 / math.sqrt(w11)  # the Cholesky pivot every path computes (as in _transform)
+    if not w22 - l21 * l21 > 0.0:
+        raise ModelError("W must be positive definite (W[0, 0] > 0 and det(W) > 0); it is numerically singular")
     return a0, G, h, ax0, ay0, w11, w12, w21, w22, m
 
 
