@@ -43,29 +43,29 @@ def _max_step(v: np.ndarray, dv: np.ndarray) -> float:
     return float(min(1.0, np.min(-v[neg] / dv[neg])))
 
 
-def _newton(A, AT, U, state, r_xz, r_sw):
+def _newton(op, U, state, r_xz, r_sw):
     """Newton direction from the normal equations ``A D A' dy = r_b + A D rho`` (module docstring)."""
     x, z, s, w, D, lu, r_b, r_u, r_c = state
     rho = r_c - r_xz / x + np.where(U, (r_sw - w * r_u) / s, 0.0)
-    rhs = r_b + A @ (D * rho)
+    rhs = r_b + op.dot(D * rho)
     dy = lu.solve(rhs)
-    res = rhs - A @ (D * (AT @ dy))  # one step of iterative refinement against the unregularised matrix
+    res = rhs - op.dot(D * op.tdot(dy))  # one step of iterative refinement against the unregularised matrix
     if np.max(np.abs(res)) > 1e-13 * (1.0 + np.max(np.abs(rhs))):
         dy += lu.solve(res)
-    dx = D * (AT @ dy - rho)
+    dx = D * (op.tdot(dy) - rho)
     dz = (r_xz - z * dx) / x
     ds = np.where(U, r_u - dx, 0.0)
     dw = np.where(U, (r_sw - w * ds) / s, 0.0)
     return dx, dy, dz, ds, dw
 
 
-def _start(A, AT, b, c, U, uU, normal):
+def _start(b, c, U, uU, normal):
     """Mehrotra's starting point (least-squares primal and dual, shifted into the interior), with the
     boxes respected: ``x`` at most ``0.9 u``, slacks ``s = u - x`` and their duals ``w`` positive."""
-    lu = normal.factor(np.ones(A.shape[1]), 1e-12)
-    x = AT @ lu.solve(b)
-    y = lu.solve(A @ c)
-    z = c - AT @ y
+    lu = normal.factor(np.ones(c.shape[0]), 1e-12)
+    x = normal.tdot(lu.solve(b))
+    y = lu.solve(normal.dot(c))
+    z = c - normal.tdot(y)
     dx = max(-1.5 * float(x.min()), 0.0)
     dz = max(-1.5 * float(z.min()), 0.0)
     x, z = x + dx, z + dz
@@ -143,7 +143,6 @@ def solve_standard_lp(lp: LinearProgram, *, tol: float = DEFAULT_TOL, max_iter: 
     A = A[perm].tocsr()
     b = b[perm]
     normal = NormalEquations(A, int(dense.sum()), backend=factor_backend)
-    AT = A.T.tocsr()
     m, n = A.shape
     U = np.isfinite(u)
     uU = np.where(U, u, 0.0)
@@ -153,7 +152,7 @@ def solve_standard_lp(lp: LinearProgram, *, tol: float = DEFAULT_TOL, max_iter: 
     if np.any(U & (uU <= 0)):
         raise SolverError("the 'ipm' backend needs lb < ub for every variable; remove fixed variables first.",
                           solver=NAME, status="unsupported")
-    x, y, z, s, w = _start(A, AT, b, c, U, uU, normal)
+    x, y, z, s, w = _start(b, c, U, uU, normal)
     status = "max_iter"
     it = 0
     best = (np.inf, None)
@@ -161,9 +160,9 @@ def solve_standard_lp(lp: LinearProgram, *, tol: float = DEFAULT_TOL, max_iter: 
     # an infeasible LP drives iterates to 0 or infinity: no warnings, the checks below decide
     with np.errstate(over="ignore", divide="ignore", invalid="ignore"):
         for it in range(1, max_iter + 1):
-            r_b = b - A @ x
+            r_b = b - normal.dot(x)
             r_u = np.where(U, uU - x - s, 0.0)
-            r_c = c - AT @ y - z + w
+            r_c = c - normal.tdot(y) - z + w
             mu = (x @ z + (s[U] @ w[U])) / (n + int(U.sum()))
             pobj = float(c @ x)
             dobj = float(b @ y - uU[U] @ w[U])
@@ -192,7 +191,7 @@ def solve_standard_lp(lp: LinearProgram, *, tol: float = DEFAULT_TOL, max_iter: 
             lu = normal.factor(D)
 
             def direction(r_xz, r_sw, st=(x, z, s, w, D, lu, r_b, r_u, r_c)):
-                return _newton(A, AT, U, st, r_xz, r_sw)
+                return _newton(normal, U, st, r_xz, r_sw)
 
             def steps(d, x=x, z=z, s=s, w=w):
                 """Largest primal and dual step lengths (at most 1) that keep the iterate positive."""

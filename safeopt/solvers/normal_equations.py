@@ -123,6 +123,7 @@ class NormalEquations:
         self.As = A[: self.ms].tocsr()
         self.AsT = self.As.T.tocsr()
         self.Ad = A[self.ms :].toarray() if self.k else np.zeros((0, A.shape[1]))
+        self._AdT = np.ascontiguousarray(self.Ad.T)
         mapped = _lower_pattern_map(self.As)
         if mapped is None:  # the same pattern, filled from a direct product every time
             self._map = None
@@ -139,6 +140,19 @@ class NormalEquations:
         self._DY = None  # CHOLMOD: Dg^{-1} L^{-1} P M_sd
         self._Msd = None
         self._schur = None
+
+    # -- products with A (the dense rows as a dense block: half the time of one CSR product) -------------
+    def dot(self, x: np.ndarray) -> np.ndarray:
+        """``A x`` ``(m,)``."""
+        if not self.k:
+            return self.As @ x
+        return np.concatenate([self.As @ x, self.Ad @ x])
+
+    def tdot(self, y: np.ndarray) -> np.ndarray:
+        """``A' y`` ``(n,)``."""
+        if not self.k:
+            return self.AsT @ y
+        return self.AsT @ y[: self.ms] + self._AdT @ y[self.ms :]
 
     # -- assembly -------------------------------------------------------------------------------------
     def lower_values(self, D: np.ndarray) -> np.ndarray:
@@ -246,7 +260,8 @@ class NormalEquations:
 
     # -- solves ----------------------------------------------------------------------------------------
     def _cholmod_sys(self, rhs: np.ndarray, *systems: int) -> np.ndarray:
-        """Apply CHOLMOD's partial solves ``systems`` in turn (7: ``x = P b``, 4: ``L x = b``, 6: ``Dg x = b``)."""
+        """Apply CHOLMOD's partial solves ``systems`` in turn (7: ``x = P b``, 4: ``L x = b``, 6: ``Dg x = b``,
+        5: ``L' x = b``, 8: ``x = P' b``)."""
         cvxopt = _cholmod()
         Bm = cvxopt.matrix(np.asfortranarray(rhs.reshape(self.ms, -1)))
         for system in systems:
@@ -281,9 +296,12 @@ class NormalEquations:
         if not self.k:
             return self._solve_sparse(rhs)
         f, g = rhs[: self.ms], rhs[self.ms :]
-        # block elimination: v = S^{-1} (g - M_sd' M_ss^{-1} f), u = M_ss^{-1} (f - M_sd v)
+        # block elimination: v = S^{-1} (g - M_sd' M_ss^{-1} f), u = M_ss^{-1} (f - M_sd v); with CHOLMOD's
+        # M_ss = P' L Dg L' P and w = L^{-1} P f: M_sd' M_ss^{-1} f = DY' w and
+        # u = P' L'^{-1} (Dg^{-1} w - DY v), one forward and one backward pass in all
         if self._DY is not None:
-            r = g - self._DY.T @ self._half_solve(f)
+            w = self._half_solve(f)
+            r = g - self._DY.T @ w
         else:
             r = g - self._Msd.T @ self._solve_sparse(f)
         kind, S = self._schur
@@ -291,4 +309,8 @@ class NormalEquations:
             v = np.linalg.solve(S.T, np.linalg.solve(S, r))
         else:
             v = S @ r
-        return np.concatenate([self._solve_sparse(f - self._Msd @ v), v])
+        if self._DY is not None:
+            u = self._cholmod_sys(self._cholmod_sys(w, 6) - self._DY @ v, 5, 8)
+        else:
+            u = self._solve_sparse(f - self._Msd @ v)
+        return np.concatenate([u, v])
