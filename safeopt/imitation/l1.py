@@ -121,8 +121,9 @@ def _shortest_face_first(lp1: LinearProgram, fl, *, backend, tol, tie_tol, face_
        is shorter, and the point is the tie-break's answer.
 
     Returns ``(x, (full-LP solution, planning solution))`` or ``None`` when step 2 or 3 fails (the two-stage
-    path then runs). The planning LP costs about as much as one l1 LP; the face LP it replaces is the
-    slow one (47 interior-point iterations at N = 100, against 12 for the restricted LP).
+    path then runs). On the N = 100 benchmark with 16 features: 19 interior-point iterations for the
+    planning LP and 8 for the restricted one (a third of the columns), against 10 + 27 for the two stages
+    (the face LP is the slow one), 1.0 s against 2.6 s.
     """
     from safeopt.errors import SolverError
     from safeopt.solvers import verified_solution
