@@ -111,6 +111,22 @@ def py_hypot(x, y):
 
 
 @njit(cache=True, inline="always")
+def _vertex(ujx, ujy, bj, uix, uiy, bi, det_eps, sel_dual):
+    """The intersection ``(px, py)`` of the unit rows j and i (z-space), its multipliers ``lj, li``, the
+    size ``sa = |px| + |py|``, and whether the rows are not parallel and both multipliers are admissible."""
+    det = ujx * uiy - ujy * uix
+    if not (det > det_eps or det < -det_eps):
+        return False, 0.0, 0.0, 0.0, 0.0, 0.0
+    px = (bj * uiy - bi * ujy) / det
+    py = (ujx * bi - uix * bj) / det
+    lj = (-2.0 * px * uiy + 2.0 * py * uix) / det
+    li = (-2.0 * py * ujx + 2.0 * px * ujy) / det
+    sa = abs(px) + abs(py)
+    dt = -sel_dual * (sa if sa > 1.0 else 1.0)
+    return lj >= dt and li >= dt, px, py, lj, li, sa
+
+
+@njit(cache=True, inline="always")
 def _move(ax0, ay0, i11, t01, i22, bx, by, nx, ny, ne, m, R0):
     """The action of the step point ``(bx, by)`` (z-space), its most violated row ``j`` with violation
     ``mx`` (unit rows ``nx, ny, ne``) and the length scale ``R`` updated with ``|a|``."""
@@ -228,41 +244,27 @@ def qp2_kernel(ax0, ay0, G, h, w11, w12, w21, w22, fast):
                 bo, bx, by, blj, bli = px * px + py * py, px, py, -2.0 * bj, 0.0
         if best == 0:
             # candidate {j, i1} (drops i2)
-            det = ujx * u1y - ujy * u1x
-            if det > det_eps or det < -det_eps:
-                px = (bj * u1y - b1 * ujy) / det
-                py = (ujx * b1 - u1x * bj) / det
-                lj = (-2.0 * px * u1y + 2.0 * py * u1x) / det
-                li = (-2.0 * py * ujx + 2.0 * px * ujy) / det
-                sa = abs(px) + abs(py)
-                dt = -sel_dual * (sa if sa > 1.0 else 1.0)
-                if lj >= dt and li >= dt:
-                    ok = i2 < 0
-                    if not ok:
-                        r = u2x * px + u2y * py - b2
-                        ok = r <= 0.0 or r <= sel_feas * max(max(1.0, sa), abs(b2))
-                    if ok:
-                        o = px * px + py * py
-                        if best == 0 or o < bo:
-                            best = 2
-                            bo, bx, by, blj, bli = o, px, py, lj, li
+            adm, px, py, lj, li, sa = _vertex(ujx, ujy, bj, u1x, u1y, b1, det_eps, sel_dual)
+            if adm:
+                ok = i2 < 0
+                if not ok:
+                    r = u2x * px + u2y * py - b2
+                    ok = r <= 0.0 or r <= sel_feas * max(max(1.0, sa), abs(b2))
+                if ok:
+                    o = px * px + py * py
+                    if best == 0 or o < bo:
+                        best = 2
+                        bo, bx, by, blj, bli = o, px, py, lj, li
             # candidate {j, i2} (drops i1)
             if i2 >= 0:
-                det = ujx * u2y - ujy * u2x
-                if det > det_eps or det < -det_eps:
-                    px = (bj * u2y - b2 * ujy) / det
-                    py = (ujx * b2 - u2x * bj) / det
-                    lj = (-2.0 * px * u2y + 2.0 * py * u2x) / det
-                    li = (-2.0 * py * ujx + 2.0 * px * ujy) / det
-                    sa = abs(px) + abs(py)
-                    dt = -sel_dual * (sa if sa > 1.0 else 1.0)
-                    if lj >= dt and li >= dt:
-                        r = u1x * px + u1y * py - b1
-                        if r <= 0.0 or r <= sel_feas * max(max(1.0, sa), abs(b1)):
-                            o = px * px + py * py
-                            if best == 0 or o < bo:
-                                best = 3
-                                bo, bx, by, blj, bli = o, px, py, lj, li
+                adm, px, py, lj, li, sa = _vertex(ujx, ujy, bj, u2x, u2y, b2, det_eps, sel_dual)
+                if adm:
+                    r = u1x * px + u1y * py - b1
+                    if r <= 0.0 or r <= sel_feas * max(max(1.0, sa), abs(b1)):
+                        o = px * px + py * py
+                        if best == 0 or o < bo:
+                            best = 3
+                            bo, bx, by, blj, bli = o, px, py, lj, li
         if best == 0:  # the <= 3-row sub-problem is infeasible: so is the whole
             return K_INFEASIBLE, ax0, ay0, -1, 0.0, -1, 0.0, 0.0, 0.0, 0.0, 0.0
         if best == 1:
