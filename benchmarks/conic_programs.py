@@ -122,8 +122,8 @@ def job_conic(N: int, program: str, backend: str) -> dict:
             res = gail_tabular(mdp, demos, lam=LAM)
         total, cpu = time.perf_counter() - t0, time.process_time() - c0
         mu, pi, cert = res.mu, res.policy, res.certificate
-        gap, resolves = cert["duality_gap"], cert["resolves"]
-        info = f"clarabel {cert['iterations']} it, {cert['status']}"
+        gap, resolves = cert.gap, res.resolves
+        info = f"clarabel {cert.iterations} it, {cert.reason}"
         rho = mu.sum(axis=1)
         vis = rho > 1e-9 * rho.max()
         softvi = float(np.max(np.abs(soft_value_iteration(mdp, res.reward).policy - pi)[vis]))

@@ -104,13 +104,13 @@ def job_imitation(N: int, features: str, backend: str) -> dict:
         res = imitate_l1(mdp, mu_hat, phi, backend=backend)
     total, cpu = time.perf_counter() - t1, time.process_time() - c1
     certs = res.certificates
-    tie = certs[1]["wall_time_s"] if len(certs) > 1 else 0.0
+    tie = certs[1].wall_time if len(certs) > 1 else 0.0
     regret = J_exp - float(mdp.d0 @ policy_evaluation(mdp, res.policy))
-    return {"build_s": build, "solve_s": sum(c["wall_time_s"] for c in certs), "total_s": total, "cpu_s": cpu,
+    return {"build_s": build, "solve_s": sum(c.wall_time for c in certs), "total_s": total, "cpu_s": cpu,
             "first_s": total - tie, "tie_s": tie, "l1_opt": res.l1_optimum, "regret": regret,
-            "episode_length": res.episode_length, "gap": max(c["duality_gap"] for c in certs),
-            "iters": "+".join(str(c["iterations"]) for c in certs),
-            "info": " / ".join(f"{c['solver']} {c['iterations']} it" for c in certs)}
+            "episode_length": res.episode_length, "gap": max(c.gap for c in certs),
+            "iters": "+".join(str(c.iterations) for c in certs),
+            "info": " / ".join(f"{c.backend} {c.iterations} it" for c in certs)}
 
 
 def jobs(backends) -> list:

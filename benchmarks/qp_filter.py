@@ -43,7 +43,8 @@ from pathlib import Path
 
 import numpy as np
 
-from safeopt.solvers.qp2 import QP_OPTIMAL, random_qp2_instances, solve_qp2, solve_qp2_batch
+from safeopt.solvers.qp2 import random_qp2_instances, solve_qp2, solve_qp2_batch
+from safeopt.solvers.status import Status
 
 DAQP = "solve_qp2, engine='daqp' (daqp + safeopt's certificate)"
 OSQP = "osqp default (qpsolvers)"
@@ -170,7 +171,7 @@ def latency_table(title, a0, G, h, W, idx, reps) -> None:
     exact = solve_qp2_batch(a0[idx], G[idx], h[idx], W=W[idx])
     best = interleaved(paths(), a0, G, h, W, idx, reps)
     feasible_a0 = np.all(np.einsum("nmd,nd->nm", G[idx], a0[idx]) <= h[idx], axis=1).mean()
-    print(f"\n## {title}: {len(idx)} instances ({np.mean(exact.status == QP_OPTIMAL):.0%} optimal, "
+    print(f"\n## {title}: {len(idx)} instances ({np.mean(exact.status == Status.OPTIMAL.code):.0%} optimal, "
           f"{feasible_a0:.0%} with a feasible a0), interleaved, best of {reps}")
     ref = np.median(best[OSQP][1])
     print("\n| path | median us | p99 us | ratio vs qpsolvers+osqp | wrong (>1e-6) or unsolved optimal | "
@@ -178,13 +179,13 @@ def latency_table(title, a0, G, h, W, idx, reps) -> None:
     print("|---|---|---|---|---|---|")
     for name, (res, t) in best.items():
         xs = [r.a if hasattr(r, "a") and r.status == "optimal" else (None if hasattr(r, "a") else r) for r in res]
-        opt = exact.status == QP_OPTIMAL
+        opt = exact.status == Status.OPTIMAL.code
         wrong = sum(1 for k, x in enumerate(xs) if opt[k] and (x is None or np.abs(x - exact.a[k]).max() > 1e-6))
         said = sum(1 for k, x in enumerate(xs) if not opt[k] and x is not None)
         print(f"| {name} | {np.median(t) * 1e6:.1f} | {np.percentile(t, 99) * 1e6:.1f} | "
               f"{ref / np.median(t):.2f}x | {wrong} | {said} |")
     raw = best["daqp alone (its Python API, no certificate)"][1]
-    certified = all(r.accepted() for r, s in zip(best[DAQP][0], exact.status) if s == QP_OPTIMAL)
+    certified = all(r.accepted() for r, s in zip(best[DAQP][0], exact.status) if s == Status.OPTIMAL.code)
     print(f"\n- daqp + safeopt's certificate / daqp alone: {np.median(best[DAQP][1]) / np.median(raw):.2f}x at the "
           f"median call; every optimal answer of the daqp engine certified: {certified}")
 
@@ -195,7 +196,7 @@ def batch_pass(a0, G, h, W, reps=7) -> None:
         t = time.perf_counter()
         sol = solve_qp2_batch(a0, G, h, W=W)
         times.append(time.perf_counter() - t)
-    ok = sol.status == QP_OPTIMAL
+    ok = sol.status == Status.OPTIMAL.code
     print(f"- vectorised, {len(a0)} instances: best {min(times):.3f} s, median {np.median(times):.3f} s of {reps}; "
           f"{ok.sum()} optimal, {(~ok).sum()} infeasible; every optimal one certified: "
           f"{bool(sol.accepted()[ok].all())}")

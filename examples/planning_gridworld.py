@@ -44,12 +44,12 @@ def main(argv=None) -> int:
             t0 = time.perf_counter()
             res = solve(mdp, backend=backend)
             seconds = time.perf_counter() - t0
-            cert = res.certificate()
+            cert = res.to_dict()
             err = np.max(np.abs(res.V - pi.V))
-            print(f"  objective {res.objective:+.6f}  |V - V_PI| {err:.1e}  gap {cert['duality_gap']:.1e}  "
+            print(f"  objective {res.objective:+.6f}  |V - V_PI| {err:.1e}  gap {cert['gap']:.1e}  "
                   f"{seconds:.2f} s")
             lines.append(f"| {solve.__name__} | {backend} | {res.objective:+.6f} | {err:.1e} | "
-                         f"{cert['duality_gap']:.1e} | {seconds:.2f} |")
+                         f"{cert['gap']:.1e} | {seconds:.2f} |")
     print("wrote", write_text_atomic(args.out / "planning.md", "\n".join(lines) + "\n"))
     fig, axes = new_figure(3)
     draw_values(axes[0], grid, reward, title="ground-truth reward", cmap="magma")

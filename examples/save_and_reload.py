@@ -47,7 +47,7 @@ def main(argv=None) -> int:
     print("reloaded:", mdp2)
     print("         ", res2)
     same = ((mdp2.P != mdp.P).nnz == 0 and np.array_equal(mdp2.R, mdp.R) and len(demos2) == len(demos)
-            and lp2.certificate() == lp.certificate() and res2.objective == res.objective
+            and lp2.certificate == lp.certificate and res2.objective == res.objective
             and np.array_equal(policy2, res.policy) and res2.value(mdp2) == res.value(mdp))
     print("identical after reloading:", same)
     print(f"next: safeopt imitate --mdp {files['mdp']} --demos {files['demos']}")

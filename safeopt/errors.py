@@ -32,13 +32,24 @@ class SolverError(SafeoptError, RuntimeError):
     solver:
         Name of the backend (for example ``"clarabel"``).
     status:
-        The backend's own status word, or safeopt's reason when its certificate check failed.
+        A :class:`safeopt.solvers.status.Status` (safeopt's one status vocabulary) saying what went wrong.
+    reason:
+        The backend's own word (for example Clarabel's ``"InsufficientProgress"``), or safeopt's reason.
+
+    A ``status`` given as a word that is not a :class:`~safeopt.solvers.status.Status` value is kept as
+    ``reason`` and the status becomes ``NUMERICAL``.
     """
 
-    def __init__(self, message: str, *, solver: str = "", status: str = "") -> None:
+    def __init__(self, message: str, *, solver: str = "", status="numerical", reason: str = "") -> None:
+        from safeopt.solvers.status import Status  # imported here: errors is the bottom layer
+
         super().__init__(message)
         self.solver = solver
-        self.status = status
+        try:
+            self.status = Status(status)
+        except ValueError:
+            self.status, reason = Status.NUMERICAL, reason or str(status)
+        self.reason = reason
 
 
 class InfeasibleError(SolverError):

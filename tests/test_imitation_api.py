@@ -75,15 +75,16 @@ def test_objective_and_certificate_agree(world):
     mdp, demos = world
     for which in (solve_dual_lp, solve_primal_lp):
         res = which(mdp)
-        assert res.certificate()["objective"] == res.objective
+        assert res.to_dict()["objective"] == res.objective
         # the LP optimum is sum mu R = d0 . V (SSP), with the sign of the reward
         assert res.objective == pytest.approx(float((res.mu * mdp.R).sum()), abs=1e-7)
     res = solve_dual_lp(mdp)
-    assert res.certificate()["program_objective"] == pytest.approx(-res.objective, rel=1e-6)
+    assert res.to_dict()["program_objective"] == pytest.approx(-res.objective, rel=1e-6)
+    assert res.certificate.primal_objective == res.to_dict()["program_objective"]
     for name in ("imitate_l1", "lpal", "mce_irl_convex", "gail_tabular"):
         r = METHODS[name](mdp, demos)
-        assert r.certificate["objective"] == r.objective, name
-        assert "program_objective" in r.certificate
+        assert r.to_dict()["objective"] == r.objective, name
+        assert r.to_dict()["program_objective"] == r.certificate.primal_objective, name
 
 
 def test_printing_a_result_is_short(world):

@@ -39,6 +39,7 @@ from safeopt.solvers.conic import (
     exp_cone_violation,
     solve_conic,
 )
+from safeopt.solvers.status import Status
 from safeopt.testing import random_mdp
 
 
@@ -88,11 +89,11 @@ def _max_entropy_program(n: int) -> ConicProgram:
 def test_conic_certificate_on_a_reference_program_and_a_liar():
     prog = _max_entropy_program(4)
     sol = solve_conic(prog)
-    assert sol.status == "Solved" and sol.resolves == 0
+    assert sol.status == Status.OPTIMAL and sol.certificate.reason == "Solved" and sol.resolves == 0
     assert np.allclose(sol.x[:4], 0.25, atol=1e-8) and abs(-sol.objective - np.log(4)) < 1e-8
     assert max(sol.primal_residual, sol.dual_residual, sol.duality_gap) <= 1e-7
     cert = certify_conic(prog, sol.x, sol.z)  # recomputed from the points alone
-    assert cert["duality_gap"] == sol.duality_gap
+    assert cert["gap"] == sol.duality_gap == sol.certificate.gap
     liar = sol.x.copy()
     liar[4:] += 0.1  # claims more entropy than the cones allow
     assert certify_conic(prog, liar, sol.z)["primal_residual"] > 1e-3
@@ -128,7 +129,7 @@ def test_almost_solved_is_resolved_and_a_wrong_solved_answer_is_refused(monkeypa
 
     monkeypatch.setattr(conic, "_clarabel_once", almost_then_solved)
     sol = solve_conic(prog)
-    assert sol.resolves == 1 and sol.status == "Solved"
+    assert sol.resolves == 1 and sol.status == Status.OPTIMAL and sol.certificate.reason == "Solved"
     assert calls[1][0] < calls[0][0] and calls[1][1] > calls[0][1]  # tighter tolerance, more iterations
 
     def liar(p, inner, max_iter, verbose, step=0.99):
@@ -143,7 +144,7 @@ def test_almost_solved_is_resolved_and_a_wrong_solved_answer_is_refused(monkeypa
     checks = iter([3e-5, 1e-5, 2e-5])  # an accuracy check that never passes: the best certified answer
     with pytest.warns(UserWarning, match="its accuracy 1e-05 exceeds 2e-06 after 2 re-solves"):
         best = solve_conic(prog, check=lambda x, z: next(checks), check_name="accuracy")
-    assert best.certificate()["accuracy"] == 1e-5 and best.resolves == 1
+    assert best.to_dict()["accuracy"] == 1e-5 and best.resolves == 1
 
 
 # ------------------------------------------------------------------------------- soft forward passes
@@ -178,11 +179,11 @@ def test_soft_value_iteration_reproduces_both_programs_policies(n, seed, gamma):
     gail = gail_tabular(mdp, demos, lam=0.05)
     for res in (mce, gail):
         cert = res.certificate
-        assert max(cert["primal_residual"], cert["dual_residual"], cert["duality_gap"]) <= 1e-7
+        assert cert.worst <= 1e-7 and cert.accepted()
         vis = _visited(res.mu)
         pi = soft_value_iteration(mdp, res.reward).policy
         assert np.max(np.abs(pi - res.policy)[vis]) <= 1e-5
-        assert cert["policy_residual"] <= 2e-6  # the solver's own accuracy check, re-solving above it
+        assert res.policy_residual <= 2e-6  # the solver's own accuracy check, re-solving above it
         assert res.extraction_error <= 1e-6 * max(1.0, res.mu.sum())
     # the budget holds up to the certificate's primal residual (absolute here: eps is 4e-5 when eps_min = 0)
     assert mce.eps_min <= mce.eps and mce.feature_gap <= mce.eps * (1 + 1e-6) + 1e-9
@@ -306,4 +307,4 @@ def test_a_failed_discounted_solve_names_the_scaling_problem(monkeypatch):
     for run in (lambda: gail_tabular(mdp, demos), lambda: mce_irl_convex(mdp, demos, state_features(mdp))):
         with pytest.raises(SolverError, match="absorbing state that collects most of the occupancy") as exc:
             run()
-        assert exc.value.status == "InsufficientProgress"
+        assert exc.value.status == Status.NUMERICAL and exc.value.reason == "InsufficientProgress"

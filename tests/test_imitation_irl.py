@@ -145,7 +145,7 @@ def test_projection_qp_agrees_across_solvers_and_with_vertices():
     assert d_c == pytest.approx(d_d, rel=1e-6)
     assert lam_c.sum() == pytest.approx(1.0) and np.all(lam_c >= 0)
     assert d_c <= min(np.linalg.norm(V - v_hat, axis=1)) + 1e-12
-    assert cert["duality_gap"] <= 1e-6 and cert["primal_residual"] <= 1e-6
+    assert cert.gap <= 1e-6 and cert.primal_residual <= 1e-6 and cert.accepted()
     inside = V.T @ np.full(5, 0.2)
     assert project_onto_hull(V, inside)[1] == pytest.approx(0.0, abs=1e-5)
     with pytest.raises(SolverError, match="not installed"):

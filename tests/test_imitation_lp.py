@@ -54,8 +54,8 @@ def test_distribution_matching_equals_l1_with_identity_features(seed, episodic):
     assert dm.objective == pytest.approx(np.abs(dm.mu - mu_hat).sum(), rel=1e-12)
     assert dm.objective <= dm.l1_optimum + 1e-5 * (1 + mu_hat.sum())
     for res in (dm, l1):
-        assert all(c["duality_gap"] <= c["tol"] for c in res.certificates)
-        assert all(c["primal_residual"] <= c["tol"] for c in res.certificates)
+        assert all(c.gap <= c.tol for c in res.certificates)
+        assert all(c.primal_residual <= c.tol for c in res.certificates)
         assert res.extraction_error <= 1e-6 * (1 + mu_hat.sum())
 
 
@@ -66,7 +66,7 @@ def test_backends_agree_on_the_l1_optimum(backend):
     ref = imitate_l1(mdp, mu_hat, phi, backend="clarabel")
     res = imitate_l1(mdp, mu_hat, phi, backend=backend)
     assert res.l1_optimum == pytest.approx(ref.l1_optimum, rel=1e-6, abs=1e-8)
-    assert res.certificate["solver"] == backend
+    assert res.certificate.backend == backend
 
 
 def test_degenerate_face_two_backends_same_policy_value(degenerate_gridworld):
@@ -106,16 +106,16 @@ def test_shortest_face_first_is_certified_and_agrees_with_the_two_stage_tie_brea
     mu_hat = empirical_occupancy(mdp, sample_trajectories(mdp, value_iteration(mdp).policy, 50, rng=rng))
     phi = random_features(rng, mdp, 4)
     fast = imitate_l1(mdp, mu_hat, phi)
-    assert fast.certificates[0]["solver"].endswith("(shortest face first)")
+    assert fast.certificates[0].backend.endswith("(shortest face first)")
     assert fast.l1_optimum == pytest.approx(0.0, abs=1e-7)
-    assert all(c["duality_gap"] <= c["tol"] and c["primal_residual"] <= c["tol"] for c in fast.certificates)
+    assert all(c.gap <= c.tol and c.primal_residual <= c.tol for c in fast.certificates)
     least = _least_episode_length(mdp)
     # to the interior-point accuracy (the extracted policy's exact length, and the LP's sum(mu))
     assert fast.episode_length == pytest.approx(least, rel=1e-5)
     assert fast.tie_break_objective == pytest.approx(least, rel=1e-5)
     monkeypatch.setattr(l1_module, "_shortest_face_first", lambda *args, **kwargs: None)
     slow = imitate_l1(mdp, mu_hat, phi)
-    assert slow.certificates[0]["solver"] == "ipm" and len(slow.certificates) == 2
+    assert slow.certificates[0].backend == "ipm" and len(slow.certificates) == 2
     assert slow.l1_optimum == pytest.approx(fast.l1_optimum, abs=1e-7)
     assert slow.tie_break_objective == pytest.approx(fast.tie_break_objective, rel=1e-4)
 
@@ -134,7 +134,7 @@ def test_shortest_face_first_falls_back_when_that_face_cannot_match_the_features
     monkeypatch.setattr(l1_module, "_shortest_face_first", spy)
     res = imitate_l1(mdp, mu_hat, phi)
     assert outcomes == [None]  # the least-length face misses the features here: two stages
-    assert res.certificates[0]["solver"] == "ipm"
+    assert res.certificates[0].backend == "ipm"
     assert res.episode_length > _least_episode_length(mdp) * (1 + 1e-3)
 
 
@@ -286,11 +286,11 @@ def test_ipm_backend_matches_clarabel(episodic):
     for fn in (lambda b: distribution_matching(mdp, mu_hat, backend=b),
                lambda b: imitate_l1(mdp, mu_hat, phi, backend=b)):
         a, c = fn("ipm"), fn("clarabel")
-        assert a.certificates[0]["solver"] == "ipm"
+        assert a.certificates[0].backend == "ipm"
         assert a.l1_optimum == pytest.approx(c.l1_optimum, rel=1e-6, abs=1e-8)
         assert a.tie_break_objective == pytest.approx(c.tie_break_objective, rel=1e-5, abs=1e-8)
-        assert a.certificates[0]["duality_gap"] <= 1e-7 and a.certificates[0]["tol"] == 1e-7
-        assert all(cert["duality_gap"] <= cert["tol"] <= 1e-4 for cert in a.certificates)
+        assert a.certificates[0].gap <= 1e-7 and a.certificates[0].tol == 1e-7
+        assert all(cert.gap <= cert.tol <= 1e-4 for cert in a.certificates)
 
 
 def test_ipm_backend_refuses_what_it_cannot_solve():
@@ -339,5 +339,5 @@ def test_ipm_dense_feature_rows_path():
     phi = random_features(rng, mdp, 4)
     a = imitate_l1(mdp, mu_hat, phi, backend="ipm", tie_break="none")
     c = imitate_l1(mdp, mu_hat, phi, backend="clarabel", tie_break="none")
-    assert a.certificates[0]["solver"] == "ipm"
+    assert a.certificates[0].backend == "ipm"
     assert a.l1_optimum == pytest.approx(c.l1_optimum, rel=1e-6, abs=1e-8)

@@ -21,7 +21,8 @@ from safeopt.imitation.empirical import flow_scale
 from safeopt.mdp import occupancy, policy_iteration
 from safeopt.safety import safe_imitation_lp
 from safeopt.solvers import BACKENDS
-from safeopt.solvers.raw import INFEASIBLE, RawResult
+from safeopt.solvers.backend_answer import BackendAnswer
+from safeopt.solvers.status import Status
 from safeopt.testing import random_mdp, random_policy
 
 GRID = GridWorld()
@@ -93,7 +94,7 @@ def test_targets_scaled_down_or_normalised_warn():
 
 def test_a_false_infeasible_verdict_is_reported_as_the_numerical_failure_it_is(monkeypatch):
     def liar(lp, *, tol, **_):
-        return RawResult(INFEASIBLE, "PrimalInfeasible", None, None, None, 1)
+        return BackendAnswer(Status.INFEASIBLE, "PrimalInfeasible", None, None, None, 1)
 
     monkeypatch.setitem(BACKENDS, "liar", (liar, lambda: True, ""))
     for name, run in (("imitate_l1", lambda: imitate_l1(SSP, MU_SSP, PHI, backend="liar", tie_break="none")),
@@ -137,7 +138,7 @@ def test_imitation_tolerances_are_validated(name, kw, match):
           "distribution_matching": lambda **k: distribution_matching(SSP, MU_SSP, **k),
           "lpal": lambda **k: lpal(SSP, MU_SSP, state_features(SSP, sign=-1), **k)}[name]
     if match is None:
-        assert fn(**kw).certificate["duality_gap"] <= 1e-4
+        assert fn(**kw).certificate.gap <= 1e-4
         return
     with pytest.raises(ModelError, match=match):
         fn(**kw)

@@ -20,7 +20,8 @@ from safeopt.mdp import (
 )
 from safeopt.mdp.planning import _ssp_checkpoint
 from safeopt.solvers import BACKENDS, available_backends
-from safeopt.solvers.raw import INFEASIBLE, RawResult
+from safeopt.solvers.backend_answer import BackendAnswer
+from safeopt.solvers.status import Status
 
 BACKENDS_ALL = [*available_backends(), "structured"]
 
@@ -129,7 +130,7 @@ def test_a_false_infeasible_verdict_is_a_numerical_failure(monkeypatch):
     InfeasibleError, and the message says why the LP is feasible."""
 
     def liar(lp, *, tol, **_):
-        return RawResult(INFEASIBLE, "PrimalInfeasible", None, None, None, 1)
+        return BackendAnswer(Status.INFEASIBLE, "PrimalInfeasible", None, None, None, 1)
 
     monkeypatch.setitem(BACKENDS, "liar", (liar, lambda: True, ""))
     g = GridWorld()

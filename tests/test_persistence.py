@@ -89,7 +89,7 @@ def test_lp_result_round_trip(tmp_path, world):
     assert type(back) is type(lp)
     _same_arrays(lp, back)
     _same_arrays(lp.solution, back.solution)
-    assert back.certificate() == lp.certificate()
+    assert back.certificate == lp.certificate and back.to_dict() == lp.to_dict()
     assert back.objective == lp.objective
 
 

@@ -145,8 +145,8 @@ def test_safe_lp_visits_bound_is_more_conservative():
     g, mdp = _grid(seed=8)
     F = g.forbidden_mask
     mu_hat = occupancy(mdp, policy_iteration(mdp).policy)
-    ent = safe_imitation_lp(mdp, mu_hat, None, F, 0.08, bound="entries")
-    vis = safe_imitation_lp(mdp, mu_hat, None, F, 0.08, bound="visits")
+    ent = safe_imitation_lp(mdp, mu_hat, None, F, 0.08, count="entries")
+    vis = safe_imitation_lp(mdp, mu_hat, None, F, 0.08, count="visits")
     assert vis.objective >= ent.objective - 1e-7
     assert vis.certificate.visits_from_d0 <= 0.08 + 1e-9
-    assert vis.bound == "visits" and ent.bound == "entries"
+    assert vis.count == "visits" and ent.count == "entries"

@@ -103,11 +103,26 @@ def test_safe_imitation_lp_bad_options():
     with pytest.raises(ModelError, match="needs an episodic MDP"):
         mdp = random_mdp(np.random.default_rng(0), 6, 2, gamma=0.9)
         safe_imitation_lp(mdp, np.zeros((6, 2)), None, [0], 0.1)
-    with pytest.raises(ModelError, match="bound must be one of"):
-        safe_imitation_lp(MDP5, MU, None, F, 0.05, bound="hits")
+    with pytest.raises(ModelError, match="count must be one of"):
+        safe_imitation_lp(MDP5, MU, None, F, 0.05, count="hits")
     with pytest.raises(ModelError, match="tie_break must be 'shortest' or 'none'"):
         safe_imitation_lp(MDP5, MU, None, F, 0.05, tie_break="closest")
     with pytest.raises(ModelError, match=r"margin must lie in \[0, 1\)"):
         safe_imitation_lp(MDP5, MU, None, F, 0.05, margin=-1e-3)
     with pytest.raises(ModelError, match="mu_hat must have shape"):
         safe_imitation_lp(MDP5, np.zeros((25, 4)), None, F, 0.05)
+
+
+def test_gridworld_experiment_refuses_a_grid_without_a_start_cell_before_any_warning():
+    """n = 1 (the one cell is the terminal corner) is refused by name, before d0 = 0 / 0 warns."""
+    import warnings
+
+    from safeopt.safety.experiment import run_gridworld_experiment
+
+    for n in (1, 0, 2.5):
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")  # a numpy RuntimeWarning ahead of the error would fail here
+            with pytest.raises(ModelError, match="needs n >= 2"):
+                run_gridworld_experiment(n, rng=np.random.default_rng(0))
+    with pytest.raises(ModelError, match="no start cell"):
+        run_gridworld_experiment(2, forbidden=[(0, 0), (0, 1), (1, 0)], rng=np.random.default_rng(0))

@@ -6,7 +6,8 @@ import scipy.sparse as sp
 
 from safeopt import InfeasibleError, ModelError, SolverError
 from safeopt.solvers import BACKENDS, LinearProgram, available_backends, certify, solve_lp
-from safeopt.solvers.raw import FAILED, OPTIMAL, RawResult
+from safeopt.solvers.backend_answer import BackendAnswer
+from safeopt.solvers.status import Status
 
 ALL = available_backends()
 #: backends that take any LP and prove infeasibility; "ipm" needs finite lower bounds and cannot
@@ -57,8 +58,9 @@ def test_reference_problems_on_every_backend(backend, name, lp, expected):
         assert sol.objective == pytest.approx(expected, abs=1e-7)
     ref = solve_lp(lp, backend="highs-ds")
     assert sol.objective == pytest.approx(ref.objective, abs=1e-6, rel=1e-7)
-    cert = sol.certificate()
-    assert set(cert) >= {"solver", "status", "objective", "primal_residual", "dual_residual", "duality_gap"}
+    cert = sol.to_dict()
+    assert set(cert) >= {"backend", "status", "objective", "primal_residual", "dual_residual", "gap"}
+    assert sol.certificate.accepted() and sol.status == Status.OPTIMAL and cert["status"] == "optimal"
 
 
 @pytest.mark.parametrize("backend", GENERAL)
@@ -80,12 +82,12 @@ def test_a_wrong_optimal_answer_is_never_returned(monkeypatch):
     lp = LinearProgram(c=[1.0, 2.0], A_eq=[[1.0, 1.0]], b_eq=[1.0])
 
     def liar(lp, *, tol, **_):
-        return RawResult(OPTIMAL, "Optimal", np.array([0.0, 1.0]), np.array([-1.0]), np.zeros(0))
+        return BackendAnswer(Status.OPTIMAL, "Optimal", np.array([0.0, 1.0]), np.array([-1.0]), np.zeros(0))
 
     monkeypatch.setitem(BACKENDS, "liar", (liar, lambda: True, ""))
     with pytest.raises(SolverError, match="fails safeopt's certificate") as info:
         solve_lp(lp, backend="liar")
-    assert info.value.solver == "liar" and info.value.status == "certificate failed"
+    assert info.value.solver == "liar" and info.value.status == Status.CERTIFICATE_FAILED
 
 
 def test_a_failed_solve_is_never_read_as_zero(monkeypatch):
@@ -93,12 +95,12 @@ def test_a_failed_solve_is_never_read_as_zero(monkeypatch):
     lp = LinearProgram(c=[1.0, 2.0], A_eq=[[1.0, 1.0]], b_eq=[1.0])
 
     def broken(lp, *, tol, **_):
-        return RawResult(FAILED, "4: Solve error", np.zeros(2), np.zeros(1), np.zeros(0))
+        return BackendAnswer(Status.NUMERICAL, "4: Solve error", np.zeros(2), np.zeros(1), np.zeros(0))
 
     monkeypatch.setitem(BACKENDS, "broken", (broken, lambda: True, ""))
     with pytest.raises(SolverError, match="did not reach an optimum .*Solve error") as info:
         solve_lp(lp, backend="broken")
-    assert info.value.status == "4: Solve error"
+    assert info.value.status == Status.NUMERICAL and info.value.reason == "4: Solve error"
 
 
 def test_backend_exceptions_become_solver_errors(monkeypatch):
@@ -129,6 +131,8 @@ def test_linear_program_validation():
         LinearProgram(c=[1.0], A_ub=[[1.0]], b_ub=[1.0, 2.0])
     with pytest.raises(ModelError, match="lb = 1.0 > ub = 0.0"):
         LinearProgram(c=[1.0], lb=1.0, ub=0.0)
+    with pytest.raises(ModelError, match=r"c must be a vector of shape \(n,\); got shape \(2, 2\)"):
+        LinearProgram(c=np.ones((2, 2)))
 
 
 def test_certificate_measures_a_known_gap():
@@ -136,5 +140,56 @@ def test_certificate_measures_a_known_gap():
     cert, r = certify(lp, np.array([0.0, 1.0]), np.array([-1.0]), np.zeros(0))
     assert cert.primal_residual == 0.0
     assert cert.primal_objective == 2.0 and cert.dual_objective == pytest.approx(1.0)
-    assert cert.duality_gap == pytest.approx(1.0 / 4.0)
+    assert cert.gap == pytest.approx(1.0 / 4.0)
+    assert cert.status == Status.CERTIFICATE_FAILED and not cert.accepted()
     np.testing.assert_allclose(r, [0.0, 1.0])
+
+
+def test_auto_is_one_rule_by_structure_and_size():
+    """"auto" runs "ipm" on a standard-form LP from AUTO_IPM_MIN_VARIABLES on, Clarabel otherwise; the
+    certificate names who answered, and an infeasible LP still gets Clarabel's proof."""
+    from safeopt.solvers import AUTO_IPM_MIN_VARIABLES, choose_backend
+
+    n = AUTO_IPM_MIN_VARIABLES
+    simplex = LinearProgram(c=np.linspace(1.0, 2.0, n), A_eq=np.ones((1, n)), b_eq=[1.0])
+    assert choose_backend(simplex) == "ipm" and solve_lp(simplex).solver == "ipm"
+    small = LinearProgram(c=[1.0, 2.0], A_eq=[[1.0, 1.0]], b_eq=[1.0])
+    assert choose_backend(small) == "clarabel" and solve_lp(small).solver == "clarabel"
+    free = LinearProgram(c=np.linspace(1.0, 2.0, n), A_eq=np.ones((1, n)), b_eq=[1.0], lb=-1.0, ub=1.0)
+    assert choose_backend(free) == "ipm"
+    assert choose_backend(LinearProgram(c=np.ones(n), A_eq=np.ones((1, n)), b_eq=[1.0], lb=-np.inf)) == "clarabel"
+    assert choose_backend(simplex, {"max_iter": 50}) == "clarabel"  # options under "auto" are Clarabel's
+    assert solve_lp(simplex).objective == pytest.approx(solve_lp(simplex, backend="clarabel").objective, abs=1e-7)
+    with pytest.raises(InfeasibleError, match="clarabel: the LP is infeasible") as info:
+        solve_lp(LinearProgram(c=np.ones(n), A_eq=np.ones((1, n)), b_eq=[-1.0]))
+    assert info.value.status == Status.INFEASIBLE
+
+
+@pytest.mark.parametrize("backend", ALL)
+def test_every_answer_is_certified_exactly_once(backend, monkeypatch):
+    """The IPM no longer certifies its own answer before solve_lp certifies it again."""
+    import safeopt.solvers.certification as certify_module
+
+    calls = []
+    real = certify_module.certify
+
+    def counting(*args, **kwargs):
+        calls.append(1)
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(certify_module, "certify", counting)
+    n = 120
+    lp = LinearProgram(c=np.linspace(1.0, 2.0, n), A_eq=np.ones((1, n)), b_eq=[1.0])
+    solve_lp(lp, backend=backend)
+    assert len(calls) == 1
+
+
+def test_every_backend_module_maps_its_statuses_onto_one_vocabulary():
+    from safeopt.solvers import clarabel_backend, cvxpy_backend, highs_backend, ipm_backend
+
+    for module in (clarabel_backend, cvxpy_backend, highs_backend, ipm_backend):
+        assert module.STATUS_MAP and all(isinstance(v, Status) for v in module.STATUS_MAP.values())
+    assert clarabel_backend.STATUS_MAP["AlmostSolved"] == Status.OPTIMAL
+    assert highs_backend.STATUS_MAP[2] == Status.INFEASIBLE
+    assert cvxpy_backend.STATUS_MAP["unbounded"] == Status.UNBOUNDED
+    assert [s.code for s in Status][:3] == [0, 1, 2] and Status.OPTIMAL == "optimal"

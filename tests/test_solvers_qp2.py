@@ -12,15 +12,13 @@ import scipy.sparse as sp
 
 from safeopt.errors import ModelError
 from safeopt.solvers.qp2 import (
-    QP_FAILED,
-    QP_INFEASIBLE,
-    QP_OPTIMAL,
-    QPCertificate,
+    QP2Solution,
     qp2_residuals,
     random_qp2_instances,
     solve_qp2,
     solve_qp2_batch,
 )
+from safeopt.solvers.status import Status, status_of_code
 
 N = 10_000
 
@@ -39,9 +37,9 @@ def _farkas_ok(G, h, y) -> bool:
 
 def test_status_matches_construction_and_every_optimum_is_certified(instances):
     a0, G, h, W, infeasible, sol = instances
-    assert np.array_equal(sol.status == QP_INFEASIBLE, infeasible)
-    assert not np.any(sol.status == QP_FAILED)
-    ok = sol.status == QP_OPTIMAL
+    assert np.array_equal(sol.status == Status.INFEASIBLE.code, infeasible)
+    assert not np.any(sol.status == Status.NUMERICAL.code)
+    ok = sol.status == Status.OPTIMAL.code
     assert np.all(sol.accepted()[ok]) and not np.any(sol.accepted()[~ok])
     assert np.all(sol.multipliers >= 0.0)
     # the certificate recomputed from (a, lambda) alone
@@ -59,7 +57,7 @@ def test_agrees_with_daqp_through_qpsolvers(instances):
     worst = 0.0
     for k in range(N):
         r = qpsolvers.solve_problem(qpsolvers.Problem(2 * W[k], -2 * W[k] @ a0[k], G[k], h[k]), solver="daqp")
-        assert r.found == (sol.status[k] == QP_OPTIMAL), k
+        assert r.found == (sol.status[k] == Status.OPTIMAL.code), k
         if r.found:
             worst = max(worst, float(np.abs(r.x - sol.a[k]).max()))
     assert worst <= 1e-8
@@ -92,7 +90,7 @@ def test_scalar_and_enumeration_agree_with_the_vectorised_solver(instances):
     assert np.abs(enum.a - sol.a).max() <= 1e-12
     for k in range(0, N, 7):
         c = solve_qp2(a0[k], G[k], h[k], W=W[k])
-        assert c.status == ("optimal", "infeasible", "failed")[sol.status[k]]
+        assert c.status == ("optimal", "infeasible", "numerical")[sol.status[k]] == status_of_code(sol.status[k])
         assert np.abs(c.a - sol.a[k]).max() <= 1e-12
         assert np.abs(c.multipliers - sol.multipliers[k]).max() <= 1e-9 * max(1.0, sol.multipliers[k].max())
         assert c.accepted() == bool(sol.accepted()[k])
@@ -105,7 +103,7 @@ def test_degenerate_geometry(engine):
     for W in (None, np.array([[2.0, 0.5], [0.5, 1.0]])):
         c = solve_qp2([3.0, 3.0], G, h, W=W)
         assert c.accepted() and np.allclose(c.a, [1.0, 1.0], atol=1e-12)
-        b = solve_qp2_batch(np.array([[3.0, 3.0]]), G[None], h[None], W=W).certificate(0)
+        b = solve_qp2_batch(np.array([[3.0, 3.0]]), G[None], h[None], W=W).solution(0)
         assert b.accepted() and np.allclose(b.a, c.a, atol=1e-12)
     # a0 already feasible: returned unchanged, no active row
     c = solve_qp2([0.2, -0.3], G, h)
@@ -190,8 +188,8 @@ def _close_certificate(c, d, tol=1e-12) -> bool:
 
 def _same_certificate(c, d) -> bool:
     return (c.status == d.status and np.array_equal(c.a, d.a) and np.array_equal(c.multipliers, d.multipliers)
-            and c.active == d.active and c.max_violation == d.max_violation and c.stationarity == d.stationarity
-            and c.complementarity == d.complementarity and c.objective == d.objective
+            and c.active == d.active and c.primal_residual == d.primal_residual and c.dual_residual == d.dual_residual
+            and c.gap == d.gap and c.objective == d.objective
             and np.array_equal(c.farkas, d.farkas) and c.infeasibility == d.infeasibility)
 
 
@@ -202,7 +200,7 @@ def test_scalar_fast_path_gives_the_general_certificate(instances):
     a0, G, h, W, infeasible, sol = instances
     f = np.flatnonzero(~infeasible)[:3000]
     tight = solve_qp2_batch(a0[f], G[f], h[f] - 0.05 * np.linalg.norm(G[f], axis=2), W=W[f])
-    inside = [(tight.a[i], G[k], h[k], W[k]) for i, k in enumerate(f) if tight.status[i] == QP_OPTIMAL]
+    inside = [(tight.a[i], G[k], h[k], W[k]) for i, k in enumerate(f) if tight.status[i] == Status.OPTIMAL.code]
     boundary = [(sol.a[k], G[k], h[k], W[k]) for k in f[:1000]]
     assert len(inside) > 2000
     fast = [solve_qp2(x, g, hh, W=w) for x, g, hh, w in inside + boundary]
@@ -210,7 +208,7 @@ def test_scalar_fast_path_gives_the_general_certificate(instances):
     assert all(_close_certificate(c, d) for c, d in zip(fast, general))
     for c, (x, *_rest) in zip(fast[: len(inside)], inside):  # strictly inside: a0 itself, nothing active
         assert c.accepted() and c.active == () and np.array_equal(c.a, x) and not c.multipliers.any()
-        assert c.max_violation == c.stationarity == c.complementarity == c.objective == 0.0
+        assert c.primal_residual == c.dual_residual == c.gap == c.objective == 0.0
     assert all(c.accepted() for c in fast[len(inside):])
 
 
@@ -223,7 +221,7 @@ def test_scalar_certificate_is_qp2_residuals_of_its_answer(instances):
     A = np.array([c.a for c in cs])
     L = np.array([c.multipliers for c in cs])
     mv, st, co = qp2_residuals(a0[f], G[f], h[f], W[f], A, L)
-    got = np.array([(c.max_violation, c.stationarity, c.complementarity) for c in cs])
+    got = np.array([(c.primal_residual, c.dual_residual, c.gap) for c in cs])
     assert np.abs(got - np.stack([mv, st, co], axis=1)).max() <= 1e-15
     assert all(c.status == "optimal" and c.accepted() for c in cs)
     assert np.abs(A - sol.a[f]).max() <= 1e-12
@@ -245,8 +243,8 @@ def test_scalar_accepts_lists_identity_weight_and_zero_rows(engine):
         assert c.accepted() and np.abs(c.a - ref.a[k]).max() <= 1e-12
         mv, st, co = qp2_residuals(a0[k][None], G[k][None], h[k][None], np.eye(2)[None], c.a[None],
                                    c.multipliers[None])
-        assert abs(c.max_violation - mv[0]) <= 1e-15 and abs(c.complementarity - co[0]) <= 1e-15
-        assert abs(c.stationarity - st[0]) <= 1e-15
+        assert abs(c.primal_residual - mv[0]) <= 1e-15 and abs(c.gap - co[0]) <= 1e-15
+        assert abs(c.dual_residual - st[0]) <= 1e-15
     # integers are numbers too
     c = solve_qp2([3, 3], [[1, 0], [0, 1]], [1, 1], W=[[2, 0], [0, 1]])
     assert c.accepted() and c.a.tolist() == [1.0, 1.0]
@@ -256,11 +254,12 @@ def test_scalar_certificate_is_a_frozen_qpcertificate(engine):
     import dataclasses
 
     c = solve_qp2([3.0, 3.0], [[1.0, 0.0], [0.0, 1.0]], [1.0, 1.0])
-    assert type(c) is QPCertificate
+    assert type(c) is QP2Solution
     with pytest.raises(dataclasses.FrozenInstanceError):
-        c.status = "failed"
-    d = dataclasses.replace(c, status="failed")
-    assert d.status == "failed" and not d.accepted() and c.accepted()
+        c.status = Status.NUMERICAL
+    d = dataclasses.replace(c, status="numerical")
+    assert d.status == Status.NUMERICAL and not d.accepted() and c.accepted()
+    assert c.certificate.accepted() and not d.certificate.accepted() and c.certificate.gap == c.gap
     assert c.active == (0, 1) and np.allclose(c.multipliers, [4.0, 4.0])
 
 
@@ -320,8 +319,8 @@ def test_scalar_infeasible_certificate_is_the_vectorised_one(instances):
     assert all(_farkas_ok(G[k], h[k], c.farkas) for c, k in zip(cs, f))
     assert np.array_equal(np.array([c.a for c in cs]), a0[f])
     mv, st, co = qp2_residuals(a0[f], G[f], h[f], W[f], a0[f], np.zeros((f.size, G.shape[1])))
-    assert np.abs(np.array([c.max_violation for c in cs]) - mv).max() <= 1e-15
-    assert all(c.stationarity == 0.0 and c.complementarity == 0.0 and c.objective == 0.0 for c in cs)
+    assert np.abs(np.array([c.primal_residual for c in cs]) - mv).max() <= 1e-15
+    assert all(c.dual_residual == 0.0 and c.gap == 0.0 and c.objective == 0.0 for c in cs)
 
 
 def test_vertex_far_out_between_nearly_parallel_rows(engine):
@@ -339,7 +338,7 @@ def test_vertex_far_out_between_nearly_parallel_rows(engine):
     W = x("0x1.c6061864afd06p-2", "0x1.a26f9ce1e38f1p-1", "0x1.a26f9ce1e38f1p-1", "0x1.23843f1f67641p+1").reshape(2, 2)
     c = solve_qp2(a0, G, h, W=W)
     for method in ("active-set", "enumerate"):
-        b = solve_qp2_batch(a0[None], G[None], h[None], W=W, method=method).certificate(0)
+        b = solve_qp2_batch(a0[None], G[None], h[None], W=W, method=method).solution(0)
         assert b.accepted() and b.active == (0, 1) and np.abs(b.a - c.a).max() <= 1e-10 * np.abs(c.a).max()
     assert c.accepted() and c.active == (0, 1)
     r = qpsolvers.solve_problem(qpsolvers.Problem(2 * W, -2 * W @ a0, G, h), solver="daqp")
@@ -394,7 +393,7 @@ def test_both_engines_give_the_same_answer(instances):
         statuses.append(c.status)
     assert statuses.count("infeasible") >= int(infeasible.sum()) and "optimal" in statuses
     got = [solve(a0[k], G[k], h[k], W=W[k]) for k in range(N)]
-    assert np.array_equal(np.array([c.status for c in got]) == "infeasible", sol.status == QP_INFEASIBLE)
+    assert np.array_equal(np.array([c.status for c in got]) == "infeasible", sol.status == Status.INFEASIBLE.code)
     assert np.abs(np.array([c.a for c in got]) - sol.a).max() <= 1e-12
     assert np.abs(np.array([c.multipliers for c in got]) - sol.multipliers).max() <= 1e-9 * max(
         1.0, float(sol.multipliers.max()))
@@ -458,7 +457,7 @@ def test_compiled_and_plain_residuals_are_the_same(instances):
         fast = qp2_residuals(*args, **extra)
         plain = qp2_residuals(*args, compiled=False, **extra)
         assert all(np.array_equal(x, y) for x, y in zip(fast, plain))
-    ok = sol.status[k] == QP_OPTIMAL
+    ok = sol.status[k] == Status.OPTIMAL.code
     assert max(float(x[ok].max()) for x in qp2_residuals(*args)) <= 1e-12
 
 
@@ -533,12 +532,12 @@ def test_answers_do_not_depend_on_units(instances, kind):
     s = solve_qp2_batch(A0, GG, H, W=WW)
     assert np.array_equal(s.status, sol.status)
     assert np.array_equal(s.accepted(), sol.accepted())
-    ok = sol.status == QP_OPTIMAL
+    ok = sol.status == Status.OPTIMAL.code
     err = np.abs(s.a[ok] / u[ok, None] - sol.a[ok]).max(axis=1) / np.maximum(1.0, np.abs(sol.a[ok]).max(axis=1))
     assert err.max() <= 1e-12
     for k in range(0, N, 97):
         c = solve_qp2(A0[k], GG[k], H[k], W=WW[k])
-        assert c.status == s.certificate(k).status and c.accepted() == bool(sol.accepted()[k])
+        assert c.status == s.solution(k).status and c.accepted() == bool(sol.accepted()[k])
         assert np.abs(c.a / u[k] - sol.a[k]).max() <= 1e-12 * max(1.0, float(np.abs(sol.a[k]).max()))
 
 
@@ -546,14 +545,14 @@ def test_the_edges_of_scale():
     """A row of norm 1e-170 (was reported infeasible), rows of 1e155 (were optimal with NaN residuals), a
     1e-6 violation under W = 1e-14 I (was missed) and W = 1e-171 I (was refused as not positive definite)."""
     G, h = np.array([[1.0, 0.0], [0.0, 1.0]]), np.array([1.0, 1.0])
-    ref = solve_qp2_batch(np.array([[3.0, 2.0]]), G[None], h[None]).certificate(0)
+    ref = solve_qp2_batch(np.array([[3.0, 2.0]]), G[None], h[None]).solution(0)
     for factor in (1e-170, 1e155):
-        c = solve_qp2_batch(np.array([[3.0, 2.0]]), (G * factor)[None], (h * factor)[None]).certificate(0)
+        c = solve_qp2_batch(np.array([[3.0, 2.0]]), (G * factor)[None], (h * factor)[None]).solution(0)
         assert c.status == "optimal" and c.accepted() and np.allclose(c.a, ref.a, rtol=1e-14)
-        assert np.isfinite([c.max_violation, c.stationarity, c.complementarity]).all()
+        assert np.isfinite([c.primal_residual, c.dual_residual, c.gap]).all()
     a0 = np.array([[1.0 + 1e-6, 0.0]])
     for w in (1e-14, 1e-171):
-        c = solve_qp2_batch(a0, G[None], h[None], W=w * np.eye(2)).certificate(0)
+        c = solve_qp2_batch(a0, G[None], h[None], W=w * np.eye(2)).solution(0)
         assert c.status == "optimal" and c.accepted() and c.a[0] == pytest.approx(1.0, abs=1e-15)
         assert c.active == (0,)
 
@@ -583,7 +582,7 @@ def test_a_wedge_of_nearly_antiparallel_rows_is_solved(engine):
     for a0, G, h, W in cases:
         c = solve_qp2(a0, G, h, W=W)
         assert c.status == "optimal" and c.accepted() and np.abs(c.a - v).max() <= 1e-6
-        b = solve_qp2_batch(a0[None], G[None], h[None], W=W, method="enumerate").certificate(0)
+        b = solve_qp2_batch(a0[None], G[None], h[None], W=W, method="enumerate").solution(0)
         assert b.accepted() and np.abs(b.a - v).max() <= 1e-6
 
 
@@ -601,9 +600,9 @@ def test_ill_conditioned_weights_are_certified():
     W = 0.5 * (W + W.transpose(0, 2, 1))
     assert np.allclose(conditioning(W), kappa, rtol=1e-6)
     s = solve_qp2_batch(a0, G, h, W=W)
-    assert np.all(s.status == QP_OPTIMAL) and np.all(s.accepted())
-    assert np.any(s.stationarity > 1e-9)  # the answers the fixed tolerance used to reject
-    assert np.all(s.stationarity <= acceptance_tolerance(1e-9, kappa) / 4.0)
+    assert np.all(s.status == Status.OPTIMAL.code) and np.all(s.accepted())
+    assert np.any(s.dual_residual > 1e-9)  # the answers the fixed tolerance used to reject
+    assert np.all(s.dual_residual <= acceptance_tolerance(1e-9, kappa) / 4.0)
     assert float(acceptance_tolerance(1e-9, 80.0)) == 1e-9 and COND_FACTOR * np.finfo(float).eps * 1e9 > 1e-6
     enum = solve_qp2_batch(a0, G, h, W=W, method="enumerate")  # the reference: every candidate
     assert np.all(enum.accepted()) and np.abs(enum.a - s.a).max() <= 1e-9 * max(1.0, float(np.abs(s.a).max()))

@@ -86,7 +86,9 @@ class MCEResult(ImitationResult):
     (``None``: exact matching), ``eps_min`` the smallest feasible budget (the l1 LP's optimum) when it
     was computed, ``feature_gap`` ``||Phi^T mu - v_hat||_1`` at the answer. ``certificate`` is the conic
     certificate of :func:`safeopt.solvers.conic.certify_conic` (scaled program, ``scale`` stored);
-    ``certificates`` also holds the l1 LP's when ``eps="min"``.
+    ``certificates`` also holds the l1 LP's when ``eps="min"``. ``resolves``: the conic program's re-solves;
+    ``policy_residual``: its accuracy check (how far ``policy`` is from the soft-optimal policy of
+    ``reward``, :func:`policy_residual`).
     """
 
     w: np.ndarray
@@ -99,6 +101,8 @@ class MCEResult(ImitationResult):
     extraction_error: float
     certificates: tuple
     scale: float
+    resolves: int = 0
+    policy_residual: float = 0.0
 
 
 @dataclass(frozen=True, eq=False, repr=False)
@@ -110,7 +114,8 @@ class GAILResult(ImitationResult):
     ``D*(s, a) = mu / (mu + mu_hat)`` of eq. 3.47 (``nan`` where both vanish) and ``reward`` ``(S, A)``
     ``-log(2 D*) / (2 lam)``, the reward for which ``policy`` is soft-optimal (stationarity of eq. 3.49;
     ``None`` when ``lam == 0``). ``V`` ``(S,)``: duals of the flow constraints. ``certificate``: the
-    conic certificate (scaled program, ``scale`` stored).
+    conic certificate (scaled program, ``scale`` stored); ``resolves`` and ``policy_residual`` as for
+    :class:`MCEResult` (the check is 0 when ``lam == 0``, where there is no reward).
     """
 
     lam: float
@@ -122,6 +127,8 @@ class GAILResult(ImitationResult):
     extraction_error: float
     certificates: tuple
     scale: float
+    resolves: int = 0
+    policy_residual: float = 0.0
 
 
 def occupancy_target(mdp, data, *, flow: bool = True) -> tuple[np.ndarray, bool]:

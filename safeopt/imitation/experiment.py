@@ -57,14 +57,15 @@ COLUMNS = ("n_demos", "method", "value_error", "rel_value_error", "occupancy_l1"
 
 
 def _certificate_gap(res) -> float:
+    """The gap of a result's certificates (the largest, over its programs), or MaxEnt's ``||grad||_inf``."""
     certs = getattr(res, "certificates", None)
     if certs:
-        return float(max(c["duality_gap"] for c in certs))
+        return float(max(c.gap for c in certs))
     if res.certificate is None:
         return float("nan")
-    if "duality_gap" in res.certificate:
-        return float(res.certificate["duality_gap"])
-    return float(res.certificate.get("gradient_inf_norm", float("nan")))
+    if hasattr(res, "gradient_norm"):  # MaxEnt: a gradient method, certified by its gradient
+        return float(res.gradient_norm)
+    return float(res.certificate.gap)
 
 
 def method_runners(mdp, *, backend: str = "auto", seed: int = 0) -> dict:

@@ -162,7 +162,7 @@ def gail_tabular(mdp: MDP, data, *, lam: float = 0.01, tol: float = 1e-7, max_it
         raise InfeasibleError(
             f"{exc} In an SSP the entropy bonus lam log A per step can outgrow the JS cost (log 2) / 2 per step, "
             f"so never-ending episodes win: use lam < log 2 / (2 log A) = {bound:.3g} (or a discounted MDP).",
-            solver=exc.solver, status=exc.status) from exc
+            solver=exc.solver, status=exc.status, reason=exc.reason) from exc
     mu = fl.to_full(sol.x[:fl.n])
     V = np.zeros(mdp.n_states)
     V[fl.flow.states] = sol.z[:fl.A_eq.shape[0]]
@@ -170,8 +170,9 @@ def gail_tabular(mdp: MDP, data, *, lam: float = 0.01, tol: float = 1e-7, max_it
     pi, ev, extraction_error = extract_policy(mdp, mu)
     js, H = js_divergence(mu, mu_hat), causal_entropy(mu)
     return GAILResult(
-        method="gail_tabular", mu=mu, policy=pi, objective=js - lam * H, certificate=sol.certificate(),
+        method="gail_tabular", mu=mu, policy=pi, objective=js - lam * H, certificate=sol.certificate,
         bound=None, episode_length=ev.episode_length, wall_time=time.perf_counter() - t_start, lam=lam,
         js=js, entropy=H, discriminator=D, reward=reward, V=V, extraction_error=extraction_error,
-        certificates=(sol.certificate(),), scale=fl.scale,
+        certificates=(sol.certificate,), scale=fl.scale, resolves=sol.resolves,
+        policy_residual=float(sol.extra.get("policy_residual", 0.0)),
     )

@@ -102,7 +102,7 @@ def _finish(mdp, *, method, mu, Phi, mu_hat, sol_first, sols, y_feat, tie_break,
         mu=mu,
         policy=pi,
         objective=obj,
-        certificate=sols[-1].certificate(),
+        certificate=sols[-1].certificate,
         bound=obj,
         episode_length=ev.episode_length,
         wall_time=time.perf_counter() - t0,
@@ -111,7 +111,7 @@ def _finish(mdp, *, method, mu, Phi, mu_hat, sol_first, sols, y_feat, tie_break,
         tie_break=tie_break,
         tie_break_objective=float(tie_obj),
         extraction_error=extraction_error,
-        certificates=tuple(s.certificate() for s in sols),
+        certificates=tuple(s.certificate for s in sols),
         scale=float(scale),
     )
 
@@ -155,7 +155,8 @@ def _shortest_face_first(lp1: LinearProgram, fl, *, backend, tol, tie_tol, face_
         return None
     x = np.zeros(lp1.n)
     x[cols] = sol_r.x
-    info = dict(status=sol_r.status, solver=f"{sol_r.solver} (shortest face first)", wall_time=sol_r.wall_time,
+    info = dict(reason=sol_r.certificate.reason, solver=f"{sol_r.solver} (shortest face first)",
+                wall_time=sol_r.wall_time,
                 iterations=sol_r.iterations, tol=tol)
     full = None
     for y in (sol_r.y_eq, np.zeros(lp1.m_eq)):  # the restricted duals, then the zero dual (c >= 0)
@@ -200,10 +201,10 @@ def imitate_l1(
         ``"shortest"``, ``"closest"`` or ``"none"``; default ``"shortest"`` for an SSP, ``"closest"``
         when discounted (module docstring).
     backend, tol, options:
-        ``"auto"`` (default: safeopt's normal-equation interior-point method, :mod:`safeopt.solvers.ipm_backend`,
-        with Clarabel as fallback), ``"ipm"``, or a backend of :func:`safeopt.solvers.solve_lp`
-        (``"clarabel"``, ``"highs"``, ...) with its ``options``; every LP's certificate is checked against
-        ``tol``.
+        Any backend of :func:`safeopt.solvers.solve_lp` with its ``options``: ``"auto"`` (default, the rule
+        of :func:`safeopt.solvers.choose_backend`: here safeopt's normal-equation interior-point method,
+        :mod:`safeopt.solvers.ipm_backend`, with Clarabel as fallback), ``"ipm"``, ``"clarabel"``,
+        ``"highs"``, ...; every LP's certificate is checked against ``tol``.
     face_tol:
         Relative slack of the optimal face searched by the tie-break LP.
     tie_tol:

@@ -143,7 +143,7 @@ def lpal(
         mu=mu,
         policy=pi,
         objective=float(beta),
-        certificate=sols[-1].certificate(),
+        certificate=sols[-1].certificate,
         bound=float(beta),
         episode_length=ev.episode_length,
         wall_time=time.perf_counter() - t0,
@@ -152,6 +152,6 @@ def lpal(
         v_hat=v_hat,
         tie_break=tie_break,
         extraction_error=extraction_error,
-        certificates=tuple(s.certificate() for s in sols),
+        certificates=tuple(s.certificate for s in sols),
         scale=float(fl.scale),
     )

@@ -35,6 +35,8 @@ from safeopt.imitation.lpal import demonstration_occupancy
 from safeopt.imitation.occupancy_lp import extract_policy
 from safeopt.imitation.results import MaxMarginResult
 from safeopt.mdp.model import MDP
+from safeopt.solvers.certification import Certificate
+from safeopt.solvers.status import Status
 
 __all__ = ["max_margin", "project_onto_hull"]
 
@@ -70,7 +72,7 @@ def project_onto_hull(
     if solver not in qpsolvers.available_solvers:
         raise SolverError(
             f"QP solver {solver!r} is not installed; available: {', '.join(qpsolvers.available_solvers)}.",
-            solver=solver, status="not installed",
+            solver=solver, status=Status.UNSUPPORTED, reason="not installed",
         )
     # variables (lambda, r): min 1/2 ||r||^2  s.t.  V' lambda + r = v_hat,  1' lambda = 1,  lambda >= 0
     # (the residual form keeps the conditioning of V instead of squaring it in V V')
@@ -93,7 +95,7 @@ def project_onto_hull(
     other = "daqp" if solver == "clarabel" else "clarabel"
     if not sol.found or sol.x is None:
         raise SolverError(f"the projection QP (3.32) was not solved by {solver}; try qp_solver={other!r}.",
-                          solver=solver, status="not found")
+                          solver=solver, status=Status.UNSUPPORTED, reason="not found")
     # qpsolvers' residuals are absolute; scale them by the size of the terms they balance
     Ad = A.toarray() if sp.issparse(A) else A
     x_inf = float(np.max(np.abs(sol.x)))
@@ -103,21 +105,18 @@ def project_onto_hull(
         terms.append(np.abs(sol.z_box))
     d_scale = 1.0 + max(float(np.max(t)) for t in terms)
     obj = 0.5 * float(sol.x @ (P @ sol.x))
-    cert = {
-        "solver": f"qpsolvers:{solver}",
-        "primal_residual": float(sol.primal_residual()) / p_scale,
-        "dual_residual": float(sol.dual_residual()) / d_scale,
-        "duality_gap": float(sol.duality_gap()) / (1.0 + obj + abs(float(b @ sol.y))),
-        "wall_time_s": wall,
-        "scale": scale,
-    }
-    worst = max(cert["primal_residual"], cert["dual_residual"], cert["duality_gap"])
-    if not np.isfinite(worst) or worst > tol:
+    p_res = float(sol.primal_residual()) / p_scale
+    d_res = float(sol.dual_residual()) / d_scale
+    gap = float(sol.duality_gap()) / (1.0 + obj + abs(float(b @ sol.y)))
+    worst = max(p_res, d_res, gap)
+    ok = bool(np.isfinite(worst) and worst <= tol)
+    cert = Certificate(p_res, d_res, gap, float(tol), Status.OPTIMAL if ok else Status.CERTIFICATE_FAILED,
+                       f"qpsolvers:{solver}", f"found (variables scaled by 1/{scale:.6g})", obj, wall_time=wall)
+    if not ok:
         raise SolverError(
             f"{solver} returned a projection (QP 3.32) that fails safeopt's check at tol={tol:g}: primal "
-            f"residual {cert['primal_residual']:.2e}, dual residual {cert['dual_residual']:.2e}, gap "
-            f"{cert['duality_gap']:.2e}. Try another QP solver (qp_solver={other!r}).",
-            solver=solver, status="certificate failed",
+            f"residual {p_res:.2e}, dual residual {d_res:.2e}, gap {gap:.2e}. Try another QP solver "
+            f"(qp_solver={other!r}).", solver=solver, status=Status.CERTIFICATE_FAILED,
         )
     lam = np.clip(sol.x[:n] / c, 0.0, None)
     lam /= lam.sum()

@@ -44,6 +44,8 @@ from safeopt.imitation.soft import (
 )
 from safeopt.imitation.trajectories import Trajectory, check_trajectories
 from safeopt.mdp.model import MDP
+from safeopt.solvers.certification import Certificate
+from safeopt.solvers.status import Status
 
 __all__ = ["maxent_irl", "soft_policy", "finite_horizon_soft_policy"]
 
@@ -296,8 +298,9 @@ def maxent_irl(
     _warn_fit(iterations, gnorm, grad_tol, message, converged, l2, feature_gap)
     return MaxEntResult(
         method="maxent_irl", mu=mu, policy=pi, objective=dual,
-        certificate={"gradient_inf_norm": gnorm, "grad_tol": grad_tol, "message": message,
-                     "feature_gap": feature_gap},
+        certificate=Certificate(gnorm, 0.0, 0.0, float(grad_tol), Status.OPTIMAL if converged else Status.MAX_ITER,
+                                "L-BFGS", f"{message}; feature gap {feature_gap:.3g}", dual, dual,
+                                int(iterations), time.perf_counter() - t0),
         bound=None, episode_length=steps, wall_time=time.perf_counter() - t0, w=w, horizon=horizon,
         log_likelihood=np.array(logliks), dual_history=np.array(duals), gradient_norm=gnorm,
         converged=converged,

@@ -109,7 +109,7 @@ def _resolve_eps(eps, eps_slack, fl, PhiT, v_hat_s, tol, from_demos):
         if not (np.isfinite(eps_slack) and eps_slack > 0):
             raise ModelError(f"eps_slack must be a positive number; got {eps_slack!r}.")
         eps_min, sol = min_feature_l1(fl, PhiT, v_hat_s, tol=tol)
-        return (1.0 + eps_slack) * eps_min + 1e-3 * eps_slack * float(np.abs(v_hat_s).sum()), eps_min, sol.certificate()
+        return (1.0 + eps_slack) * eps_min + 1e-3 * eps_slack * float(np.abs(v_hat_s).sum()), eps_min, sol.certificate
     eps = float(eps)
     if not (np.isfinite(eps) and eps >= 0):
         raise ModelError(f"eps must be a finite number >= 0 (or 'min'); got {eps}.")
@@ -177,7 +177,7 @@ def mce_irl_convex(
             f"{exc} No point of the flow polytope has these feature expectations"
             + (" within the l1 budget eps" if eps_s is not None else "")
             + "; use eps='min' (the smallest feasible l1 budget) or a larger eps.",
-            solver=exc.solver, status=exc.status) from exc
+            solver=exc.solver, status=exc.status, reason=exc.reason) from exc
     mu = fl.to_full(sol.x[:n])
     w = -sol.z[m:m + k]
     V = np.zeros(mdp.n_states)
@@ -185,12 +185,13 @@ def mce_irl_convex(
     reward = reward_of(sol.z)
     pi, ev, extraction_error = extract_policy(mdp, mu)
     H = causal_entropy(mu)
-    certs = ((lp_cert,) if lp_cert is not None else ()) + (sol.certificate(),)
+    certs = ((lp_cert,) if lp_cert is not None else ()) + (sol.certificate,)
     return MCEResult(
-        method="mce_irl_convex", mu=mu, policy=pi, objective=H, certificate=sol.certificate(), bound=None,
+        method="mce_irl_convex", mu=mu, policy=pi, objective=H, certificate=sol.certificate, bound=None,
         episode_length=ev.episode_length, wall_time=time.perf_counter() - t0, w=w, reward=reward, V=V,
         entropy=H, eps=None if eps_s is None else eps_s / fl.scale,
         eps_min=None if eps_min_s is None else eps_min_s / fl.scale,
         feature_gap=float(np.abs(np.asarray(Phi.T @ mu.ravel()).ravel() - v_hat).sum()),
-        extraction_error=extraction_error, certificates=certs, scale=fl.scale,
+        extraction_error=extraction_error, certificates=certs, scale=fl.scale, resolves=sol.resolves,
+        policy_residual=float(sol.extra["policy_residual"]),
     )

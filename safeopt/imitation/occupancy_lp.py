@@ -4,8 +4,8 @@ Scaling. The flow right-hand side is ``(1 - gamma) d0`` (discounted) or ``d0`` (
 gridworld its entries are ``~1 / N^2``, far below the solvers' absolute tolerances. Every imitation LP is
 positively homogeneous in ``(d0, mu_hat)``: multiplying both by ``scale`` multiplies the optimal ``mu``
 and objective by ``scale`` and leaves the duals unchanged. safeopt therefore solves with
-``scale = 1 / max(b_eq)`` (the largest right-hand side becomes 1) and divides the answer back; the
-certificates stored in results are those of the scaled LP.
+``scale = 1 / rhs_scale(b_eq)`` (:func:`safeopt.solvers.rhs_scale`: the largest right-hand side becomes 1)
+and divides the answer back; the certificates stored in results are those of the scaled LP.
 
 Policy extraction follows eq. 3.13 (``rule="marginal"``). States whose total occupancy is at most
 ``1e-9`` times the largest are treated as unvisited and get, in an SSP, the proper policy of
@@ -24,7 +24,8 @@ from safeopt.errors import InfeasibleError, ModelError, SolverError
 from safeopt.imitation.results import PolicyEvaluation, evaluate_policy
 from safeopt.mdp.model import MDP
 from safeopt.mdp.occupancy import FlowPolytope, flow_constraints, policy_from_occupancy
-from safeopt.solvers import LinearProgram, LPSolution, solve_lp
+from safeopt.solvers import LinearProgram, LPSolution, rhs_scale, solve_lp
+from safeopt.solvers.status import Status
 
 __all__ = [
     "ScaledFlow",
@@ -47,8 +48,7 @@ class ScaledFlow:
 
     def __init__(self, mdp: MDP) -> None:
         self.flow: FlowPolytope = flow_constraints(mdp)
-        bmax = float(np.max(self.flow.b_eq, initial=0.0))
-        self.scale = 1.0 / bmax if bmax > 0 else 1.0
+        self.scale = 1.0 / rhs_scale(self.flow.b_eq)
         self.A_eq = self.flow.A_eq
         self.b_eq = self.flow.b_eq * self.scale
         self.pairs = self.flow.pairs
@@ -64,75 +64,50 @@ def scaled_flow(mdp: MDP) -> ScaledFlow:
     return ScaledFlow(mdp)
 
 
-#: Backends of the imitation LPs besides those of :func:`safeopt.solvers.solve_lp`.
-IMITATION_BACKENDS = ("auto", "ipm")
-
-
 def certified_solve(lp: LinearProgram, *, backend: str, tol: float, what: str, hint: str, mdp: MDP | None = None,
                     **options) -> LPSolution:
-    """Solve ``lp`` and return it only with a verified certificate.
+    """:func:`safeopt.solvers.solve_lp` of ``lp`` (any backend, ``"auto"`` included), with the verdict judged.
 
-    ``backend``: ``"ipm"`` (:mod:`safeopt.solvers.ipm_backend`, the normal-equation interior-point method),
-    ``"auto"`` (``"ipm"`` when every variable has a finite lower bound, falling back to Clarabel if it
-    fails, and Clarabel for LPs with free variables; the certificate's ``solver`` names the backend that
-    produced the answer), or any backend of :func:`safeopt.solvers.solve_lp`. Infeasibility is reported
-    with ``what`` (the LP's name) and ``hint`` (what to change).
-
-    ``mdp``: pass it when ``lp`` is feasible whenever the flow polytope of ``mdp`` is nonempty (true of
-    every imitation LP). A backend's "infeasible" verdict is then checked on the graph
-    (:func:`~safeopt.mdp.properness.doomed_start_states`): if the polytope is provably nonempty, and for
-    an "unbounded" verdict also ``lp`` provably bounded (``c >= 0``, ``lb >= 0``), the verdict is a
-    numerical failure and raises :class:`SolverError` saying so; otherwise :class:`InfeasibleError` names
-    the states of ``d0`` from which no policy terminates.
+    Infeasibility is reported with ``what`` (the LP's name) and ``hint`` (what to change). ``mdp``: pass it
+    when ``lp`` is feasible whenever the flow polytope of ``mdp`` is nonempty (true of every imitation
+    LP). A backend's "infeasible" verdict is then checked on the graph (:func:`judge_on_graph`).
     """
-    from safeopt.solvers.ipm_backend import solve_standard_lp
-
-    try:
-        if backend == "ipm":
-            return solve_standard_lp(lp, tol=tol, **options)
-        if backend == "auto":
-            if np.all(np.isfinite(lp.lb)):
-                try:
-                    return solve_standard_lp(lp, tol=tol)
-                except SolverError:
-                    pass  # e.g. an infeasible LP, which only Clarabel can prove
-            return solve_lp(lp, backend="clarabel", tol=tol, **options)
-        return solve_lp(lp, backend=backend, tol=tol, **options)
-    except InfeasibleError as exc:
-        if mdp is None:
-            raise InfeasibleError(f"{what}: {exc} {hint}", solver=exc.solver, status=exc.status) from exc
-        raise _judge_verdict(lp, exc, what=what, hint=hint, mdp=mdp) from exc
+    verdict = None if mdp is None else (lambda lp_, exc: judge_on_graph(lp_, exc, what=what, mdp=mdp))
+    return solve_lp(lp, backend=backend, tol=tol, what=what, hint=hint, verdict=verdict, **options)
 
 
-def _judge_verdict(lp: LinearProgram, exc: InfeasibleError, *, what: str, hint: str, mdp: MDP) -> SolverError:
-    """The error to raise for a backend's infeasible/unbounded verdict on an imitation LP (see
-    :func:`certified_solve`): proved on the graph, or reported as the numerical failure it is."""
+def judge_on_graph(lp: LinearProgram, exc: InfeasibleError, *, what: str, mdp: MDP) -> SolverError:
+    """The error to raise for a backend's infeasible/unbounded verdict ``exc`` on an LP that is feasible
+    whenever the flow polytope of ``mdp`` is nonempty (:func:`~safeopt.mdp.properness.doomed_start_states`):
+    if the polytope is provably nonempty, and for an "unbounded" verdict also ``lp`` provably bounded
+    (``c >= 0``, ``lb >= 0``), the verdict is a numerical failure and a :class:`SolverError` says so;
+    otherwise :class:`InfeasibleError` names the states of ``d0`` from which no policy terminates."""
     from safeopt.mdp.properness import _list, doomed_start_states
 
     doomed = doomed_start_states(mdp)
     if doomed.size:
         return InfeasibleError(
-            f"{what}: {exc} The flow polytope is empty (proved on the graph): from state(s) {_list(doomed)}, "
+            f"{exc} The flow polytope is empty (proved on the graph): from state(s) {_list(doomed)}, "
             "where d0 has mass, no policy terminates with probability 1 "
             "(safeopt.mdp.properness.almost_sure_termination). Move d0 off them or add transitions towards a "
-            "terminal state.", solver=exc.solver, status=exc.status)
-    unbounded = "unbounded" in str(exc)  # solve_lp's wording for an UNBOUNDED outcome
+            "terminal state.", solver=exc.solver, status=exc.status, reason=exc.reason)
+    unbounded = exc.status == Status.UNBOUNDED
     if unbounded and not (np.all(lp.c >= 0) and np.all(lp.lb >= 0)):
-        return InfeasibleError(f"{what}: {exc} {hint}", solver=exc.solver, status=exc.status)
+        return exc
     proof = ("a proper policy exists from every state of d0's support, so the flow polytope is nonempty and "
              "this LP is feasible" + ("; its objective is >= 0, so it is bounded" if unbounded else ""))
     return SolverError(
         f"{what}: {exc.solver} reported the LP {'unbounded' if unbounded else 'infeasible'} (status "
-        f"{exc.status}), which is false: {proof} (checked on the transition graph). This is a numerical "
+        f"{exc.reason}), which is false: {proof} (checked on the transition graph). This is a numerical "
         "failure of the backend, usually from badly scaled input (mu_hat or features many orders of magnitude "
         "from the occupancy scale of d0, see safeopt.imitation.empirical.flow_scale). Rescale the input or try another "
-        "backend.", solver=exc.solver, status="numerical failure")
+        "backend.", solver=exc.solver, status=Status.NUMERICAL, reason=exc.reason)
 
 
 def check_tolerances(tol, face_tol, tie_tol) -> tuple[float, float, float]:
     """The imitation LPs' ``(tol, face_tol, tie_tol)`` as floats; :class:`ModelError` unless ``tol`` and
     ``tie_tol`` are finite and ``> 0`` and ``face_tol`` finite and ``>= 0``."""
-    from safeopt.solvers.lp import check_tol
+    from safeopt.solvers.certification import check_tol
 
     return check_tol(tol), check_tol(face_tol, "face_tol", allow_zero=True), check_tol(tie_tol, "tie_tol")
 
@@ -271,6 +246,6 @@ def extract_policy(mdp: MDP, mu: np.ndarray) -> tuple[np.ndarray, PolicyEvaluati
         raise SolverError(
             f"the policy extracted from the LP's occupancy measure is improper ({exc}); the LP solution is "
             "not the occupancy of a proper policy. Use tie_break='shortest' or another backend.",
-            solver="extraction", status="improper policy",
+            solver="extraction", status=Status.NUMERICAL, reason="improper policy",
         ) from exc
     return pi, ev, float(np.abs(ev.mu - mu).sum())

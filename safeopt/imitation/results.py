@@ -2,16 +2,18 @@
 
 Every result holds the returned ``policy`` (``(S, A)`` stochastic), the occupancy ``mu`` (``(S, A)``,
 scaled as in :mod:`safeopt.mdp.occupancy`), the method's ``objective``, the optimisation
-``certificate`` (a dict of primal residual, dual residual and duality gap, or ``None`` for methods with
-no convex program), the theoretical ``bound`` where one applies, and ``episode_length``: the expected
+``certificate`` (a :class:`~safeopt.solvers.certification.Certificate`: primal residual, dual residual,
+gap, tolerance, status and backend of the method's last program, or ``None`` for behaviour cloning, which
+solves none), the theoretical ``bound`` where one applies, and ``episode_length``: the expected
 number of steps from ``d0`` under the returned policy (SSP), ``1 / (1 - gamma)`` when discounted.
 Arrays in a result are read-only.
 
 Sign convention: ``objective`` is the quantity the method optimises, in the sense and units stated by
 each result class (for example ``||Phi^T (mu - mu_hat)||_1``, minimised, or LPAL's margin ``beta``,
-maximised). ``certificate["objective"]`` is the same number; ``certificate["program_objective"]`` is
-``c'x`` of the (scaled, minimisation-form) program the backend solved, which may differ in sign and
-scale. ``print(res)`` shows a one-line summary (scalars, array shapes), not the arrays.
+maximised). ``to_dict()["objective"]`` (the output form) is the same number; ``certificate.primal_objective``
+(``to_dict()["program_objective"]``) is ``c'x`` of the (scaled, minimisation-form) program the backend
+solved, which may differ in sign and scale. ``print(res)`` shows a one-line summary (scalars, array
+shapes), not the arrays.
 """
 
 from __future__ import annotations
@@ -22,6 +24,7 @@ import numpy as np
 
 from safeopt.errors import ModelError
 from safeopt.mdp.model import MDP
+from safeopt.solvers.certification import Certificate
 
 __all__ = [
     "ImitationResult",
@@ -51,19 +54,22 @@ class ImitationResult:
     mu: np.ndarray
     policy: np.ndarray
     objective: float
-    certificate: dict | None
+    certificate: Certificate | None
     bound: float | None
     episode_length: float
     wall_time: float
 
     def __post_init__(self) -> None:
         _freeze(self)
-        cert = self.certificate
-        if isinstance(cert, dict) and "objective" in cert and "program_objective" not in cert:
-            # One sign convention: certificate["objective"] is the result's objective; the backend's c'x of
-            # the scaled minimisation program it solved is kept as program_objective.
-            cert = {**cert, "program_objective": cert["objective"], "objective": self.objective}
-            object.__setattr__(self, "certificate", cert)
+
+    def to_dict(self) -> dict | None:
+        """The certificate as a plain dict (output), ``None`` without one. One sign convention:
+        ``objective`` is the result's objective; ``program_objective`` the backend's ``c'x`` of the scaled
+        minimisation program it solved."""
+        if self.certificate is None:
+            return None
+        return {**self.certificate.to_dict(), "objective": self.objective,
+                "program_objective": self.certificate.primal_objective}
 
     def __repr__(self) -> str:
         from safeopt.summary import summary_repr

@@ -26,6 +26,7 @@ import scipy.sparse.linalg as spla
 
 from safeopt.errors import ModelError, SolverError
 from safeopt.mdp.model import MDP
+from safeopt.solvers.status import Status
 
 __all__ = ["SoftSolution", "soft_value_iteration", "soft_occupancy", "soft_policy", "finite_horizon_soft_policy",
            "logsumexp_rows"]
@@ -119,7 +120,7 @@ def _soft_policy_iteration(mdp: MDP, R, *, tol: float, max_iter: int, max_episod
         f"soft policy iteration did not converge in {max_iter} improvements (residual "
         f"{np.max(np.abs(V_new - V)):.3g}); raise max_iter or use a finite horizon.",
         solver="soft_policy_iteration",
-        status="max_iter",
+        status=Status.MAX_ITER,
     )
 
 
@@ -214,7 +215,7 @@ def _soft_value_sweeps(mdp: MDP, R: np.ndarray, *, tol: float, max_iter: int):
             Q = R + mdp.gamma * (mdp.P @ V).reshape(S, A)
             return V, Q, res, it
     raise SolverError(f"soft value iteration did not converge in {max_iter} sweeps (residual {res:.3g}); raise "
-                      "max_iter or use method='policy'.", solver="soft_value_iteration", status="max_iter")
+                      "max_iter or use method='policy'.", solver="soft_value_iteration", status=Status.MAX_ITER)
 
 
 def soft_value_iteration(mdp: MDP, R, *, horizon: int | None = None, method: str = "policy",

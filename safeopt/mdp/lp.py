@@ -45,8 +45,9 @@ from safeopt.mdp.properness import (
     check_ssp_assumptions,
     improper_states,
 )
-from safeopt.solvers import DEFAULT_TOL, LinearProgram, LPSolution, solve_lp, verified_solution
-from safeopt.solvers.lp import check_tol
+from safeopt.solvers import DEFAULT_TOL, LinearProgram, LPSolution, rhs_scale, solve_lp, verified_solution
+from safeopt.solvers.certification import check_tol
+from safeopt.solvers.status import Status
 
 __all__ = ["MDPLPResult", "dual_lp", "primal_lp", "solve_dual_lp", "solve_primal_lp"]
 
@@ -115,13 +116,18 @@ class MDPLPResult:
     which: str
     repairs: int = 0
 
-    def certificate(self) -> dict:
-        """The certificate as a dict. ``objective`` is :attr:`objective` (the LP optimum, same sign);
-        ``program_objective`` is ``c'x`` of the minimisation program the backend solved (for the dual LP,
-        ``-sum mu * R``)."""
-        cert = self.solution.certificate()
+    @property
+    def certificate(self):
+        """The :class:`~safeopt.solvers.certification.Certificate` of :attr:`solution` (the LP with ``d0``)."""
+        return self.solution.certificate
+
+    def to_dict(self) -> dict:
+        """The certificate as a dict (output). ``objective`` is :attr:`objective` (the LP optimum, same
+        sign); ``program_objective`` is ``c'x`` of the minimisation program the backend solved (for the
+        dual LP, ``-sum mu * R``)."""
+        cert = self.solution.to_dict()
         return {"lp": self.which, **cert, "objective": self.objective, "program_objective": cert["objective"],
-                "bound": self.bound, "repairs": self.repairs, "weighted": self.weighted.certificate()}
+                "bound": self.bound, "repairs": self.repairs, "weighted": self.weighted.to_dict()}
 
     def __repr__(self) -> str:
         from safeopt.summary import summary_repr
@@ -145,7 +151,7 @@ def primal_lp(mdp: MDP, flow: FlowPolytope | None = None) -> LinearProgram:
     return LinearProgram(c=F.b_eq, A_ub=-F.A_eq.T.tocsr(), b_ub=-mdp.R.ravel()[F.pairs], lb=-np.inf)
 
 
-def _diagnose_infeasible(mdp: MDP, exc: SolverError, which: str) -> SolverError:
+def _diagnose_infeasible(mdp: MDP, exc: InfeasibleError, which: str) -> SolverError:
     """A backend's infeasible/unbounded verdict on a planning LP, judged. The SSP assumptions were
     checked on the graph before solving (:func:`~safeopt.mdp.properness.check_ssp_assumptions`), and a
     discounted LP always has an optimum, so the LP has one: the verdict is a numerical failure."""
@@ -154,13 +160,7 @@ def _diagnose_infeasible(mdp: MDP, exc: SolverError, which: str) -> SolverError:
     return SolverError(
         f"{which} LP of {mdp!r}: {exc.solver} reported it infeasible or unbounded (status {exc.status}), which is "
         f"false: {why}, so the LP has an optimum. This is a numerical failure of the backend; try another "
-        "backend (or 'structured').", solver=exc.solver, status="numerical failure")
-
-
-def _scale(b: np.ndarray) -> float:
-    """Factor that brings the right-hand side ``(1 - gamma) d0`` to max 1 (tiny rhs hurt IPMs)."""
-    m = float(np.max(np.abs(b), initial=0.0))
-    return m if m > 0 else 1.0
+        "backend (or 'structured').", solver=exc.solver, status=Status.NUMERICAL, reason=exc.reason)
 
 
 def _weight(F: FlowPolytope, gamma: float) -> np.ndarray:
@@ -194,27 +194,25 @@ def _structured(mdp: MDP, lp: LinearProgram, F: FlowPolytope, which: str, tol: f
     if not mdp.is_episodic:
         mu_w /= 1.0 - mdp.gamma
     wall = time.perf_counter() - t0
-    status = f"policy iteration converged in {pi_res.iterations} improvements"
-    return verified_solution(lp, *_pair(which, pi_res.V[F.states], F.from_full(mu_w)), status=status,
+    reason = f"policy iteration converged in {pi_res.iterations} improvements"
+    return verified_solution(lp, *_pair(which, pi_res.V[F.states], F.from_full(mu_w)), reason=reason,
                              solver=STRUCTURED, wall_time=wall, iterations=pi_res.iterations, tol=tol)
 
 
 def _backend(mdp: MDP, lp_w: LinearProgram, F: FlowPolytope, which: str, backend: str, tol: float,
              options: dict) -> LPSolution:
-    """Solve the weighted LP ``lp_w`` on ``backend`` with its right-hand side scaled to max 1 (tiny
-    ``(1 - gamma) w`` entries hurt interior-point solvers), then certify the unscaled answer on ``lp_w``.
-    A backend that needs bounded-below variables (``"ipm"``) solves the primal LP through its dual: the
+    """Solve the weighted LP ``lp_w`` on ``backend`` with its right-hand side scaled to max 1
+    (:func:`safeopt.solvers.rhs_scale`), then certify the unscaled answer on ``lp_w``. A backend that
+    needs bounded-below variables (``"ipm"``, when named) solves the primal LP through its dual: the
     pair ``(V, mu)`` is the same, only the roles of the variables and the multipliers swap."""
     b = lp_w.b_eq if which == "dual" else lp_w.c
-    k = _scale(b)
+    k = rhs_scale(b)
     solve_as = "dual" if backend in BOUNDED_BACKENDS else which
     scaled = _with_rhs(dual_lp(mdp, F) if solve_as == "dual" else primal_lp(mdp, F), solve_as, b / k)
-    try:
-        s = solve_lp(scaled, backend=backend, tol=tol, **options)
-    except InfeasibleError as exc:  # judged, never believed: the assumptions were checked up front
-        raise _diagnose_infeasible(mdp, exc, which) from exc
+    s = solve_lp(scaled, backend=backend, tol=tol, verdict=lambda lp, exc: _diagnose_infeasible(mdp, exc, which),
+                 **options)  # a verdict is judged, never believed: the assumptions were checked up front
     mu_vec, V_vec = (s.x * k, s.y_eq) if solve_as == "dual" else (s.y_ub * k, s.x)
-    return verified_solution(lp_w, *_pair(which, V_vec, mu_vec), status=s.status, solver=s.solver,
+    return verified_solution(lp_w, *_pair(which, V_vec, mu_vec), reason=s.certificate.reason, solver=s.solver,
                              wall_time=s.wall_time, iterations=s.iterations, tol=tol)
 
 
@@ -247,7 +245,7 @@ def _solve(mdp: MDP, which: str, backend: str, tol: float, options: dict) -> MDP
     policy, V_pi, repairs = _repaired_greedy(mdp, V)
     mu = occupancy(mdp, policy)
     sol = verified_solution(lp, *_pair(which, V[F.states], F.from_full(mu)),
-                            status=f"{weighted.status}; greedy policy evaluated on every state",
+                            reason=f"{weighted.certificate.reason}; greedy policy evaluated on every state",
                             solver=weighted.solver, wall_time=weighted.wall_time, iterations=weighted.iterations,
                             tol=tol)
     objective = float((mu * mdp.R).sum()) if which == "dual" else float(F.b_eq @ V[F.states])
@@ -263,7 +261,8 @@ def _repaired_greedy(mdp: MDP, V: np.ndarray) -> tuple[np.ndarray, np.ndarray, i
         raise SolverError(
             f"the LP's values are not V*: their greedy policy is improper from state(s) "
             f"{_list(improper_states(mdp, policy))}, which cannot be optimal under the SSP assumptions. "
-            "Try another backend or a tighter tol.", solver="planning LP", status="improper greedy policy")
+            "Try another backend or a tighter tol.", solver="planning LP", status=Status.NUMERICAL,
+            reason="improper greedy policy")
     V_pi = policy_evaluation(mdp, policy)
     if np.array_equal(greedy_policy(mdp, V_pi, current=policy), policy):
         return policy, V_pi, 0
@@ -274,8 +273,9 @@ def _repaired_greedy(mdp: MDP, V: np.ndarray) -> tuple[np.ndarray, np.ndarray, i
 def solve_dual_lp(mdp: MDP, *, backend: str = "auto", tol: float = DEFAULT_TOL, **options) -> MDPLPResult:
     """Solve the occupancy-measure LP (thesis eq. 3.12), discounted or SSP, with a verified certificate.
 
-    ``backend``: ``"auto"`` (the default everywhere in safeopt, :data:`safeopt.solvers.DEFAULT_BACKEND`;
-    Clarabel here), ``"structured"`` or any LP backend of :mod:`safeopt.solvers` (``options`` go to it).
+    ``backend``: ``"auto"`` (the default everywhere in safeopt, :func:`safeopt.solvers.choose_backend`:
+    ``"ipm"`` for the dual LP from 100 state-action pairs on, Clarabel for the primal LP, whose values are
+    free variables), ``"structured"`` or any LP backend of :mod:`safeopt.solvers` (``options`` go to it).
     Raises :class:`InfeasibleError` with the reason in MDP terms (for an SSP: which states have no
     proper policy, or which can loop forever with nonnegative reward), :class:`SolverError` otherwise.
     """

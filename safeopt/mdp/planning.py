@@ -17,7 +17,7 @@ import scipy.sparse.linalg as spla
 from safeopt.errors import ModelError
 from safeopt.mdp.model import MDP, check_count, require_mdp
 from safeopt.mdp.properness import _list, check_ssp_assumptions, improper_states, proper_policy, require_proper
-from safeopt.solvers.lp import check_tol
+from safeopt.solvers.certification import check_tol
 
 __all__ = [
     "PlanningResult",

@@ -38,17 +38,18 @@ def _result_classes() -> dict[str, type]:
     from safeopt.imitation.results import BCResult, ImitationResult, L1Result, LPALResult, MaxEntResult, MaxMarginResult
     from safeopt.mdp.lp import MDPLPResult
     from safeopt.mdp.planning import PlanningResult
+    from safeopt.solvers.certification import Certificate
     from safeopt.solvers.lp import LPSolution
 
-    classes = (MDPLPResult, LPSolution, PlanningResult, ImitationResult, L1Result, LPALResult, MaxMarginResult,
-               MaxEntResult, BCResult, MCEResult, GAILResult)
+    classes = (MDPLPResult, LPSolution, Certificate, PlanningResult, ImitationResult, L1Result, LPALResult,
+               MaxMarginResult, MaxEntResult, BCResult, MCEResult, GAILResult)
     return {c.__name__: c for c in classes}
 
 
 #: Names of the result classes that :func:`load` rebuilds (filled on first use).
-RESULT_CLASSES: tuple[str, ...] = ("MDPLPResult", "LPSolution", "PlanningResult", "ImitationResult", "L1Result",
-                                   "LPALResult", "MaxMarginResult", "MaxEntResult", "BCResult", "MCEResult",
-                                   "GAILResult")
+RESULT_CLASSES: tuple[str, ...] = ("MDPLPResult", "LPSolution", "Certificate", "PlanningResult", "ImitationResult",
+                                   "L1Result", "LPALResult", "MaxMarginResult", "MaxEntResult", "BCResult",
+                                   "MCEResult", "GAILResult")
 
 
 # ---------------------------------------------------------------------- encoding of dataclass results
@@ -63,6 +64,11 @@ def _encode(obj, prefix: str, arrays: dict) -> dict:
             spec[f.name] = {"t": "array"}
         elif dataclasses.is_dataclass(v) and type(v).__name__ in RESULT_CLASSES:
             spec[f.name] = {"t": "object", "class": type(v).__name__, "fields": _encode(v, key + ".", arrays)}
+        elif isinstance(v, tuple) and v and all(dataclasses.is_dataclass(i) and type(i).__name__ in RESULT_CLASSES
+                                                for i in v):  # e.g. the certificates of an imitation result
+            spec[f.name] = {"t": "objects", "items": [{"class": type(i).__name__,
+                                                       "fields": _encode(i, f"{key}.{k}.", arrays)}
+                                                      for k, i in enumerate(v)]}
         elif isinstance(v, tuple):
             spec[f.name] = {"t": "tuple", "v": list(v)}
         else:
@@ -83,6 +89,9 @@ def _decode(cls_name: str, spec: dict, prefix: str, arrays: dict, classes: dict)
             kwargs[name] = arrays[key]
         elif t == "object":
             kwargs[name] = _decode(item["class"], item["fields"], key + ".", arrays, classes)
+        elif t == "objects":
+            kwargs[name] = tuple(_decode(i["class"], i["fields"], f"{key}.{k}.", arrays, classes)
+                                 for k, i in enumerate(item["items"]))
         elif t == "tuple":
             kwargs[name] = tuple(item["v"])
         else:

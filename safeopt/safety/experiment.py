@@ -129,6 +129,9 @@ def run_gridworld_experiment(
     rng:
         Draws the reward and the demonstrations.
     """
+    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 2:
+        raise ModelError(f"the gridworld experiment needs n >= 2 (an n x n grid with a start cell that is neither "
+                         f"the terminal corner nor forbidden); got n = {n!r}.")
     grid = GridWorld(n, n, slip=slip, forbidden=default_forbidden(n) if forbidden is None else forbidden)
     F = grid.forbidden_mask
     reward = grid.random_reward(rng)
@@ -137,6 +140,9 @@ def run_gridworld_experiment(
     safe_start = ~F & ~grid.terminal_mask & ~unsafe_reach.mask
     if not safe_start.any():
         safe_start = ~F & ~grid.terminal_mask
+    if not safe_start.any():  # checked before d0 is formed: no 0 / 0 warning ahead of the error
+        raise ModelError(f"every cell of the {n}x{n} grid is forbidden or terminal: there is no start cell. "
+                         "Forbid fewer cells.")
     mdp = grid.to_mdp(reward, d0=safe_start / safe_start.sum())
     unsafe = {"one-step": unsafe_states(mdp, F, delta, definition="one-step"), "reach": unsafe_reach}
 

@@ -43,6 +43,7 @@ from safeopt.errors import ModelError, SolverError
 from safeopt.mdp.model import MDP, require_mdp
 from safeopt.mdp.properness import _union_graph, backward_reachable
 from safeopt.safety.forbidden import state_mask
+from safeopt.solvers.status import Status
 
 __all__ = ["ReachResult", "reach_probability", "avoid_forever_states", "end_component_states"]
 
@@ -187,7 +188,7 @@ def _solve_transient(Q: sp.spmatrix, b: np.ndarray) -> tuple[np.ndarray, float, 
             f"the reachability system is singular ({exc}); this indicates a bug in the graph "
             "precomputation, please report it.",
             solver="scipy.splu",
-            status="singular",
+            status=Status.NUMERICAL, reason="singular",
         ) from exc
     x = lu.solve(b)
     t = lu.solve(np.ones(n))
@@ -334,7 +335,7 @@ def _optimise(mdp: MDP, F: np.ndarray, *, maximise: bool, max_iter: int = 10_000
             raise SolverError(
                 f"policy iteration for P{'max' if maximise else 'min'} did not converge in {max_iter} steps.",
                 solver="policy_iteration",
-                status="max_iter",
+                status=Status.MAX_ITER,
             )
         x, residual, bound_eval = _evaluate(mdp.transition_under(policy), F, mdp.terminal)
         Qsa = (mdp.P @ x).reshape(S, A)

@@ -11,7 +11,7 @@ The left side of the last row is the expected number of *entries* into ``F`` fro
 ``F`` counts as an entry), linear in ``mu``. Since the number of entries is ``>= 1`` on the event "ever
 enter ``F``", Markov's inequality gives ``P(ever enter F) <= E[entries] <= delta`` for the policy
 ``pi_mu(a|s) = mu(s,a) / sum_a' mu(s,a')`` extracted from any feasible ``mu`` (its true occupancy is
-``<=`` ``mu`` state-wise, and the row's coefficients are nonnegative). ``bound="visits"`` uses the
+``<=`` ``mu`` state-wise, and the row's coefficients are nonnegative). ``count="visits"`` uses the
 looser expected number of visits ``sum_{s in F, a} mu(s, a)`` instead (the natural first guess; visits
 ``>=`` entries). The row only bounds ``P(fail)`` from above, so ``delta`` can be infeasible for the LP
 although a policy with ``P(fail) <= delta`` exists (``Pmin <= min E[entries]``); the error states the
@@ -34,16 +34,19 @@ import scipy.sparse as sp
 from safeopt.errors import InfeasibleError, ModelError, SolverError
 from safeopt.imitation.empirical import check_occupancy
 from safeopt.imitation.features import feature_matrix
+from safeopt.imitation.occupancy_lp import certified_solve
 from safeopt.mdp.model import MDP
 from safeopt.mdp.occupancy import flow_constraints, policy_from_occupancy
 from safeopt.safety.certificate import SafetyCertificate, certify_policy
 from safeopt.safety.forbidden import check_delta, state_mask
 from safeopt.safety.reach import reach_probability
-from safeopt.solvers import DEFAULT_TOL, LinearProgram, LPSolution, solve_lp
+from safeopt.solvers import DEFAULT_TOL, LinearProgram, LPSolution, rhs_scale
+from safeopt.solvers.status import Status
 
-__all__ = ["SafeImitationResult", "safe_imitation_lp", "safety_row", "BOUNDS"]
+__all__ = ["SafeImitationResult", "safe_imitation_lp", "safety_row", "COUNTS"]
 
-BOUNDS = ("entries", "visits")
+#: Which expected count the safety row constrains (``count=``): entries into the forbidden set, or visits.
+COUNTS = ("entries", "visits")
 
 
 @dataclass(frozen=True, eq=False)
@@ -62,7 +65,7 @@ class SafeImitationResult:
         The constrained quantity (expected entries or visits from ``d0``) at ``mu``.
     min_achievable:
         The smallest value of that quantity over the flow polytope.
-    delta, bound:
+    delta, count:
         The threshold and which quantity was constrained (``"entries"`` or ``"visits"``).
     certificate:
         :class:`~safeopt.safety.certificate.SafetyCertificate` of ``policy``: its exact failure
@@ -79,44 +82,38 @@ class SafeImitationResult:
     safety_value: float
     min_achievable: float
     delta: float
-    bound: str
+    count: str
     certificate: SafetyCertificate
     solutions: tuple[LPSolution, ...]
     wall_time: float
 
 
-def safety_row(mdp: MDP, forbidden, *, bound: str = "entries") -> tuple[np.ndarray, float]:
+def safety_row(mdp: MDP, forbidden, *, count: str = "entries") -> tuple[np.ndarray, float]:
     """Coefficients ``c`` ``(S, A)`` and constant ``c0`` with ``E[count from d0] = c0 + sum c * mu``.
 
-    ``bound="entries"``: ``c(s, a) = P(F | s, a)`` for ``s`` not in ``F`` (0 in ``F``), ``c0 = d0(F)``.
-    ``bound="visits"``: ``c(s, a) = 1`` for ``s`` in ``F``, ``c0 = 0``. ``mu`` is the SSP occupancy.
+    ``count="entries"``: ``c(s, a) = P(F | s, a)`` for ``s`` not in ``F`` (0 in ``F``), ``c0 = d0(F)``.
+    ``count="visits"``: ``c(s, a) = 1`` for ``s`` in ``F``, ``c0 = 0``. ``mu`` is the SSP occupancy.
     """
     F = state_mask(mdp, forbidden)
     S, A = mdp.n_states, mdp.n_actions
-    if bound == "entries":
+    if count == "entries":
         c = np.asarray(mdp.P @ F.astype(float)).reshape(S, A) * (~F)[:, None]
         c0 = float(mdp.d0[F].sum())
-    elif bound == "visits":
+    elif count == "visits":
         c = np.repeat(F.astype(float)[:, None], A, axis=1)
         c0 = 0.0
     else:
-        raise ModelError(f"bound must be one of {BOUNDS}; got {bound!r}.")
+        raise ModelError(f"count must be one of {COUNTS}; got {count!r}.")
     c[mdp.terminal] = 0.0
     return c, c0
 
 
 def _solve(lp: LinearProgram, *, backend: str, tol: float, what: str, mdp: MDP | None = None,
            **options) -> LPSolution:
-    """``solve_lp``; with ``mdp`` (an LP feasible whenever the flow polytope is nonempty) an infeasible
-    verdict is judged on the graph (:func:`safeopt.imitation.occupancy_lp.certified_solve`)."""
-    try:
-        return solve_lp(lp, backend=backend, tol=tol, **options)
-    except InfeasibleError as exc:
-        if mdp is not None:
-            from safeopt.imitation.occupancy_lp import _judge_verdict
-
-            raise _judge_verdict(lp, exc, what=f"safe_imitation_lp ({what})", hint="", mdp=mdp) from exc
-        raise InfeasibleError(f"safe_imitation_lp ({what}): {exc}", solver=exc.solver, status=exc.status) from exc
+    """:func:`safeopt.imitation.occupancy_lp.certified_solve` named for this LP; with ``mdp`` (an LP
+    feasible whenever the flow polytope is nonempty) an infeasible verdict is judged on the graph."""
+    return certified_solve(lp, backend=backend, tol=tol, what=f"safe_imitation_lp ({what})", hint="", mdp=mdp,
+                           **options)
 
 
 def safe_imitation_lp(
@@ -126,7 +123,7 @@ def safe_imitation_lp(
     forbidden,
     delta,
     *,
-    bound: str = "entries",
+    count: str = "entries",
     tie_break: str = "shortest",
     margin: float = 1e-6,
     face_tol: float = 1e-6,
@@ -150,7 +147,7 @@ def safe_imitation_lp(
         Boolean mask ``(S,)`` or indices (nonempty, not terminal).
     delta:
         Bound in ``(0, 1]`` on the failure probability from ``d0``.
-    bound:
+    count:
         ``"entries"`` (default, tighter) or ``"visits"``: which expected count is constrained.
     tie_break:
         ``"shortest"`` (second LP: shortest expected episode on the optimal face) or ``"none"``.
@@ -159,13 +156,13 @@ def safe_imitation_lp(
     face_tol:
         Relative slack of the optimal l1 value allowed in the tie-break LP.
     backend, tol, options:
-        Passed to :func:`safeopt.solvers.solve_lp` (default ``"auto"``, the default everywhere in safeopt:
-        Clarabel here); every solution's certificate is checked.
+        Passed to :func:`safeopt.solvers.solve_lp` (default ``"auto"``, the default everywhere in safeopt,
+        :func:`safeopt.solvers.choose_backend`); every solution's certificate is checked.
 
     Raises
     ------
     ModelError
-        Bad input (discounted MDP, shapes, ``delta`` outside ``(0, 1]``, bad ``bound``/``tie_break``).
+        Bad input (discounted MDP, shapes, ``delta`` outside ``(0, 1]``, bad ``count``/``tie_break``).
     InfeasibleError
         If no occupancy meets ``delta``; the message states the smallest achievable value.
     SolverError
@@ -189,9 +186,9 @@ def safe_imitation_lp(
     Phi = sp.identity(S * A, format="csr") if phi is None else feature_matrix(mdp, phi)
     flow = flow_constraints(mdp)
     n = flow.n_variables
-    scale = 1.0 / float(np.max(flow.b_eq, initial=0.0))  # d0 can be tiny: solve for mu * scale
+    scale = 1.0 / rhs_scale(flow.b_eq)  # d0 can be tiny: solve for mu * scale
     b_eq = flow.b_eq * scale
-    c_full, c0 = safety_row(mdp, F, bound=bound)
+    c_full, c0 = safety_row(mdp, F, count=count)
     c_row = c_full.ravel()[flow.pairs]
     rhs = delta - float(margin) * max(delta, 1e-3) - c0
 
@@ -202,11 +199,11 @@ def safe_imitation_lp(
     if min_value > rhs + c0:
         raise InfeasibleError(
             f"no occupancy measure meets delta = {delta:g}: the smallest achievable expected number of "
-            f"{bound} into the forbidden set from d0 is {min_value:.6g} (the LP keeps a margin of "
+            f"{count} into the forbidden set from d0 is {min_value:.6g} (the LP keeps a margin of "
             f"{float(margin) * max(delta, 1e-3):.2g}). Raise delta above {min_value:.6g}, or use "
-            "bound='entries' (tighter than 'visits') if you have not.",
+            "count='entries' (tighter than 'visits') if you have not.",
             solver=sol_min.solver,
-            status="infeasible",
+            status=Status.INFEASIBLE,
         )
 
     # 2. the l1 imitation LP with the safety row; variables (x, p, q), Phi^T x - p + q = Phi^T mu_hat
@@ -245,9 +242,9 @@ def safe_imitation_lp(
             f"delta = {delta:g} (LP safety value {safety_value:.6g}); the LP solution is too inaccurate. "
             "Lower tol, raise margin, or try another backend.",
             solver=sol.solver,
-            status="certificate_failed",
+            status=Status.CERTIFICATE_FAILED,
         )
     for arr in (mu, policy):
         arr.setflags(write=False)
-    return SafeImitationResult(mu, policy, objective, safety_value, min_value, delta, bound, cert,
+    return SafeImitationResult(mu, policy, objective, safety_value, min_value, delta, count, cert,
                                tuple(sols), time.perf_counter() - t0)

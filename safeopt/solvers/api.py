@@ -1,4 +1,13 @@
-"""One entry point for every LP backend: :func:`solve_lp` returns a verified :class:`LPSolution`."""
+"""One entry point for every LP backend: :func:`solve_lp` returns a verified :class:`LPSolution`.
+
+Choosing a backend. ``backend="auto"`` (:data:`DEFAULT_BACKEND`, the default of every safeopt function
+that solves an LP) applies one rule, :func:`choose_backend`: safeopt's normal-equation interior-point
+method (``"ipm"``) for LPs in the standard form it is built for, Clarabel for everything else, and Clarabel
+again if ``"ipm"`` fails. The answer is certified once, here (:func:`safeopt.solvers.certification.verified_solution`),
+whoever produced it; a backend's infeasible or unbounded verdict becomes an
+:class:`~safeopt.errors.InfeasibleError` here, in one place, worded with the caller's ``what`` and ``hint``
+and judged by the caller's ``verdict`` when given.
+"""
 
 from __future__ import annotations
 
@@ -7,36 +16,28 @@ from collections.abc import Callable
 
 import numpy as np
 
-from safeopt.errors import InfeasibleError, ModelError, SolverError
-from safeopt.solvers import clarabel_backend, cvxpy_backend, highs_backend
-from safeopt.solvers.lp import LinearProgram, LPSolution, certify, check_tol
-from safeopt.solvers.raw import INFEASIBLE, OPTIMAL, UNBOUNDED, RawResult
+from safeopt.errors import InfeasibleError, ModelError, SafeoptError, SolverError
+from safeopt.solvers import clarabel_backend, cvxpy_backend, highs_backend, ipm_backend
+from safeopt.solvers.backend_answer import BackendAnswer
+from safeopt.solvers.certification import DEFAULT_TOL, check_tol, verified_solution
+from safeopt.solvers.lp import LinearProgram, LPSolution
+from safeopt.solvers.status import Status
 
-__all__ = ["solve_lp", "verified_solution", "available_backends", "BACKENDS", "DEFAULT_TOL"]
-
-#: Default acceptance tolerance on the scaled residuals and gap.
-DEFAULT_TOL = 1e-7
+__all__ = ["solve_lp", "choose_backend", "available_backends", "BACKENDS", "DEFAULT_BACKEND", "DEFAULT_TOL",
+           "AUTO_IPM_MIN_VARIABLES"]
 
 
 def _highs_ds(lp, *, tol, **opts):
     return highs_backend.solve(lp, tol=tol, method="highs-ds", **opts)
 
 
-def _ipm(lp, *, tol, **opts):
-    # the IPM certifies its own answer through verified_solution; solve_lp certifies it once more
-    from safeopt.solvers import ipm_backend  # imported here: it uses this module's verified_solution
-
-    sol = ipm_backend.solve_standard_lp(lp, tol=tol, **opts)
-    return RawResult(OPTIMAL, sol.status, sol.x, sol.y_eq, sol.y_ub, sol.iterations)
-
-
 #: name -> (solve function, availability check, install hint)
-BACKENDS: dict[str, tuple[Callable[..., RawResult], Callable[[], bool], str]] = {
+BACKENDS: dict[str, tuple[Callable[..., BackendAnswer], Callable[[], bool], str]] = {
     "clarabel": (clarabel_backend.solve, clarabel_backend.available, "pip install clarabel"),
     "highs": (highs_backend.solve, highs_backend.available, "pip install scipy"),
     "highs-ds": (_highs_ds, highs_backend.available, "pip install scipy"),
     "cvxpy": (cvxpy_backend.solve, cvxpy_backend.available, "pip install cvxpy"),
-    "ipm": (_ipm, lambda: True, "built in"),
+    "ipm": (ipm_backend.solve, lambda: True, "built in"),
 }
 
 
@@ -65,28 +66,52 @@ def available_backends() -> list[str]:
     return names
 
 
-#: The default ``backend`` of every safeopt function that solves a program: safeopt's choice per program
-#: (:func:`solve_lp` and the planning LPs: Clarabel; the imitation LPs: safeopt's interior-point method
-#: with Clarabel as fallback, see :func:`safeopt.imitation.occupancy_lp.certified_solve`).
+#: The default ``backend`` of every safeopt function that solves an LP: the rule of :func:`choose_backend`.
 DEFAULT_BACKEND = "auto"
 
+#: ``"auto"`` hands an LP to ``"ipm"`` only from this many variables on: below it Clarabel's setup is as
+#: cheap as the normal equations' and the interior-point method gains nothing.
+AUTO_IPM_MIN_VARIABLES = 100
 
-def solve_lp(lp: LinearProgram, *, backend: str = DEFAULT_BACKEND, tol: float = DEFAULT_TOL,
-             **options) -> LPSolution:
+
+def choose_backend(lp: LinearProgram, options: dict | None = None) -> str:
+    """The backend ``"auto"`` runs first on ``lp``: one rule, by structure and size.
+
+    ``"ipm"`` when ``lp`` is in the standard form the normal-equation method is built for (every
+    variable has a finite lower bound below its upper bound, and there are equality rows, as in the
+    flow polytope of every occupancy LP) and has at least :data:`AUTO_IPM_MIN_VARIABLES` variables, and no
+    ``options`` are given (options under ``"auto"`` are Clarabel settings); ``"clarabel"`` otherwise.
+    :func:`solve_lp` falls back to Clarabel when ``"ipm"`` fails (it cannot prove infeasibility); the
+    certificate's ``backend`` names the backend that produced the answer.
+    """
+    standard = lp.m_eq > 0 and bool(np.all(np.isfinite(lp.lb))) and bool(np.all(lp.lb < lp.ub))
+    return "ipm" if standard and lp.n >= AUTO_IPM_MIN_VARIABLES and not options else "clarabel"
+
+
+Verdict = Callable[[LinearProgram, InfeasibleError], SafeoptError]
+
+
+def solve_lp(lp: LinearProgram, *, backend: str = DEFAULT_BACKEND, tol: float = DEFAULT_TOL, what: str = "",
+             hint: str = "", verdict: Verdict | None = None, **options) -> LPSolution:
     """Solve ``lp`` with ``backend`` and return it only if safeopt's own certificate verifies it.
 
     Parameters
     ----------
     backend:
-        ``"auto"`` (the default, :data:`DEFAULT_BACKEND`: Clarabel here), ``"clarabel"`` (native API),
-        ``"highs"`` (HiGHS interior point via scipy),
+        ``"auto"`` (the default, :data:`DEFAULT_BACKEND`: the rule of :func:`choose_backend`),
+        ``"clarabel"`` (native API), ``"highs"`` (HiGHS interior point via scipy),
         ``"highs-ds"`` (HiGHS dual simplex), ``"cvxpy"`` (pass ``solver="CLARABEL"``, ``"ECOS"``, ...) or
         ``"ipm"`` (safeopt's normal-equation interior-point method, :mod:`safeopt.solvers.ipm_backend`:
         fast on flow polytopes; needs finite lower bounds and cannot prove infeasibility, so it raises
         :class:`SolverError` where the others raise :class:`InfeasibleError`).
     tol:
         Acceptance tolerance for the scaled primal residual, dual residual and duality gap
-        (see :mod:`safeopt.solvers.lp`).
+        (see :mod:`safeopt.solvers.certification`).
+    what, hint:
+        The LP's name and what the user should change; they word an infeasible/unbounded verdict.
+    verdict:
+        ``verdict(lp, error)`` returns the exception to raise for a backend's infeasible or unbounded
+        verdict (for example one judged on the MDP's graph); default: the :class:`InfeasibleError` itself.
     options:
         Passed to the backend.
 
@@ -96,7 +121,8 @@ def solve_lp(lp: LinearProgram, *, backend: str = DEFAULT_BACKEND, tol: float = 
         ``lp`` is not a :class:`LinearProgram`, ``tol`` is not a finite number ``> 0``, or the backend
         rejected an option.
     InfeasibleError
-        The backend proved the program infeasible (or unbounded: the message says which).
+        The backend proved the program infeasible (or unbounded: its status says which), unless
+        ``verdict`` judged otherwise.
     SolverError
         Any other non-optimal status, or an "optimal" answer whose recomputed certificate exceeds
         ``tol`` (the message gives the residuals, so a wrong answer is never returned silently).
@@ -105,64 +131,59 @@ def solve_lp(lp: LinearProgram, *, backend: str = DEFAULT_BACKEND, tol: float = 
         raise ModelError(f"solve_lp needs a safeopt.solvers.LinearProgram; got {type(lp).__name__}.")
     tol = check_tol(tol)
     if backend == DEFAULT_BACKEND:
+        if choose_backend(lp, options) == "ipm":
+            try:
+                return _solve_on("ipm", lp, tol, {}, what, hint, verdict)
+            except InfeasibleError:
+                raise
+            except SolverError:
+                pass  # e.g. an infeasible LP, which only Clarabel can prove
         backend = "clarabel"
+    return _solve_on(backend, lp, tol, options, what, hint, verdict)
+
+
+def _run(backend: str, lp: LinearProgram, tol: float, options: dict) -> tuple[BackendAnswer, float]:
+    """The backend's uncertified answer and the seconds it took; its crashes as safeopt errors."""
     if not isinstance(backend, str) or backend not in BACKENDS:
         raise SolverError(
-            f"unknown LP backend {backend!r}; choose one of {', '.join(BACKENDS)} "
+            f"unknown LP backend {backend!r}; choose one of auto, {', '.join(BACKENDS)} "
             f"(installed: {', '.join(available_backends())}).",
-            solver=backend, status="unknown backend",
+            solver=str(backend), status=Status.UNSUPPORTED, reason="unknown backend",
         )
     fn, ok, hint = BACKENDS[backend]
     if not ok():
         raise SolverError(f"LP backend {backend!r} is not installed: {hint}.", solver=backend,
-                          status="not installed")
+                          status=Status.UNSUPPORTED, reason="not installed")
     t0 = time.perf_counter()
     try:
-        raw = fn(lp, tol=tol, **options)
+        answer = fn(lp, tol=tol, **options)
     except SolverError:
         raise
     except TypeError as exc:  # an unknown or mistyped option (the backends' wording)
         raise ModelError(f"LP backend {backend!r} rejected its options {sorted(options)}: {exc}") from exc
     except Exception as exc:  # a backend crash becomes a SolverError, never a silent wrong answer
         raise SolverError(f"LP backend {backend!r} raised {type(exc).__name__}: {exc}", solver=backend,
-                          status="exception") from exc
-    wall = time.perf_counter() - t0
+                          status=Status.NUMERICAL, reason="exception") from exc
+    return answer, time.perf_counter() - t0
+
+
+def _solve_on(backend: str, lp: LinearProgram, tol: float, options: dict, what: str, hint: str,
+              verdict: Verdict | None) -> LPSolution:
+    """:func:`solve_lp` on one named backend: run, turn a verdict into an error, certify once."""
+    raw, wall = _run(backend, lp, tol, options)
     name = backend if backend != "cvxpy" else f"cvxpy:{options.get('solver', 'CLARABEL').upper()}"
-    if raw.outcome == INFEASIBLE:
-        raise InfeasibleError(f"{name}: the LP is infeasible (status {raw.status}).", solver=name,
-                              status=raw.status)
-    if raw.outcome == UNBOUNDED:
-        raise InfeasibleError(f"{name}: the LP is unbounded (its dual is infeasible; status {raw.status}).",
-                              solver=name, status=raw.status)
-    if raw.outcome != OPTIMAL or raw.x is None:
+    prefix = f"{what}: " if what else ""
+    if raw.status in (Status.INFEASIBLE, Status.UNBOUNDED):
+        said = ("infeasible (status" if raw.status == Status.INFEASIBLE
+                else "unbounded (its dual is infeasible; status")
+        exc = InfeasibleError(f"{prefix}{name}: the LP is {said} {raw.reason})." + (f" {hint}" if hint else ""),
+                              solver=name, status=raw.status, reason=raw.reason)
+        raise (exc if verdict is None else verdict(lp, exc)) from None
+    if raw.status != Status.OPTIMAL or raw.x is None:
         raise SolverError(
-            f"{name} did not reach an optimum (status {raw.status}). Try another backend "
+            f"{prefix}{name} did not reach an optimum (status {raw.reason}). Try another backend "
             f"({', '.join(b for b in available_backends() if b != backend)}) or rescale the problem.",
-            solver=name, status=raw.status,
+            solver=name, status=raw.status, reason=raw.reason,
         )
-    return verified_solution(lp, raw.x, raw.y_eq, raw.y_ub, status=raw.status, solver=name, wall_time=wall,
+    return verified_solution(lp, raw.x, raw.y_eq, raw.y_ub, reason=raw.reason, solver=name, wall_time=wall,
                              iterations=raw.iterations, tol=tol)
-
-
-def verified_solution(lp: LinearProgram, x, y_eq, y_ub, *, status: str, solver: str, wall_time: float,
-                      iterations: int = -1, tol: float = DEFAULT_TOL) -> LPSolution:
-    """Certify ``(x, y_eq, y_ub)`` for ``lp`` and wrap it as an :class:`LPSolution`.
-
-    The one place where any candidate solution (from a backend, or built from the MDP's structure) is
-    accepted; raises :class:`SolverError` with the residuals if the certificate exceeds ``tol``.
-    """
-    tol = check_tol(tol)
-    cert, r = certify(lp, x, y_eq, y_ub)
-    if not cert.ok(tol):
-        raise SolverError(
-            f"{solver} reported {status!r} but its answer fails safeopt's certificate at tol={tol:g}: "
-            f"primal residual {cert.primal_residual:.2e}, dual residual {cert.dual_residual:.2e}, "
-            f"duality gap {cert.duality_gap:.2e}. Try another backend or a looser tol.",
-            solver=solver, status="certificate failed",
-        )
-    return LPSolution(
-        x=np.asarray(x, dtype=float), y_eq=np.asarray(y_eq, dtype=float), y_ub=np.asarray(y_ub, dtype=float),
-        reduced_costs=r, objective=cert.primal_objective, status=status,
-        primal_residual=cert.primal_residual, dual_residual=cert.dual_residual,
-        duality_gap=cert.duality_gap, solver=solver, wall_time=wall_time, iterations=iterations, tol=tol,
-    )

@@ -5,10 +5,32 @@ from __future__ import annotations
 import numpy as np
 import scipy.sparse as sp
 
+from safeopt.solvers.backend_answer import BackendAnswer
 from safeopt.solvers.lp import LinearProgram
-from safeopt.solvers.raw import FAILED, INFEASIBLE, OPTIMAL, UNBOUNDED, RawResult
+from safeopt.solvers.status import Status
 
 NAME = "clarabel"
+
+#: Clarabel's ``SolverStatus`` names -> :class:`~safeopt.solvers.status.Status`. ``AlmostSolved`` is passed on
+#: as optimal for certification: safeopt's own residual check decides. Unlisted names are ``NUMERICAL``.
+STATUS_MAP = {
+    "Solved": Status.OPTIMAL,
+    "AlmostSolved": Status.OPTIMAL,
+    "PrimalInfeasible": Status.INFEASIBLE,
+    "AlmostPrimalInfeasible": Status.INFEASIBLE,
+    "DualInfeasible": Status.UNBOUNDED,
+    "AlmostDualInfeasible": Status.UNBOUNDED,
+    "MaxIterations": Status.MAX_ITER,
+    "MaxTime": Status.MAX_ITER,
+    "NumericalError": Status.NUMERICAL,
+    "InsufficientProgress": Status.NUMERICAL,
+}
+
+
+def status_of(sol) -> tuple[Status, str]:
+    """``(Status, Clarabel's own word)`` of a Clarabel solution (also used by :mod:`safeopt.solvers.conic`)."""
+    word = str(sol.status).split(".")[-1]
+    return STATUS_MAP.get(word, Status.NUMERICAL), word
 
 
 def available() -> bool:
@@ -19,7 +41,7 @@ def available() -> bool:
     return True
 
 
-def solve(lp: LinearProgram, *, tol: float, max_iter: int = 200, verbose: bool = False, **settings) -> RawResult:
+def solve(lp: LinearProgram, *, tol: float, max_iter: int = 200, verbose: bool = False, **settings) -> BackendAnswer:
     """Solve ``lp`` with Clarabel: rows ``[A_eq; A_ub; -I_lb; I_ub] x + s = b``, ``s`` in 0 x R+.
 
     Clarabel's stationarity ``q + A'z = 0`` matches safeopt's conventions row by row, so
@@ -55,15 +77,10 @@ def solve(lp: LinearProgram, *, tol: float, max_iter: int = 200, verbose: bool =
     P = sp.csc_matrix((n, n))
     solver = clarabel.DefaultSolver(P, lp.c, A, b, cones, s)
     sol = solver.solve()
-    status = str(sol.status).split(".")[-1]
+    status, word = status_of(sol)
     iters = int(getattr(sol, "iterations", -1))
-    St = clarabel.SolverStatus
-    if sol.status in (St.PrimalInfeasible, St.AlmostPrimalInfeasible):
-        return RawResult(INFEASIBLE, status, iterations=iters)
-    if sol.status in (St.DualInfeasible, St.AlmostDualInfeasible):
-        return RawResult(UNBOUNDED, status, iterations=iters)
+    if status != Status.OPTIMAL:
+        return BackendAnswer(status, word, iterations=iters)
     x = np.asarray(sol.x, dtype=float)
     z = np.asarray(sol.z, dtype=float)
-    # AlmostSolved is passed on for certification: safeopt's own residual check decides.
-    outcome = OPTIMAL if sol.status in (St.Solved, St.AlmostSolved) else FAILED
-    return RawResult(outcome, status, x, z[: lp.m_eq], z[lp.m_eq : lp.m_eq + lp.m_ub], iters)
+    return BackendAnswer(status, word, x, z[: lp.m_eq], z[lp.m_eq : lp.m_eq + lp.m_ub], iters)

@@ -19,7 +19,7 @@ Whatever Clarabel reports, :func:`certify_conic` recomputes from ``(x, z)`` alon
 * ``dual_residual``: the largest of ``|c + A' z|`` (stationarity), ``max(0, -z1)`` and the violation of
   ``z_exp in K_exp*`` (how far ``v`` must increase: ``max(0, u (1 + log(w / -u)) - v)`` for
   ``u < 0 < w``), divided by ``1 + max(||c||_inf, ||A' z||_inf)``;
-* ``duality_gap``: ``|c'x + b'z| / (1 + |c'x| + |b'z|)``.
+* ``gap`` (the duality gap): ``|c'x + b'z| / (1 + |c'x| + |b'z|)``.
 
 :func:`solve_conic` accepts an answer only if all three are ``<= tol``. Where Clarabel stops at
 ``AlmostSolved`` (its "optimal_inaccurate"), stalls or hits its iteration limit, the program is re-solved
@@ -30,6 +30,7 @@ never returned as optimal.
 
 from __future__ import annotations
 
+import dataclasses
 import time
 import warnings
 from dataclasses import dataclass, field
@@ -38,6 +39,9 @@ import numpy as np
 import scipy.sparse as sp
 
 from safeopt.errors import InfeasibleError, ModelError, SolverError
+from safeopt.solvers.certification import Certificate
+from safeopt.solvers.clarabel_backend import STATUS_MAP, status_of
+from safeopt.solvers.status import Status
 
 __all__ = ["ConicProgram", "ConicSolution", "certify_conic", "solve_conic", "exp_cone_violation",
            "dual_exp_cone_violation"]
@@ -77,32 +81,34 @@ class ConicProgram:
 class ConicSolution:
     """A certified solution: primal ``x`` ``(n,)``, slack ``s = b - A x`` and dual ``z`` (rows of ``A``).
 
-    ``certificate()`` gives the measures of :func:`certify_conic` with the solver, its status, the
-    iterations, the number of re-solves and the wall time (seconds).
+    ``certificate`` is the :class:`~safeopt.solvers.certification.Certificate` of :func:`certify_conic` (its
+    ``reason`` is Clarabel's own word, ``AlmostSolved`` where that was accepted; its ``iterations`` and
+    ``wall_time`` are over all solves); ``resolves`` the number of re-solves, ``extra`` the optional accuracy
+    check of :func:`solve_conic`. ``objective``, ``dual_objective``, ``status``, ``solver``, ``tol``, the
+    residuals, ``wall_time`` and ``iterations`` read the certificate; :meth:`to_dict` is the output form.
     """
 
     x: np.ndarray
     z: np.ndarray
     s: np.ndarray
-    objective: float
-    dual_objective: float
-    status: str
-    primal_residual: float
-    dual_residual: float
-    duality_gap: float
-    solver: str
-    wall_time: float
-    iterations: int
+    certificate: Certificate
     resolves: int
-    tol: float
     extra: dict = field(default_factory=dict)
 
-    def certificate(self) -> dict:
-        return {"solver": self.solver, "status": self.status, "objective": self.objective,
-                "dual_objective": self.dual_objective, "primal_residual": self.primal_residual,
-                "dual_residual": self.dual_residual, "duality_gap": self.duality_gap,
-                "wall_time_s": self.wall_time, "iterations": self.iterations, "resolves": self.resolves,
-                "tol": self.tol, **self.extra}
+    objective = property(lambda self: self.certificate.primal_objective)
+    dual_objective = property(lambda self: self.certificate.dual_objective)
+    status = property(lambda self: self.certificate.status)
+    solver = property(lambda self: self.certificate.backend)
+    tol = property(lambda self: self.certificate.tol)
+    primal_residual = property(lambda self: self.certificate.primal_residual)
+    dual_residual = property(lambda self: self.certificate.dual_residual)
+    duality_gap = property(lambda self: self.certificate.gap)
+    wall_time = property(lambda self: self.certificate.wall_time)
+    iterations = property(lambda self: self.certificate.iterations)
+
+    def to_dict(self) -> dict:
+        """The certificate as a plain dict with the objective, iterations, re-solves and wall time (output)."""
+        return {**self.certificate.to_dict(), "objective": self.objective, "resolves": self.resolves, **self.extra}
 
 
 #: Appended to a failed solve of a discounted program (measured: 20 x 20 and 30 x 30 gridworlds with gamma >= 0.9,
@@ -155,7 +161,7 @@ def certify_conic(prog: ConicProgram, x, z) -> dict:
     return {
         "primal_residual": p_viol / (1.0 + max(_inf(prog.b), _inf(Ax))),
         "dual_residual": d_viol / (1.0 + max(_inf(prog.c), _inf(Atz))),
-        "duality_gap": abs(pobj - dobj) / (1.0 + abs(pobj) + abs(dobj)),
+        "gap": abs(pobj - dobj) / (1.0 + abs(pobj) + abs(dobj)),
         "primal_objective": pobj,
         "dual_objective": dobj,
         "zero_residual": zero_res,
@@ -190,7 +196,7 @@ def _clarabel_once(prog: ConicProgram, tol_inner: float, max_iter: int, verbose:
     st.tol_gap_abs = st.tol_gap_rel = st.tol_feas = tol_inner
     n = prog.c.size
     sol = clarabel.DefaultSolver(sp.csc_matrix((n, n)), prog.c, prog.A, prog.b, cones, st).solve()
-    return sol, str(sol.status).split(".")[-1]
+    return sol, status_of(sol)[1]
 
 
 def solve_conic(prog: ConicProgram, *, tol: float = 1e-7, max_iter: int = 200, verbose: bool = False,
@@ -218,51 +224,56 @@ def solve_conic(prog: ConicProgram, *, tol: float = 1e-7, max_iter: int = 200, v
     SolverError
         No certified answer after the last re-solve; the message holds the last certificate.
     """
-    import clarabel
-
-    St = clarabel.SolverStatus
     t0 = time.perf_counter()
-    iters_total, cert, status, best = 0, None, "not run", None
+    iters_total, cert, word, best, status = 0, None, "not run", None, Status.NUMERICAL
     for attempt, (inner, step, factor) in enumerate(SCHEDULE):
         inner = min(inner, tol / 100)
-        sol, status = _clarabel_once(prog, inner, max_iter * factor, verbose, step)
+        sol, word = _clarabel_once(prog, inner, max_iter * factor, verbose, step)
+        status = STATUS_MAP.get(word, Status.NUMERICAL)
         iters_total += int(sol.iterations)
-        if sol.status in (St.PrimalInfeasible, St.AlmostPrimalInfeasible):
-            raise InfeasibleError(f"clarabel: {what} is infeasible (status {status}).", solver="clarabel",
-                                  status=status)
-        if sol.status in (St.DualInfeasible, St.AlmostDualInfeasible):
-            raise InfeasibleError(f"clarabel: {what} is unbounded (its dual is infeasible; status {status}).",
-                                  solver="clarabel", status=status)
+        if status == Status.INFEASIBLE:
+            raise InfeasibleError(f"clarabel: {what} is infeasible (status {word}).", solver="clarabel",
+                                  status=status, reason=word)
+        if status == Status.UNBOUNDED:
+            raise InfeasibleError(f"clarabel: {what} is unbounded (its dual is infeasible; status {word}).",
+                                  solver="clarabel", status=status, reason=word)
         x, z = np.asarray(sol.x, dtype=float), np.asarray(sol.z, dtype=float)
         if x.size != prog.c.size or not (np.all(np.isfinite(x)) and np.all(np.isfinite(z))):
             continue
-        cert = certify_conic(prog, x, z)
-        ok = max(cert["primal_residual"], cert["dual_residual"], cert["duality_gap"]) <= tol
+        m = certify_conic(prog, x, z)
+        cert = Certificate(m["primal_residual"], m["dual_residual"], m["gap"], tol,
+                           Status.OPTIMAL if max(m["primal_residual"], m["dual_residual"], m["gap"]) <= tol
+                           else Status.CERTIFICATE_FAILED, "clarabel", word, m["primal_objective"],
+                           m["dual_objective"])
         last = attempt == len(SCHEDULE) - 1
-        if ok and (sol.status == St.Solved or (last and sol.status == St.AlmostSolved)):
+        if cert.accepted() and (word == "Solved" or (last and word == "AlmostSolved")):
             r = float(check(x, z)) if check is not None else 0.0
             if best is None or r < best[0]:
-                best = (r, ConicSolution(
-                    x=x, z=z, s=prog.b - prog.A @ x, objective=cert["primal_objective"],
-                    dual_objective=cert["dual_objective"], status=status, primal_residual=cert["primal_residual"],
-                    dual_residual=cert["dual_residual"], duality_gap=cert["duality_gap"], solver="clarabel",
-                    wall_time=0.0, iterations=0, resolves=attempt, tol=tol,
-                    extra={} if check is None else {check_name: r}))
+                best = (r, x, z, cert, attempt)
             if r <= check_tol:
                 break
     if best is not None:
-        r, sol_best = best
+        r, x, z, cert, attempt = best
         if r > check_tol:
             warnings.warn(f"{what}: certified, but its {check_name} {r:.2g} exceeds {check_tol:g} after "
                           f"{len(SCHEDULE) - 1} re-solves (the iterate's accuracy limits it).", UserWarning,
                           stacklevel=3)
-        object.__setattr__(sol_best, "wall_time", time.perf_counter() - t0)
-        object.__setattr__(sol_best, "iterations", iters_total)
-        return sol_best
+        cert = dataclasses.replace(cert, iterations=iters_total, wall_time=time.perf_counter() - t0)
+        return ConicSolution(x=x, z=z, s=prog.b - prog.A @ x, certificate=cert, resolves=attempt,
+                             extra={} if check is None else {check_name: r})
     detail = ("no finite point" if cert is None else
-              f"primal residual {cert['primal_residual']:.2e}, dual residual {cert['dual_residual']:.2e}, "
-              f"duality gap {cert['duality_gap']:.2e}")
+              f"primal residual {cert.primal_residual:.2e}, dual residual {cert.dual_residual:.2e}, "
+              f"duality gap {cert.gap:.2e}")
     raise SolverError(
-        f"clarabel did not solve {what} to a certified optimum (last status {status!r}, {detail}, tol={tol:g}) "
+        f"clarabel did not solve {what} to a certified optimum (last status {word!r}, {detail}, tol={tol:g}) "
         f"after {len(SCHEDULE) - 1} re-solves with tighter tolerances and shorter steps. Loosen tol, rescale "
-        f"the problem, or raise max_iter.{hint}", solver="clarabel", status=status)
+        f"the problem, or raise max_iter.{hint}", solver="clarabel",
+        status=_failure_status(status, cert), reason=word)
+
+
+def _failure_status(last: Status, cert: Certificate | None) -> Status:
+    """The status of a conic solve that returned nothing: Clarabel's own verdict where it was not
+    optimal (``MAX_ITER``, ``NUMERICAL``), else the certificate's (``CERTIFICATE_FAILED``)."""
+    if last != Status.OPTIMAL or cert is None:
+        return last if last != Status.OPTIMAL else Status.NUMERICAL
+    return cert.status if cert.status != Status.OPTIMAL else Status.NUMERICAL

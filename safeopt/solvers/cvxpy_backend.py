@@ -4,8 +4,22 @@ from __future__ import annotations
 
 import numpy as np
 
+from safeopt.solvers.backend_answer import BackendAnswer
 from safeopt.solvers.lp import LinearProgram
-from safeopt.solvers.raw import FAILED, INFEASIBLE, OPTIMAL, UNBOUNDED, RawResult
+from safeopt.solvers.status import Status
+
+#: cvxpy's status strings -> :class:`~safeopt.solvers.status.Status` (the ``_inaccurate`` ones are certified
+#: like the others: safeopt's residual check decides). Unlisted strings are ``NUMERICAL``.
+STATUS_MAP = {
+    "optimal": Status.OPTIMAL,
+    "optimal_inaccurate": Status.OPTIMAL,
+    "infeasible": Status.INFEASIBLE,
+    "infeasible_inaccurate": Status.INFEASIBLE,
+    "unbounded": Status.UNBOUNDED,
+    "unbounded_inaccurate": Status.UNBOUNDED,
+    "user_limit": Status.MAX_ITER,
+    "solver_error": Status.NUMERICAL,
+}
 
 
 def available() -> bool:
@@ -22,7 +36,8 @@ def installed_solvers() -> list[str]:
     return list(cp.installed_solvers())
 
 
-def solve(lp: LinearProgram, *, tol: float, solver: str = "CLARABEL", verbose: bool = False, **options) -> RawResult:
+def solve(lp: LinearProgram, *, tol: float, solver: str = "CLARABEL", verbose: bool = False,
+          **options) -> BackendAnswer:
     """Solve ``lp`` through cvxpy with ``solver`` (any name in ``cvxpy.installed_solvers()``).
 
     cvxpy's duals follow the same Lagrangian ``c'x + y'(A x - b)`` as safeopt's (checked by the
@@ -36,7 +51,7 @@ def solve(lp: LinearProgram, *, tol: float, solver: str = "CLARABEL", verbose: b
     if solver not in cp.installed_solvers():
         raise SolverError(
             f"cvxpy solver {solver!r} is not installed; installed: {', '.join(cp.installed_solvers())}.",
-            solver=f"cvxpy:{solver}", status="not installed",
+            solver=f"cvxpy:{solver}", status=Status.UNSUPPORTED, reason="not installed",
         )
     x = cp.Variable(lp.n)
     cons = []
@@ -57,14 +72,11 @@ def solve(lp: LinearProgram, *, tol: float, solver: str = "CLARABEL", verbose: b
     try:
         prob.solve(solver=solver, verbose=verbose, **options)
     except cp.error.SolverError as exc:
-        return RawResult(FAILED, f"cvxpy SolverError: {exc}")
-    status = str(prob.status)
-    if status in (cp.INFEASIBLE, cp.INFEASIBLE_INACCURATE):
-        return RawResult(INFEASIBLE, status)
-    if status in (cp.UNBOUNDED, cp.UNBOUNDED_INACCURATE):
-        return RawResult(UNBOUNDED, status)
-    if status not in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE) or x.value is None:
-        return RawResult(FAILED, status)
+        return BackendAnswer(Status.NUMERICAL, f"cvxpy SolverError: {exc}")
+    reason = str(prob.status)
+    status = STATUS_MAP.get(reason, Status.NUMERICAL)
+    if status != Status.OPTIMAL or x.value is None:
+        return BackendAnswer(status if status != Status.OPTIMAL else Status.NUMERICAL, reason)
     k = 0
     y_eq, y_ub = np.zeros(0), np.zeros(0)
     if lp.m_eq:
@@ -73,4 +85,4 @@ def solve(lp: LinearProgram, *, tol: float, solver: str = "CLARABEL", verbose: b
     if lp.m_ub:
         y_ub = np.asarray(cons[k].dual_value, dtype=float).ravel()
     iters = int(prob.solver_stats.num_iters or -1) if prob.solver_stats else -1
-    return RawResult(OPTIMAL, status, np.asarray(x.value, dtype=float), y_eq, y_ub, iters)
+    return BackendAnswer(Status.OPTIMAL, reason, np.asarray(x.value, dtype=float), y_eq, y_ub, iters)

@@ -6,8 +6,12 @@ import warnings
 
 import numpy as np
 
+from safeopt.solvers.backend_answer import BackendAnswer
 from safeopt.solvers.lp import LinearProgram
-from safeopt.solvers.raw import FAILED, INFEASIBLE, OPTIMAL, UNBOUNDED, RawResult
+from safeopt.solvers.status import Status
+
+#: scipy's ``linprog`` status codes -> :class:`~safeopt.solvers.status.Status` (4 is "numerical difficulties").
+STATUS_MAP = {0: Status.OPTIMAL, 1: Status.MAX_ITER, 2: Status.INFEASIBLE, 3: Status.UNBOUNDED, 4: Status.NUMERICAL}
 
 
 def available() -> bool:
@@ -18,7 +22,7 @@ def available() -> bool:
     return True
 
 
-def solve(lp: LinearProgram, *, tol: float, method: str = "highs-ipm", **options) -> RawResult:
+def solve(lp: LinearProgram, *, tol: float, method: str = "highs-ipm", **options) -> BackendAnswer:
     """Solve ``lp`` with HiGHS. scipy reports marginals ``d obj / d b``, which are ``-y`` here."""
     from scipy.optimize import linprog
 
@@ -43,14 +47,11 @@ def solve(lp: LinearProgram, *, tol: float, method: str = "highs-ipm", **options
         if "Unrecognized options" in str(w.message):
             raise TypeError(f"unknown HiGHS option(s): {w.message}")
         warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
-    status = f"{res.status}: {res.message}"
+    reason = f"{res.status}: {res.message}"
     iters = int(getattr(res, "nit", -1) or -1)
-    if res.status == 2:
-        return RawResult(INFEASIBLE, status, iterations=iters)
-    if res.status == 3:
-        return RawResult(UNBOUNDED, status, iterations=iters)
-    if res.status != 0 or res.x is None:
-        return RawResult(FAILED, status, iterations=iters)
+    status = STATUS_MAP.get(int(res.status), Status.NUMERICAL)
+    if status != Status.OPTIMAL or res.x is None:
+        return BackendAnswer(status if status != Status.OPTIMAL else Status.NUMERICAL, reason, iterations=iters)
     y_eq = -np.asarray(res.eqlin.marginals) if lp.m_eq else np.zeros(0)
     y_ub = -np.asarray(res.ineqlin.marginals) if lp.m_ub else np.zeros(0)
-    return RawResult(OPTIMAL, status, np.asarray(res.x, dtype=float), y_eq, y_ub, iters)
+    return BackendAnswer(Status.OPTIMAL, reason, np.asarray(res.x, dtype=float), y_eq, y_ub, iters)

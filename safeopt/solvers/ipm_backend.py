@@ -15,9 +15,12 @@ predictor-corrector with separate primal and dual step lengths, Mehrotra's start
 iterative refinement per solve, and a best-iterate safeguard for the endgame, where the normal
 equations lose accuracy.
 
-The answer is never trusted on the method's word: it is converted to safeopt's sign conventions and
-passed through :func:`safeopt.solvers.verified_solution`, which recomputes the primal residual, dual
-residual and duality gap and raises :class:`~safeopt.errors.SolverError` if any exceeds ``tol``.
+The answer is never trusted on the method's word: :func:`solve` converts it to safeopt's sign
+conventions and returns it as a :class:`~safeopt.solvers.backend_answer.BackendAnswer`, which the caller
+(:func:`safeopt.solvers.solve_lp`, or :func:`solve_standard_lp`) certifies once through
+:func:`safeopt.solvers.certification.verified_solution`: it recomputes the primal residual, dual residual and
+duality gap and raises :class:`~safeopt.errors.SolverError` if any exceeds ``tol``. This module imports
+neither :mod:`safeopt.solvers.api` nor the package, so there is no import cycle.
 """
 
 from __future__ import annotations
@@ -30,12 +33,25 @@ import scipy.sparse as sp
 from threadpoolctl import threadpool_limits
 
 from safeopt.errors import SolverError
-from safeopt.solvers import DEFAULT_TOL, LinearProgram, LPSolution, verified_solution
+from safeopt.solvers.backend_answer import BackendAnswer
+from safeopt.solvers.certification import DEFAULT_TOL, verified_solution
+from safeopt.solvers.lp import LinearProgram, LPSolution
 from safeopt.solvers.normal_equations import NormalEquations
+from safeopt.solvers.status import Status
 
-__all__ = ["solve_standard_lp", "NAME", "THREADS_ENV", "default_threads"]
+__all__ = ["solve", "solve_standard_lp", "NAME", "THREADS_ENV", "default_threads", "STATUS_MAP"]
 
 NAME = "ipm"
+
+#: The method's own stopping words -> :class:`~safeopt.solvers.status.Status`. "stalled" and "max_iter" reach
+#: the caller only when the best iterate meets ``tol`` (else the method raises with that status).
+STATUS_MAP = {
+    "optimal": Status.OPTIMAL,
+    "optimal (complementarity exhausted)": Status.OPTIMAL,
+    "stalled": Status.NUMERICAL,
+    "max_iter": Status.MAX_ITER,
+    "diverged": Status.NUMERICAL,
+}
 
 #: iterative-refinement steps per Newton solve, at most (each kept only while it halves the residual)
 _REFINE_STEPS = 3
@@ -61,7 +77,7 @@ def default_threads() -> int:
         n = 0
     if n < 1:
         raise SolverError(f"${THREADS_ENV} must be an integer >= 1 (BLAS threads of the 'ipm' backend); "
-                          f"got {raw!r}.", solver=NAME, status="bad option")
+                          f"got {raw!r}.", solver=NAME, status=Status.UNSUPPORTED, reason="bad option")
     return n
 
 
@@ -115,10 +131,20 @@ def _start(b, c, U, uU, normal):
     return x, y, z, s, w
 
 
-def solve_standard_lp(lp: LinearProgram, *, tol: float = DEFAULT_TOL, max_iter: int = 150,
-                      inner_tol: float | None = None, history: list | None = None,
-                      factor_backend: str = "auto", correctors: int = 2, threads: int | None = None) -> LPSolution:
-    """Solve ``lp`` (finite lower bounds) by the normal-equation IPM.
+def solve_standard_lp(lp: LinearProgram, *, tol: float = DEFAULT_TOL, **options) -> LPSolution:
+    """Solve ``lp`` by the normal-equation IPM (:func:`solve`, whose options it takes) and certify the
+    answer once (:func:`~safeopt.solvers.certification.verified_solution`); the same as
+    ``solve_lp(lp, backend="ipm")``."""
+    t0 = time.perf_counter()
+    ans = solve(lp, tol=tol, **options)
+    return verified_solution(lp, ans.x, ans.y_eq, ans.y_ub, reason=ans.reason, solver=NAME,
+                             wall_time=time.perf_counter() - t0, iterations=ans.iterations, tol=tol)
+
+
+def solve(lp: LinearProgram, *, tol: float = DEFAULT_TOL, max_iter: int = 150,
+          inner_tol: float | None = None, history: list | None = None,
+          factor_backend: str = "auto", correctors: int = 2, threads: int | None = None) -> BackendAnswer:
+    """Solve ``lp`` (finite lower bounds) by the normal-equation IPM; the answer, not yet certified.
 
     Parameters
     ----------
@@ -127,7 +153,7 @@ def solve_standard_lp(lp: LinearProgram, *, tol: float = DEFAULT_TOL, max_iter: 
         bounds are shifted to 0 internally, and inequality rows ``A_ub x <= b_ub`` get slack columns
         ``s >= 0`` (their duals ``y_ub`` are the slacks' reduced costs).
     tol:
-        Acceptance tolerance of safeopt's certificate (:func:`safeopt.solvers.verified_solution`).
+        Acceptance tolerance of safeopt's certificate (:func:`safeopt.solvers.certification.verified_solution`).
     inner_tol:
         The method's own stopping tolerance on its scaled residuals and gap (default
         ``min(tol / 10, 1e-6)``: a loose acceptance ``tol`` does not make the method stop early). Near
@@ -150,24 +176,24 @@ def solve_standard_lp(lp: LinearProgram, *, tol: float = DEFAULT_TOL, max_iter: 
     Raises
     ------
     SolverError
-        If the program has infinite lower bounds, if the iteration limit is reached, or if the
-        certificate fails.
+        If the program has infinite lower bounds or fixed variables (status ``UNSUPPORTED``), or if the
+        method stops (iteration limit, stall, divergence) with its best iterate above ``tol``.
     """
     if threads is None:
         threads = default_threads()
     elif isinstance(threads, bool) or not isinstance(threads, (int, np.integer)) or threads < 1:
-        raise SolverError(f"threads must be an integer >= 1; got {threads!r}.", solver=NAME, status="bad option")
+        raise SolverError(f"threads must be an integer >= 1; got {threads!r}.", solver=NAME,
+                          status=Status.UNSUPPORTED, reason="bad option")
     with threadpool_limits(limits=int(threads), user_api="blas"):
         return _solve(lp, tol=tol, max_iter=max_iter, inner_tol=inner_tol, history=history,
                       factor_backend=factor_backend, correctors=correctors)
 
 
-def _solve(lp, *, tol, max_iter, inner_tol, history, factor_backend, correctors) -> LPSolution:
-    """The method itself (:func:`solve_standard_lp`, whose docstring it follows)."""
-    t0 = time.perf_counter()
+def _solve(lp, *, tol, max_iter, inner_tol, history, factor_backend, correctors) -> BackendAnswer:
+    """The method itself (:func:`solve`, whose docstring it follows)."""
     if not np.all(np.isfinite(lp.lb)):
         raise SolverError("the 'ipm' backend needs finite lower bounds; use backend='clarabel'.",
-                          solver=NAME, status="unsupported")
+                          solver=NAME, status=Status.UNSUPPORTED)
     eps = min(tol / 10.0, 1e-6) if inner_tol is None else inner_tol
     n0, m_eq, m_ub = lp.n, lp.m_eq, lp.m_ub
     if m_ub:  # slack columns: [A_eq 0; A_ub I] (x, s) = (b_eq, b_ub), s >= 0
@@ -201,7 +227,7 @@ def _solve(lp, *, tol, max_iter, inner_tol, history, factor_backend, correctors)
 
     if np.any(U & (uU <= 0)):
         raise SolverError("the 'ipm' backend needs lb < ub for every variable; remove fixed variables first.",
-                          solver=NAME, status="unsupported")
+                          solver=NAME, status=Status.UNSUPPORTED)
     x, y, z, s, w = _start(b, c, U, uU, normal)
     status = "max_iter"
     it = 0
@@ -286,14 +312,14 @@ def _solve(lp, *, tol, max_iter, inner_tol, history, factor_backend, correctors)
             w = np.where(U, w + ad * dw, 0.0)
             if not (np.all(np.isfinite(x)) and np.all(np.isfinite(y))):
                 raise SolverError("the 'ipm' backend diverged (non-finite iterate); try backend='clarabel'.",
-                                  solver=NAME, status="diverged")
+                                  solver=NAME, status=Status.NUMERICAL, reason="diverged")
     x, y = best[1]
     if not status.startswith("optimal") and best[0] > tol:
         raise SolverError(f"the 'ipm' backend stopped ({status}) at scaled residual/gap {best[0]:.2e} > tol = "
-                          f"{tol:g}; try backend='clarabel'.", solver=NAME, status=status)
+                          f"{tol:g}; try backend='clarabel'.", solver=NAME, status=STATUS_MAP[status], reason=status)
     # safeopt's convention: c + A' y_eq = r (reduced costs); here c - A' y = z - w
     x_out = (np.clip(x, 0.0, np.where(U, uU, np.inf)) + lo)[:n0]
     y_orig = np.empty_like(y)
     y_orig[perm] = y
-    return verified_solution(lp, x_out, -y_orig[:m_eq], -y_orig[m_eq:], status=status, solver=NAME,
-                             wall_time=time.perf_counter() - t0, iterations=it, tol=tol)
+    # a stall or the iteration limit with the best iterate within tol is passed on: the certificate decides
+    return BackendAnswer(Status.OPTIMAL, status, x_out, -y_orig[:m_eq], -y_orig[m_eq:], it)

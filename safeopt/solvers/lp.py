@@ -21,36 +21,29 @@ Whatever a backend reports, :func:`certify` recomputes from ``(x, y_eq, y_ub)`` 
   ``d(y) = -b_eq'y_eq - b_ub'y_ub + lb'z_l - ub'z_u``, ``z_l = max(r, 0)``, ``z_u = max(-r, 0)`` on
   finite bounds.
 
-A solution is accepted only if all three are ``<= tol``.
+A solution is accepted only if all three are ``<= tol``. The computation lives in
+:func:`safeopt.solvers.certification.certify`, the one place an LP answer is certified.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 import scipy.sparse as sp
 
 from safeopt.errors import ModelError
 
-__all__ = ["LinearProgram", "LPSolution", "Certificate", "certify", "check_tol"]
+if TYPE_CHECKING:
+    from safeopt.solvers.certification import Certificate
+    from safeopt.solvers.status import Status
+
+__all__ = ["LinearProgram", "LPSolution", "floats"]
 
 
-def check_tol(tol, name: str = "tol", *, allow_zero: bool = False) -> float:
-    """``tol`` as a float; :class:`ModelError` unless it is a finite number ``> 0`` (``>= 0`` with
-    ``allow_zero``): a NaN, infinite, zero or negative tolerance makes every acceptance test vacuous or
-    impossible."""
-    try:
-        t = float(tol)
-    except (TypeError, ValueError):
-        t = float("nan")
-    if not np.isfinite(t) or t < 0 or (t == 0 and not allow_zero):
-        bound = ">= 0" if allow_zero else "> 0"
-        raise ModelError(f"{name} must be a finite number {bound} (a relative tolerance such as 1e-7); got {tol!r}.")
-    return t
-
-
-def _floats(v, name: str) -> np.ndarray:
+def floats(v, name: str) -> np.ndarray:
+    """``v`` as a float array; :class:`ModelError` naming ``name`` if it does not convert."""
     try:
         return np.asarray(v, dtype=float)
     except (TypeError, ValueError) as exc:
@@ -72,7 +65,7 @@ def _sparse_or_none(M, name: str, n: int | None):
 
 
 def _vector(v, name: str, m: int) -> np.ndarray:
-    v = _floats(v, name).ravel()
+    v = floats(v, name).ravel()
     if v.shape != (m,):
         raise ModelError(f"{name} must have {m} entries to match its matrix; got {v.shape[0]}.")
     if not np.all(np.isfinite(v)):
@@ -81,7 +74,7 @@ def _vector(v, name: str, m: int) -> np.ndarray:
 
 
 def _bounds(v, n: int, name: str) -> np.ndarray:
-    v = _floats(v, name)
+    v = floats(v, name)
     if v.ndim == 0:
         v = np.full(n, float(v))
     if v.shape != (n,):
@@ -108,7 +101,11 @@ class LinearProgram:
     ub: np.ndarray | float = np.inf
 
     def __post_init__(self) -> None:
-        c = _floats(self.c, "the objective c").ravel()
+        c = floats(self.c, "the objective c")
+        if c.ndim > 1:
+            raise ModelError(f"the objective c must be a vector of shape (n,); got shape {c.shape}. Flatten it "
+                             "yourself (c.ravel()) if that is the order of your variables.")
+        c = c.ravel()
         if not np.all(np.isfinite(c)):
             raise ModelError("the objective c has NaN or infinite entries.")
         n = c.size
@@ -148,58 +145,6 @@ class LinearProgram:
         return self.A_ub.shape[0]
 
 
-@dataclass(frozen=True)
-class Certificate:
-    """Optimality measures recomputed by safeopt (scaled as in the module docstring)."""
-
-    primal_residual: float
-    dual_residual: float
-    duality_gap: float
-    primal_objective: float
-    dual_objective: float
-
-    def ok(self, tol: float) -> bool:
-        return max(self.primal_residual, self.dual_residual, self.duality_gap) <= tol
-
-
-def _inf(v) -> float:
-    return float(np.max(np.abs(v), initial=0.0))
-
-
-def certify(lp: LinearProgram, x, y_eq, y_ub) -> tuple[Certificate, np.ndarray]:
-    """Recompute primal/dual feasibility and the duality gap of ``(x, y_eq, y_ub)`` for ``lp``.
-
-    Returns the :class:`Certificate` and the reduced costs ``r = c + A_eq'y_eq + A_ub'y_ub`` (shape
-    ``(n,)``). Pure; uses nothing a backend reported beyond the three vectors.
-    """
-    x = _floats(x, "x").ravel()
-    y_eq = _floats(y_eq, "y_eq").ravel()
-    y_ub = _floats(y_ub, "y_ub").ravel()
-    for name, v, size in (("x", x, lp.n), ("y_eq", y_eq, lp.m_eq), ("y_ub", y_ub, lp.m_ub)):
-        if v.size != size:
-            raise ModelError(f"{name} must have {size} entries for this LP; got {v.size}.")
-    Ax_eq, Ax_ub = lp.A_eq @ x, lp.A_ub @ x
-    b_scale = 1.0 + max(_inf(lp.b_eq), _inf(lp.b_ub), _inf(Ax_eq), _inf(Ax_ub))
-    viol = [_inf(Ax_eq - lp.b_eq), np.max(Ax_ub - lp.b_ub, initial=0.0),
-            np.max(lp.lb - x, initial=0.0), np.max(x - lp.ub, initial=0.0)]
-    primal_residual = max(0.0, *viol) / b_scale
-
-    Aty_eq, Aty_ub = lp.A_eq.T @ y_eq, lp.A_ub.T @ y_ub
-    r = lp.c + Aty_eq + Aty_ub
-    c_scale = 1.0 + max(_inf(lp.c), _inf(Aty_eq), _inf(Aty_ub))
-    lb_fin, ub_fin = np.isfinite(lp.lb), np.isfinite(lp.ub)
-    z_l = np.where(lb_fin, np.maximum(r, 0.0), 0.0)
-    z_u = np.where(ub_fin, np.maximum(-r, 0.0), 0.0)
-    dual_viol = np.abs(r - z_l + z_u)  # the part of r that no finite bound can absorb
-    dual_residual = max(_inf(dual_viol), np.max(-y_ub, initial=0.0)) / c_scale
-
-    primal_obj = float(lp.c @ x)
-    dual_obj = float(-lp.b_eq @ y_eq - lp.b_ub @ np.maximum(y_ub, 0.0)
-                     + np.dot(np.where(lb_fin, lp.lb, 0.0), z_l) - np.dot(np.where(ub_fin, lp.ub, 0.0), z_u))
-    gap = abs(primal_obj - dual_obj) / (1.0 + abs(primal_obj) + abs(dual_obj))
-    return Certificate(float(primal_residual), float(dual_residual), float(gap), primal_obj, dual_obj), r
-
-
 @dataclass(frozen=True, eq=False, repr=False)
 class LPSolution:
     """A verified optimal solution of a :class:`LinearProgram` with its certificate.
@@ -209,47 +154,64 @@ class LPSolution:
     x, y_eq, y_ub, reduced_costs:
         Primal point ``(n,)``, equality duals ``(m_eq,)``, inequality duals ``(m_ub,)`` (``>= 0``),
         reduced costs ``(n,)`` (sign conventions in the module docstring).
-    objective:
-        ``c'x``.
-    status:
-        The backend's own status word (for example ``"Solved"``, ``"Optimal"``).
-    primal_residual, dual_residual, duality_gap:
-        Recomputed by safeopt (:func:`certify`), scaled; all ``<= tol`` or the solve raised.
-    solver:
-        Backend name; ``wall_time``: seconds spent in the backend (build + solve); ``iterations``: as
-        reported by the backend (``-1`` if unknown); ``tol``: the acceptance tolerance used.
+    certificate:
+        The :class:`~safeopt.solvers.certification.Certificate` safeopt recomputed (residuals, gap, ``tol``,
+        status, backend, the backend's own word as ``reason``, iterations, seconds spent in the backend);
+        accepted, or the solve raised.
+
+    ``objective`` (``c'x``), ``status``, ``solver``, ``tol``, ``primal_residual``, ``dual_residual``,
+    ``duality_gap``, ``wall_time`` and ``iterations`` read the certificate.
     """
 
     x: np.ndarray
     y_eq: np.ndarray
     y_ub: np.ndarray
     reduced_costs: np.ndarray
-    objective: float
-    status: str
-    primal_residual: float
-    dual_residual: float
-    duality_gap: float
-    solver: str
-    wall_time: float
-    iterations: int = -1
-    tol: float = 1e-7
+    certificate: Certificate
     extra: dict = field(default_factory=dict)
 
-    def certificate(self) -> dict:
-        """The certificate as a plain dict (for printing or JSON)."""
-        return {
-            "solver": self.solver,
-            "status": self.status,
-            "objective": self.objective,
-            "primal_residual": self.primal_residual,
-            "dual_residual": self.dual_residual,
-            "duality_gap": self.duality_gap,
-            "wall_time_s": self.wall_time,
-            "iterations": self.iterations,
-            "tol": self.tol,
-        }
+    @property
+    def wall_time(self) -> float:
+        return self.certificate.wall_time
+
+    @property
+    def iterations(self) -> int:
+        return self.certificate.iterations
+
+    @property
+    def objective(self) -> float:
+        return self.certificate.primal_objective
+
+    @property
+    def status(self) -> Status:
+        return self.certificate.status
+
+    @property
+    def solver(self) -> str:
+        return self.certificate.backend
+
+    @property
+    def tol(self) -> float:
+        return self.certificate.tol
+
+    @property
+    def primal_residual(self) -> float:
+        return self.certificate.primal_residual
+
+    @property
+    def dual_residual(self) -> float:
+        return self.certificate.dual_residual
+
+    @property
+    def duality_gap(self) -> float:
+        return self.certificate.gap
+
+    def to_dict(self) -> dict:
+        """The certificate as a plain dict, with the objective (for output)."""
+        return {**self.certificate.to_dict(), "objective": self.objective}
 
     def __repr__(self) -> str:
-        from safeopt.summary import summary_repr
-
-        return summary_repr(self, first=("solver", "status", "objective", "duality_gap"))
+        c = self.certificate
+        return (f"LPSolution(solver={c.backend!r}, status={c.status.value!r}, objective={self.objective:.6g}, "
+                f"primal_residual={c.primal_residual:.3g}, dual_residual={c.dual_residual:.3g}, gap={c.gap:.3g}, "
+                f"x=<array {self.x.shape}>)")

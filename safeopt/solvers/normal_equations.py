@@ -32,6 +32,7 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
 from safeopt.errors import SolverError
+from safeopt.solvers.status import Status
 
 __all__ = ["NormalEquations", "FACTOR_BACKENDS"]
 
@@ -115,7 +116,8 @@ class NormalEquations:
     def __init__(self, A: sp.spmatrix, n_dense: int = 0, *, backend: str = "auto") -> None:
         if backend != "auto" and backend not in FACTOR_BACKENDS:
             raise SolverError(f"unknown factorisation backend {backend!r}; use 'auto' or one of "
-                              f"{', '.join(FACTOR_BACKENDS)}.", solver="normal equations", status="bad option")
+                              f"{', '.join(FACTOR_BACKENDS)}.", solver="normal equations", status=Status.UNSUPPORTED,
+                              reason="bad option")
         A = sp.csr_matrix(A)
         m = A.shape[0]
         self.k = int(n_dense)
@@ -206,7 +208,7 @@ class NormalEquations:
         else:
             raise SolverError("the normal matrix A D A' could not be factored by any backend "
                               f"({', '.join(FACTOR_BACKENDS)}); try backend='clarabel'.",
-                              solver="normal equations", status="factorisation failed")
+                              solver="normal equations", status=Status.NUMERICAL, reason="factorisation failed")
         if self.k:
             Msd, Mdd = self._dense_blocks(D)
             if self._factor[0] == "cholmod":
@@ -291,7 +293,7 @@ class NormalEquations:
         """``(A D A' + reg I)^{-1} rhs`` for the last :meth:`factor`; ``rhs`` ``(m,)``."""
         if self._factor is None:
             raise SolverError("NormalEquations.solve called before factor().", solver="normal equations",
-                              status="not factored")
+                              status=Status.NUMERICAL, reason="not factored")
         rhs = np.asarray(rhs, dtype=float)
         if not self.k:
             return self._solve_sparse(rhs)

@@ -3,7 +3,8 @@
 - :func:`solve_qp2_batch`: n instances at once, vectorised (what the filters call);
 - :func:`solve_qp2`: one instance (daqp behind safeopt's certificate, or the exact solver);
 - :func:`qp2_residuals`: the certificate, recomputed from (a, lambda) alone;
-- :class:`QPBatchSolution`, :class:`QPCertificate`: answers that carry their certificate.
+- :class:`QPBatchSolution`, :class:`QP2Solution`: answers that carry their certificate (statuses of
+  :class:`~safeopt.solvers.status.Status`).
 
 Theory and tolerances: docs/qp_filter.md, sections 6 and 7.
 """
@@ -15,11 +16,8 @@ from safeopt.solvers.qp2.scalar import ENGINES, solve_qp2
 from safeopt.solvers.qp2.solution import (
     ACCEPT_TOL,
     COND_FACTOR,
-    QP_FAILED,
-    QP_INFEASIBLE,
-    QP_OPTIMAL,
+    QP2Solution,
     QPBatchSolution,
-    QPCertificate,
     acceptance_tolerance,
 )
 
@@ -27,11 +25,8 @@ __all__ = [
     "ACCEPT_TOL",
     "COND_FACTOR",
     "ENGINES",
-    "QP_FAILED",
-    "QP_INFEASIBLE",
-    "QP_OPTIMAL",
+    "QP2Solution",
     "QPBatchSolution",
-    "QPCertificate",
     "acceptance_tolerance",
     "conditioning",
     "qp2_residuals",

@@ -33,8 +33,9 @@ import numpy as np
 from safeopt.errors import ModelError
 from safeopt.solvers.qp2.farkas import farkas_search, pairs
 from safeopt.solvers.qp2.residuals import kkt_residuals
-from safeopt.solvers.qp2.solution import QP_FAILED, QP_INFEASIBLE, QP_OPTIMAL, QPBatchSolution
+from safeopt.solvers.qp2.solution import QPBatchSolution
 from safeopt.solvers.qp2.validation import as_batch, check_chunk, normalised_weight
+from safeopt.solvers.status import Status
 
 __all__ = ["solve_qp2_batch", "conditioning"]
 
@@ -251,8 +252,8 @@ def solve_qp2_batch(a0, G, h, *, W=None, method: str = "active-set", chunk: int 
     chunk:
         Instances per block (a positive integer; bounds the work arrays).
     farkas:
-        Search a Farkas certificate for instances without a KKT point (status :data:`QP_INFEASIBLE`
-        when found). With False they are left :data:`QP_FAILED` (unclassified), for callers that only
+        Search a Farkas certificate for instances without a KKT point (status ``INFEASIBLE``
+        when found). With False they are left ``NUMERICAL`` (unclassified), for callers that only
         use optimal instances.
 
     Returns
@@ -338,7 +339,7 @@ def _solve_block(a0, G, h, W, method, want_farkas=True) -> QPBatchSolution:
         mu = lam2[has, c] / row_norm[r, k]
         lam[r, k] = np.ldexp(mu, 2 * kw[r] + j[r]) if scaled else mu
         active[r, k] = True
-    status = np.where(found, QP_OPTIMAL, QP_FAILED).astype(np.int8)
+    status = np.where(found, Status.OPTIMAL.code, Status.NUMERICAL.code).astype(np.int8)
     a = np.where(found[:, None], a, a0)
     farkas = np.zeros((n, m))
     infeas = np.zeros(n)
@@ -347,7 +348,7 @@ def _solve_block(a0, G, h, W, method, want_farkas=True) -> QPBatchSolution:
         y_u, t = farkas_search(U[nf], beta[nf], zero[nf])
         y = np.where(zero[nf], y_u, np.ldexp(y_u / row_norm[nf], kw[nf, None]))
         cert = t > 0.0
-        status[nf[cert]] = QP_INFEASIBLE
+        status[nf[cert]] = Status.INFEASIBLE.code
         farkas[nf[cert]] = y[cert]
         infeas[nf[cert]] = np.ldexp(t[cert], kw[nf[cert]] + j[nf[cert]])
     mv, st, co = kkt_residuals(a0, G, h, W, a, lam)

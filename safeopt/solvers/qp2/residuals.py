@@ -21,7 +21,7 @@ __all__ = ["qp2_residuals", "kkt_residuals"]
 
 
 def instance_residuals(ax0, ay0, G, h, W, ax, ay, lam, slack, rho):
-    """``(max_violation, stationarity, complementarity)`` of one instance (see :func:`qp2_residuals`):
+    """``(primal_residual, dual_residual, gap)`` of one instance (see :func:`qp2_residuals`):
     ``G`` (m, 2), ``h`` (m,), ``W`` (2, 2), ``lam`` (m,), ``slack`` (q,) the slacks of the first q rows."""
     m = h.shape[0]
     q = slack.shape[0]
@@ -105,15 +105,18 @@ def qp2_residuals(a0, G, h, W, a, lam, *, slack=None, rho: float = 0.0, compiled
     Parameters: ``a0`` (n, 2), ``G`` (n, m, 2), ``h`` (n, m), ``W`` (n, 2, 2), ``a`` (n, 2),
     ``lam`` (n, m); for a soft QP ``slack`` (n, q): the slacks s >= 0 of its first q rows
     (``g_i a <= h_i + s_i``) and ``rho`` >= 0 their penalty ``rho |s|^2``. ``compiled``: numba (default)
-    or the same loop in plain Python. Returns three (n,) arrays:
+    or the same loop in plain Python. Returns three (n,) arrays, named as every safeopt certificate
+    (:class:`~safeopt.solvers.certification.Certificate`):
 
-    - ``max_violation = max(0, max_i (g_i a - h_i - s_i) / |g_i|) / R``: the largest violation as a
-      distance in ft/frame, over the length scale ``R = max(1, |a0|_inf, |a|_inf, max_i |h_i| / |g_i|)``
-      (a zero row reads ``0 <= h_i`` and counts ``max(0, -h_i) / R``);
-    - ``stationarity = max(|2 W (a - a0) + G^T lambda|_inf, max_i |2 rho s_i - lambda_i|) / D`` with
+    - ``primal_residual`` (the row violation) ``= max(0, max_i (g_i a - h_i - s_i) / |g_i|) / R``: the
+      largest violation as a distance in ft/frame, over the length scale
+      ``R = max(1, |a0|_inf, |a|_inf, max_i |h_i| / |g_i|)`` (a zero row reads ``0 <= h_i`` and counts
+      ``max(0, -h_i) / R``);
+    - ``dual_residual`` (stationarity)
+      ``= max(|2 W (a - a0) + G^T lambda|_inf, max_i |2 rho s_i - lambda_i|) / D`` with
       ``D = max(1, |2 W (a - a0)|_inf, sum_i lambda_i |g_i|)``, plus ``max(0, -min lambda) / D`` so
       that a negative multiplier can never pass;
-    - ``complementarity = max_i |lambda_i| |h_i + s_i - g_i a| / (D R)``.
+    - ``gap`` (complementarity) ``= max_i |lambda_i| |h_i + s_i - g_i a| / (D R)``.
 
     Raises :class:`~safeopt.errors.ModelError` on complex, NaN/inf or misshapen data and on a
     negative or non-finite ``rho``.

@@ -1,6 +1,6 @@
 """One two-variable QP at a time: daqp behind safeopt's own certificate, or the exact vectorised solver.
 
-``solve_qp2(a0, G, h, W=W, engine=...)`` returns a :class:`~safeopt.solvers.qp2.solution.QPCertificate`
+``solve_qp2(a0, G, h, W=W, engine=...)`` returns a :class:`~safeopt.solvers.qp2.solution.QP2Solution`
 whatever the engine; its residuals are those of
 :func:`~safeopt.solvers.qp2.residuals.instance_residuals` from (a, lambda) in the original variables.
 
@@ -27,8 +27,9 @@ import numpy as np
 from safeopt.errors import ModelError
 from safeopt.solvers.qp2.batch import solve_qp2_batch
 from safeopt.solvers.qp2.residuals import kkt_residuals
-from safeopt.solvers.qp2.solution import ACCEPT_TOL, QPCertificate, acceptance_tolerance
+from safeopt.solvers.qp2.solution import ACCEPT_TOL, QP2Solution, acceptance_tolerance
 from safeopt.solvers.qp2.validation import as_instance, check_weight, moderate_weight_condition
+from safeopt.solvers.status import Status
 
 __all__ = ["solve_qp2", "ENGINES"]
 
@@ -39,9 +40,9 @@ _DAQP_OPTIMAL = 1
 _DAQP_TOL = {"primal_tol": 1e-12, "dual_tol": 1e-12}
 
 
-def _exact(x0, g, hh, w) -> QPCertificate:
+def _exact(x0, g, hh, w) -> QP2Solution:
     check_weight(w[None])
-    return solve_qp2_batch(x0[None], g[None], hh[None], W=w[None]).certificate(0)
+    return solve_qp2_batch(x0[None], g[None], hh[None], W=w[None]).solution(0)
 
 
 def _daqp_solve(a0, G, h, W):
@@ -56,12 +57,12 @@ def _daqp_solve(a0, G, h, W):
     return np.asarray(x, float), np.maximum(np.asarray(info["lam"], float), 0.0)
 
 
-def solve_qp2(a0, G, h, *, W=None, engine: str = "daqp") -> QPCertificate:
+def solve_qp2(a0, G, h, *, W=None, engine: str = "daqp") -> QP2Solution:
     """Solve one QP ``min (a - a0)^T W (a - a0) s.t. G a <= h`` and certify the answer.
 
     Parameters: ``a0`` (2,) ft/frame, ``G`` (m, 2) (an empty G is (0, 2)), ``h`` (m,), ``W`` (2, 2) SPD
     or None (identity); lists or arrays of real numbers. ``engine``: ``"daqp"`` or ``"exact"`` (module
-    docstring). Returns the :class:`QPCertificate` of the answer (optimal, or infeasible with its
+    docstring). Returns the :class:`QP2Solution` of the answer (optimal, or infeasible with its
     Farkas vector); raises :class:`~safeopt.errors.ModelError` on bad shapes, complex or NaN/inf data,
     a W that is not SPD or an unknown engine.
     """
@@ -74,13 +75,14 @@ def solve_qp2(a0, G, h, *, W=None, engine: str = "daqp") -> QPCertificate:
     kappa = moderate_weight_condition(w11, w12, w21, w22)
     m = hh.shape[0]
     if m == 0 or bool(np.all(g @ x0 <= hh)):
-        return QPCertificate("optimal", x0.copy(), np.zeros(m), (), 0.0, 0.0, 0.0, 0.0, np.zeros(m), 0.0, kappa)
+        return QP2Solution(Status.OPTIMAL, x0.copy(), np.zeros(m), (), 0.0, 0.0, 0.0, 0.0, np.zeros(m), 0.0, kappa,
+                           "daqp")
     found = _daqp_solve(x0, g, hh, w)
     if found is not None:
         x, lam = found
         mv, st, co = kkt_residuals(x0[None], g[None], hh[None], w[None], x[None], lam[None])
         if max(mv[0], st[0], co[0]) <= acceptance_tolerance(ACCEPT_TOL, kappa):
             d = x - x0
-            return QPCertificate("optimal", x, lam, tuple(int(i) for i in np.flatnonzero(lam > 0.0)), float(mv[0]),
-                                 float(st[0]), float(co[0]), float(d @ w @ d), np.zeros(m), 0.0, kappa)
+            return QP2Solution(Status.OPTIMAL, x, lam, tuple(int(i) for i in np.flatnonzero(lam > 0.0)), float(mv[0]),
+                               float(st[0]), float(co[0]), float(d @ w @ d), np.zeros(m), 0.0, kappa, "daqp")
     return _exact(x0, g, hh, w)

@@ -1,8 +1,12 @@
-"""The answers of the two-variable QP solver: one instance (:class:`QPCertificate`) or n (:class:`QPBatchSolution`).
+"""The answers of the two-variable QP solver: one instance (:class:`QP2Solution`) or n (:class:`QPBatchSolution`).
 
 Both carry the primal point, the multipliers, the status and the three scaled KKT residuals of
-:func:`safeopt.solvers.qp2.residuals.qp2_residuals`, so whoever holds an answer can check it; an
-action is used only where :meth:`~QPBatchSolution.accepted` holds.
+:func:`safeopt.solvers.qp2.residuals.qp2_residuals` under safeopt's one naming (``primal_residual``: the
+largest row violation; ``dual_residual``: stationarity and multiplier signs; ``gap``: complementarity),
+so whoever holds an answer can check it; an action is used only where :meth:`~QPBatchSolution.accepted`
+holds. :attr:`QP2Solution.certificate` is the :class:`~safeopt.solvers.certification.Certificate` of one
+instance; the batch stores its statuses as ``int8`` codes of :class:`~safeopt.solvers.status.Status`
+(:attr:`Status.code <safeopt.solvers.status.Status.code>`).
 """
 
 from __future__ import annotations
@@ -11,23 +15,19 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from safeopt.solvers.certification import Certificate
+from safeopt.solvers.status import Status, status_of_code
+
 __all__ = [
-    "QP_OPTIMAL",
-    "QP_INFEASIBLE",
-    "QP_FAILED",
-    "STATUS_WORDS",
     "ACCEPT_TOL",
     "COND_FACTOR",
     "acceptance_tolerance",
-    "QPCertificate",
+    "QP2Solution",
     "QPBatchSolution",
 ]
 
-#: Status codes of :class:`QPBatchSolution` (and the ``status`` word of :class:`QPCertificate`).
-QP_OPTIMAL, QP_INFEASIBLE, QP_FAILED = 0, 1, 2
-STATUS_WORDS = {QP_OPTIMAL: "optimal", QP_INFEASIBLE: "infeasible", QP_FAILED: "failed"}
-
-#: An action is accepted only when all three scaled residuals are at most this (for a well-conditioned W).
+#: An action is accepted only when all three scaled residuals are at most this (for a well-conditioned W); why
+#: it differs from the LPs' 1e-7: :mod:`safeopt.solvers.certification` (tolerance convention).
 ACCEPT_TOL = 1e-9
 #: The acceptance tolerance grows to ``COND_FACTOR * eps * cond(W)`` where that is larger: a solve with a
 #: weight of condition number kappa is exact only to about ``eps * kappa`` in its stationarity (measured:
@@ -43,14 +43,15 @@ def acceptance_tolerance(tol, conditioning):
 
 
 @dataclass(frozen=True)
-class QPCertificate:
+class QP2Solution:
     """The solution of one instance and its certificate.
 
     Attributes
     ----------
     status:
-        ``"optimal"`` (a KKT point was found), ``"infeasible"`` (a Farkas certificate was found) or
-        ``"failed"`` (neither; never returned on well-posed input, kept so no path is silent).
+        :class:`~safeopt.solvers.status.Status`: ``OPTIMAL`` (a KKT point was found), ``INFEASIBLE`` (a
+        Farkas certificate was found) or ``NUMERICAL`` (neither; never returned on well-posed input,
+        kept so no path is silent).
     a:
         (2,) the minimiser (a_x, a_y), ft/frame; ``a0`` copied for infeasible/failed instances (a
         placeholder: callers must not apply it, see :meth:`accepted`).
@@ -58,8 +59,9 @@ class QPCertificate:
         (m,) lambda >= 0 of the rows of ``G a <= h`` (stationarity ``2 W (a - a0) + G^T lambda = 0``).
     active:
         Indices of the rows of the optimal active set (the candidate's defining rows).
-    max_violation, stationarity, complementarity:
-        The scaled residuals of :func:`~safeopt.solvers.qp2.residuals.qp2_residuals`.
+    primal_residual, dual_residual, gap:
+        The scaled residuals of :func:`~safeopt.solvers.qp2.residuals.qp2_residuals` (row violation,
+        stationarity, complementarity).
     objective:
         ``(a - a0)^T W (a - a0)``.
     farkas:
@@ -70,48 +72,67 @@ class QPCertificate:
         otherwise.
     conditioning:
         cond(W), the ratio of its eigenvalues (sets the acceptance tolerance, :func:`acceptance_tolerance`).
+    backend:
+        Who produced the answer (``"qp2"``: the exact solver; ``"daqp"``).
     """
 
-    status: str
+    status: Status
     a: np.ndarray
     multipliers: np.ndarray
     active: tuple[int, ...]
-    max_violation: float
-    stationarity: float
-    complementarity: float
+    primal_residual: float
+    dual_residual: float
+    gap: float
     objective: float
     farkas: np.ndarray
     infeasibility: float
     conditioning: float = 1.0
+    backend: str = "qp2"
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "status", Status(self.status))
 
     def accepted(self, tol: float = ACCEPT_TOL) -> bool:
         """True iff the status is optimal and every scaled residual is at most
         ``acceptance_tolerance(tol, conditioning)``."""
         t = float(acceptance_tolerance(tol, self.conditioning))
         return (
-            self.status == "optimal"
-            and self.max_violation <= t
-            and self.stationarity <= t
-            and self.complementarity <= t
+            self.status == Status.OPTIMAL
+            and self.primal_residual <= t
+            and self.dual_residual <= t
+            and self.gap <= t
         )
+
+    @property
+    def certificate(self) -> Certificate:
+        """The :class:`~safeopt.solvers.certification.Certificate` of this answer at :data:`ACCEPT_TOL`
+        (raised for an ill-conditioned W); ``CERTIFICATE_FAILED`` if an optimal answer misses it."""
+        t = float(acceptance_tolerance(ACCEPT_TOL, self.conditioning))
+        status = self.status
+        if status == Status.OPTIMAL and not self.accepted():
+            status = Status.CERTIFICATE_FAILED
+        reason = f"infeasibility {self.infeasibility:.3g} (Farkas)" if status == Status.INFEASIBLE else ""
+        return Certificate(self.primal_residual, self.dual_residual, self.gap, t, status, self.backend, reason,
+                           self.objective)
 
 
 @dataclass(frozen=True)
 class QPBatchSolution:
-    """Solutions of n instances with m rows each; the fields of :class:`QPCertificate`, stacked.
+    """Solutions of n instances with m rows each; the fields of :class:`QP2Solution`, stacked.
 
-    ``a`` (n, 2); ``status`` (n,) int8 (:data:`QP_OPTIMAL`, :data:`QP_INFEASIBLE`, :data:`QP_FAILED`);
-    ``multipliers`` (n, m); ``active`` (n, m) bool; ``max_violation``, ``stationarity``,
-    ``complementarity``, ``objective``, ``infeasibility``, ``conditioning`` (n,); ``farkas`` (n, m).
+    ``a`` (n, 2); ``status`` (n,) int8, the :attr:`~safeopt.solvers.status.Status.code` of
+    ``Status.OPTIMAL``, ``INFEASIBLE`` or ``NUMERICAL``; ``multipliers`` (n, m); ``active`` (n, m) bool;
+    ``primal_residual``, ``dual_residual``, ``gap``, ``objective``, ``infeasibility``, ``conditioning``
+    (n,); ``farkas`` (n, m).
     """
 
     a: np.ndarray
     status: np.ndarray
     multipliers: np.ndarray
     active: np.ndarray
-    max_violation: np.ndarray
-    stationarity: np.ndarray
-    complementarity: np.ndarray
+    primal_residual: np.ndarray
+    dual_residual: np.ndarray
+    gap: np.ndarray
     objective: np.ndarray
     farkas: np.ndarray
     infeasibility: np.ndarray
@@ -125,22 +146,22 @@ class QPBatchSolution:
         """(n,) bool: optimal and every scaled residual at most ``acceptance_tolerance(tol, conditioning)``."""
         t = acceptance_tolerance(tol, self.conditioning)
         return (
-            (self.status == QP_OPTIMAL)
-            & (self.max_violation <= t)
-            & (self.stationarity <= t)
-            & (self.complementarity <= t)
+            (self.status == Status.OPTIMAL.code)
+            & (self.primal_residual <= t)
+            & (self.dual_residual <= t)
+            & (self.gap <= t)
         )
 
-    def certificate(self, i: int) -> QPCertificate:
-        """The :class:`QPCertificate` of instance ``i``."""
-        return QPCertificate(
-            status=STATUS_WORDS[int(self.status[i])],
+    def solution(self, i: int) -> QP2Solution:
+        """The :class:`QP2Solution` of instance ``i``."""
+        return QP2Solution(
+            status=status_of_code(self.status[i]),
             a=self.a[i].copy(),
             multipliers=self.multipliers[i].copy(),
             active=tuple(int(k) for k in np.flatnonzero(self.active[i])),
-            max_violation=float(self.max_violation[i]),
-            stationarity=float(self.stationarity[i]),
-            complementarity=float(self.complementarity[i]),
+            primal_residual=float(self.primal_residual[i]),
+            dual_residual=float(self.dual_residual[i]),
+            gap=float(self.gap[i]),
             objective=float(self.objective[i]),
             farkas=self.farkas[i].copy(),
             infeasibility=float(self.infeasibility[i]),

@@ -29,7 +29,8 @@ from safeopt.merge.filters.qp.constraints import QPConstraints, build_constraint
 from safeopt.merge.filters.qp.seek import SEEK_TARGETS, gap_seek_reference, lateral_hold
 from safeopt.merge.filters.qp.soft import SoftQPResult, soft_qp
 from safeopt.merge.scene import STATUS_CORRECTED, STATUS_FALLBACK, STATUS_PASSED, Scene
-from safeopt.solvers.qp2 import QP_OPTIMAL, solve_qp2_batch
+from safeopt.solvers.qp2 import solve_qp2_batch
+from safeopt.solvers.status import Status
 
 __all__ = [
     "QPSafetyFilter",
@@ -144,7 +145,7 @@ class QPSafetyFilter(FilterBase):
         ok = sol.accepted()
         action = np.where(ok[:, None], sol.a, a0)
         mode = np.where(ok, np.where(np.all(sol.a == a0, axis=1), MODE_PASSED, MODE_CORRECTED), MODE_SOFT)
-        mv, st, co = sol.max_violation.copy(), sol.stationarity.copy(), sol.complementarity.copy()
+        mv, st, co = sol.primal_residual.copy(), sol.dual_residual.copy(), sol.gap.copy()
         lam = np.where(ok[:, None], sol.multipliers, 0.0)
         slack = np.zeros((n, cons.n_distance_rows))
         bad = np.flatnonzero(~ok)
@@ -162,7 +163,7 @@ class QPSafetyFilter(FilterBase):
                 action[e] = _emergency(cons.take(e), ref, self.config.emergency_brake)
                 mode[e] = MODE_EMERGENCY
         return QPStep(cons, action, mode, mv, st, co, lam, sol.active & ok[:, None], slack,
-                      np.where(sol.status == QP_OPTIMAL, 0.0, sol.infeasibility))
+                      np.where(sol.status == Status.OPTIMAL.code, 0.0, sol.infeasibility))
 
     def _memory(self, scene: Scene):
         """The previous two actions (n, 2) (None when unknown for this batch; NaN rows at frame 0)."""

@@ -12,9 +12,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from safeopt.errors import ModelError
-from safeopt.solvers.qp2 import ACCEPT_TOL, QP_FAILED, QP_OPTIMAL, solve_qp2_batch
+from safeopt.solvers.qp2 import ACCEPT_TOL, solve_qp2_batch
 from safeopt.solvers.qp2.residuals import kkt_residuals
 from safeopt.solvers.qp2.validation import check_weight
+from safeopt.solvers.status import Status
 
 __all__ = ["SoftQPResult", "soft_qp", "N_HARD"]
 
@@ -90,9 +91,9 @@ def _pattern_optima(a_bc, G, h, W, rho, q):
     a_flat[live] = part.a
     lam_flat = np.zeros((k * P, m))
     lam_flat[live] = part.multipliers
-    status_flat = np.full(k * P, QP_FAILED, np.int8)
+    status_flat = np.full(k * P, Status.NUMERICAL.code, np.int8)
     status_flat[live] = part.status
-    return a_flat.reshape(k, P, 2), lam_flat.reshape(k, P, m), (status_flat == QP_OPTIMAL).reshape(k, P), Gp
+    return a_flat.reshape(k, P, 2), lam_flat.reshape(k, P, m), (status_flat == Status.OPTIMAL.code).reshape(k, P), Gp
 
 
 def soft_qp(a_bc: np.ndarray, G: np.ndarray, h: np.ndarray, W: np.ndarray, rho: float, *,
