@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from safeopt.plots.grid import save_figure
-from safeopt.safety import certify_policy, reach_probability
+from safeopt.safety import reach_probability, safety_report
 from safeopt.safety.experiment import run_gridworld_experiment
 from safeopt.safety.plots import policy_figure, reward_figure, value_figure
 
@@ -42,7 +42,7 @@ def main(argv=None) -> int:
         print(f"{row.policy:32s} value {row.value_d0:8.4f}  rel. error {row.rel_value_error:.4f}  "
               f"P(fail) {row.fail_d0:.4f} (worst start {row.fail_worst:.4f})  length {row.episode_length:.2f}")
 
-    cert = certify_policy(exp.mdp, exp.policies["safe_imitation_lp"], F)
+    cert = safety_report(exp.mdp, exp.policies["safe_imitation_lp"], F)
     print(f"safe_imitation_lp: exact P(fail) {cert.failure_from_d0:.4f} <= delta {exp.delta}: "
           f"{cert.failure_from_d0 <= exp.delta}")
 

@@ -30,11 +30,11 @@ from safeopt.mdp import (
     value_iteration,
 )
 from safeopt.safety import (
-    SafetyCertificate,
-    certify_policy,
+    SafetyReport,
     reach_probability,
     safe_imitation_lp,
     safe_policy,
+    safety_report,
     switching_policy,
     unsafe_states,
 )
@@ -51,11 +51,11 @@ __all__ = [
     "LinearProgram",
     "ModelError",
     "SafeoptError",
-    "SafetyCertificate",
+    "SafetyReport",
     "SolverError",
     "Trajectory",
     "__version__",
-    "certify_policy",
+    "safety_report",
     "distribution_matching",
     "empirical_occupancy",
     "flow_constraints",

@@ -12,9 +12,9 @@ from safeopt.mdp.occupancy import flow_constraints, occupancy
 from safeopt.mdp.planning import policy_iteration, value_iteration
 from safeopt.safety import (
     artificial_reward,
-    certify_policy,
     safe_imitation_lp,
     safe_policy,
+    safety_report,
     safety_row,
     switching_policy,
     unsafe_states,
@@ -49,7 +49,7 @@ def test_safe_policy_is_optimal_for_the_artificial_reward():
 
 def test_larger_alpha_is_no_less_safe_on_the_grid():
     g, mdp = _grid(n=6)
-    fails = [certify_policy(mdp, safe_policy(mdp, g.forbidden_mask, alpha=a).policy, g.forbidden_mask)
+    fails = [safety_report(mdp, safe_policy(mdp, g.forbidden_mask, alpha=a).policy, g.forbidden_mask)
              .failure_from_d0 for a in (1.0, 10.0, 100.0, 1000.0)]
     assert all(b <= a + 1e-12 for a, b in zip(fails, fails[1:]))
 
@@ -76,7 +76,7 @@ def test_certificate_matches_monte_carlo():
     g, mdp = _grid(seed=3)
     F = g.forbidden_mask
     pi = random_policy(np.random.default_rng(2), 25, 5, concentration=2.0)
-    cert = certify_policy(mdp, pi, F)
+    cert = safety_report(mdp, pi, F)
     n = 20_000
     trajs = sample_trajectories(mdp, pi, n, rng=np.random.default_rng(4), max_steps=5000)
     assert not any(t.truncated for t in trajs)
@@ -96,7 +96,7 @@ def test_certificate_of_an_improper_policy_reports_infinite_counts():
     g = GridWorld(3, 3, slip=0.0)
     mdp = g.to_mdp(g.random_reward(np.random.default_rng(0)))
     stay = np.full(9, 4)  # STAY forever: never terminates, never fails except from F
-    cert = certify_policy(mdp, stay, g.forbidden_mask)
+    cert = safety_report(mdp, stay, g.forbidden_mask)
     assert not cert.is_proper
     assert np.isinf(cert.expected_episode_length[0]) and cert.expected_episode_length[8] == 0.0
     assert cert.failure_probability[0] == 0.0 and cert.failure_probability[2] == 1.0
@@ -136,7 +136,7 @@ def test_safe_lp_matches_a_direct_cvxpy_formulation_and_imitate_l1():
         res = safe_imitation_lp(mdp, mu_hat, phi, F, delta, margin=0.0)
         ref = _cvxpy_reference(mdp, mu_hat, Phi_dense, F, delta)
         assert res.objective == pytest.approx(ref, rel=1e-5, abs=1e-7)
-        assert res.certificate.failure_from_d0 <= delta + 1e-9
+        assert res.safety.failure_from_d0 <= delta + 1e-9
         assert res.objective >= free.objective - 1e-7  # the row can only cost imitation quality
         assert len(res.solutions) == 3 and all(s.duality_gap < 1e-6 for s in res.solutions)
 
@@ -148,5 +148,5 @@ def test_safe_lp_visits_bound_is_more_conservative():
     ent = safe_imitation_lp(mdp, mu_hat, None, F, 0.08, count="entries")
     vis = safe_imitation_lp(mdp, mu_hat, None, F, 0.08, count="visits")
     assert vis.objective >= ent.objective - 1e-7
-    assert vis.certificate.visits_from_d0 <= 0.08 + 1e-9
+    assert vis.safety.visits_from_d0 <= 0.08 + 1e-9
     assert vis.count == "visits" and ent.count == "entries"

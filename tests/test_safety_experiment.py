@@ -21,12 +21,12 @@ def test_experiment_guarantees_hold_on_10x10(exp10):
     F = e.grid.forbidden_mask
     assert F.sum() == len(default_forbidden(10)) >= 4
     assert np.all(e.mdp.d0[F | e.unsafe["reach"].mask] == 0)  # starts are safe
-    x_il = e.certificates["imitation (l1 LP)"].failure_probability
+    x_il = e.reports["imitation (l1 LP)"].failure_probability
     for d in ("one-step", "reach"):
-        x_cert = e.certificates[f"certified switching ({d})"].failure_probability
+        x_cert = e.reports[f"certified switching ({d})"].failure_probability
         assert np.all(x_cert <= x_il + 1e-9)  # Theorem 6a, from every start
-    assert e.certificates["safe_imitation_lp"].failure_from_d0 <= e.delta + 1e-10
-    assert e.certificates["pi_safe"].failure_from_d0 <= min(c.failure_from_d0 for c in e.certificates.values()) + 1e-12
+    assert e.reports["safe_imitation_lp"].failure_from_d0 <= e.delta + 1e-10
+    assert e.reports["pi_safe"].failure_from_d0 <= min(c.failure_from_d0 for c in e.reports.values()) + 1e-12
     rows = {r.policy: r for r in e.rows}
     assert rows["expert"].rel_value_error == 0.0
     assert all(r.proper for r in e.rows)

@@ -14,11 +14,11 @@ from safeopt.mdp.occupancy import occupancy
 from safeopt.mdp.planning import policy_iteration
 from safeopt.safety import (
     certified_switching_policy,
-    certify_policy,
     improvement_condition,
     reach_probability,
     safe_imitation_lp,
     safe_policy,
+    safety_report,
     safety_row,
     switching_policy,
     unsafe_states,
@@ -54,8 +54,8 @@ def test_safe_imitation_lp_failure_bound():
         res = safe_imitation_lp(mdp, mu_hat, phi, F, delta)
         exact = reach_probability(mdp, F, policy=res.policy).from_initial(mdp.d0)
         assert exact <= delta + TOL
-        assert res.certificate.failure_from_d0 == pytest.approx(exact, abs=1e-12)
-        assert res.certificate.entries_from_d0 <= delta + 1e-9
+        assert res.safety.failure_from_d0 == pytest.approx(exact, abs=1e-12)
+        assert res.safety.entries_from_d0 <= delta + 1e-9
         assert res.safety_value <= delta
         checked += 1
     assert checked >= 5
@@ -67,7 +67,7 @@ def test_safe_imitation_lp_failure_bound():
     p_expert = reach_probability(mdp, F, policy=expert).from_initial(mdp.d0)
     delta = 0.7 * p_expert
     res = safe_imitation_lp(mdp, occupancy(mdp, expert), None, F, delta)
-    assert certify_policy(mdp, res.policy, F).failure_from_d0 <= delta + TOL
+    assert safety_report(mdp, res.policy, F).failure_from_d0 <= delta + TOL
 
 
 def test_safe_imitation_lp_infeasible_delta_states_the_minimum():
@@ -84,7 +84,7 @@ def test_safe_imitation_lp_infeasible_delta_states_the_minimum():
     with pytest.raises(InfeasibleError, match=rf"smallest achievable expected number of entries .* is {best:.6g}"):
         safe_imitation_lp(mdp, mu_hat, None, F, 0.03)
     with pytest.raises(InfeasibleError, match="expected number of visits"):
-        safe_imitation_lp(mdp, mu_hat, None, F, 0.03, bound="visits")
+        safe_imitation_lp(mdp, mu_hat, None, F, 0.03, count="visits")
 
 
 def test_visits_bound_failure_probability():
@@ -94,15 +94,15 @@ def test_visits_bound_failure_probability():
         mdp = _ssp(rng, S=12, A=3)
         F = random_forbidden(rng, mdp, 1 + trial % 3)
         pi = random_policy(rng, mdp.n_states, mdp.n_actions, concentration=0.5)
-        cert = certify_policy(mdp, pi, F)
+        cert = safety_report(mdp, pi, F)
         x = reach_probability(mdp, F, policy=pi).probability
         assert np.all(cert.expected_visits >= cert.expected_entries - TOL)
         assert np.all(cert.expected_entries >= x - TOL)
         assert cert.visits_from_d0 >= cert.entries_from_d0 - TOL >= cert.failure_from_d0 - 2 * TOL
         # cross-check the entry and visit counts against the occupancy-measure formulas of the LP row
         mu = occupancy(mdp, pi)
-        for bound, value in (("entries", cert.entries_from_d0), ("visits", cert.visits_from_d0)):
-            c, c0 = safety_row(mdp, F, bound=bound)
+        for count, value in (("entries", cert.entries_from_d0), ("visits", cert.visits_from_d0)):
+            c, c0 = safety_row(mdp, F, count=count)
             assert c0 + float((c * mu).sum()) == pytest.approx(value, rel=1e-9, abs=1e-12)
 
 

@@ -7,10 +7,10 @@ from safeopt.envs.gridworld import GridWorld
 from safeopt.errors import ModelError
 from safeopt.safety import (
     artificial_reward,
-    certify_policy,
     improvement_condition,
     safe_imitation_lp,
     safe_policy,
+    safety_report,
     safety_row,
     switching_policy,
     unsafe_states,
@@ -27,7 +27,7 @@ MU = np.zeros((25, 5))
     lambda f: unsafe_states(MDP5, f, 0.05),
     lambda f: artificial_reward(MDP5, f),
     lambda f: safe_policy(MDP5, f),
-    lambda f: certify_policy(MDP5, np.zeros(25, dtype=int), f),
+    lambda f: safety_report(MDP5, np.zeros(25, dtype=int), f),
     lambda f: safe_imitation_lp(MDP5, MU, None, f, 0.05),
     lambda f: safety_row(MDP5, f),
 ])
@@ -94,7 +94,7 @@ def test_policies_of_the_wrong_shape():
     with pytest.raises(ModelError, match="unsafe must be an UnsafeSet or a boolean mask of shape \\(25,\\)"):
         switching_policy(det, det, np.zeros(24, dtype=bool))
     with pytest.raises(ModelError, match="deterministic policy must have shape \\(25,\\)"):
-        certify_policy(MDP5, np.zeros(24, dtype=int), F)
+        safety_report(MDP5, np.zeros(24, dtype=int), F)
     with pytest.raises(ModelError, match="policy must be deterministic with shape"):
         improvement_condition(MDP5, np.full((25, 3), 1 / 3), det, np.zeros(25, dtype=bool), F)
 

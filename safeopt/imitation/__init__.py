@@ -28,12 +28,12 @@ from safeopt.imitation.max_margin import max_margin, project_onto_hull
 from safeopt.imitation.maxent import maxent_irl
 from safeopt.imitation.mce_convex import mce_irl_convex
 from safeopt.imitation.results import (
-    BCResult,
     ImitationResult,
     L1Result,
     LPALResult,
     MaxEntResult,
     MaxMarginResult,
+    TabularBCResult,
     evaluate_policy,
     policy_value,
 )
@@ -41,7 +41,7 @@ from safeopt.imitation.soft import SoftSolution, soft_occupancy, soft_policy, so
 from safeopt.imitation.trajectories import Trajectory, check_trajectories, sample_trajectories
 
 __all__ = [
-    "BCResult",
+    "TabularBCResult",
     "GAILResult",
     "MCEResult",
     "SoftSolution",

@@ -20,7 +20,7 @@ from collections.abc import Iterable
 import numpy as np
 
 from safeopt.errors import ModelError
-from safeopt.imitation.results import BCResult, evaluate_policy
+from safeopt.imitation.results import TabularBCResult, evaluate_policy
 from safeopt.imitation.trajectories import Trajectory, check_trajectories
 from safeopt.mdp.model import MDP
 
@@ -29,10 +29,10 @@ __all__ = ["behavioral_cloning_tabular"]
 
 def behavioral_cloning_tabular(
     mdp: MDP, demos: Iterable[Trajectory], *, unvisited="uniform"
-) -> BCResult:
+) -> TabularBCResult:
     """Clone the demonstrated policy state by state (see the module docstring for unvisited states).
 
-    Returns a :class:`~safeopt.imitation.results.BCResult` with the ``(S, A)`` stochastic ``policy``,
+    Returns a :class:`~safeopt.imitation.results.TabularBCResult` with the ``(S, A)`` stochastic ``policy``,
     its exact occupancy ``mu``, the ``counts`` ``n(s, a)`` and the ``visited`` mask.
     """
     t0 = time.perf_counter()
@@ -63,7 +63,7 @@ def behavioral_cloning_tabular(
     ev = evaluate_policy(mdp, pi)
     nz = counts > 0
     loglik = float((counts[nz] * np.log(pi[nz])).sum() / max(counts.sum(), 1.0))
-    return BCResult(
+    return TabularBCResult(
         method="behavioral_cloning",
         mu=ev.mu,
         policy=pi,

@@ -32,7 +32,7 @@ __all__ = [
     "LPALResult",
     "MaxMarginResult",
     "MaxEntResult",
-    "BCResult",
+    "TabularBCResult",
     "PolicyEvaluation",
     "evaluate_policy",
     "policy_value",
@@ -178,7 +178,7 @@ class MaxEntResult(ImitationResult):
 
 
 @dataclass(frozen=True, eq=False, repr=False)
-class BCResult(ImitationResult):
+class TabularBCResult(ImitationResult):
     """Result of :func:`~safeopt.imitation.bc_tabular.behavioral_cloning_tabular`.
 
     ``objective`` is the mean log-likelihood per demonstrated step (maximised by the cloned policy),

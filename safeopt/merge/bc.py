@@ -43,7 +43,7 @@ __all__ = [
     "BCResult",
     "split_by_merge",
     "train_bc",
-    "evaluate_policy",
+    "action_errors",
     "save_bc",
     "load_bc",
     "STATE_FILE",
@@ -250,7 +250,7 @@ def _policy_from_state(state: dict, config: BCConfig, scaling: dict) -> BCPolicy
     )
 
 
-def evaluate_policy(policy, X: np.ndarray, Y: np.ndarray) -> dict:
+def action_errors(policy, X: np.ndarray, Y: np.ndarray) -> dict:
     """Per output (step_x, step_y): RMSE and MAE of ``policy(X)`` against ``Y``, ft/frame."""
     err = policy(X) - Y
     return {
@@ -338,7 +338,7 @@ def train_bc(merges: Sequence[Merge], config: BCConfig = BCConfig(), *, progress
         torch.set_num_threads(prev_threads)
 
     policy = _policy_from_state(best_state, config, scaling)
-    errors = {name: evaluate_policy(policy, X[row_side == k], Y[row_side == k])
+    errors = {name: action_errors(policy, X[row_side == k], Y[row_side == k])
               for k, name in enumerate(("train", "validation", "test"))}
     return BCResult(
         policy=policy, config=config, split=split, errors=errors, history=history, best_epoch=best_epoch,

@@ -29,7 +29,7 @@ __all__ = [
     "ACC_WINDOW",
     "ACC_LIMIT",
     "causal_kinematics",
-    "feature_matrix",
+    "bc_inputs",
     "merge_features",
     "training_rows",
 ]
@@ -62,7 +62,7 @@ def causal_kinematics(x: np.ndarray, y: np.ndarray, speed0: float | np.ndarray) 
     return speed, acc
 
 
-def feature_matrix(
+def bc_inputs(
     *,
     x: np.ndarray,
     y: np.ndarray,
@@ -92,7 +92,7 @@ def feature_matrix(
 def merge_features(merge: Merge) -> np.ndarray:
     """(T, 10) the BC inputs along a recorded merge (from the human's own positions)."""
     speed, acc = causal_kinematics(merge.x, merge.y, merge.vel[0])
-    return feature_matrix(
+    return bc_inputs(
         x=merge.x, y=merge.y, speed=speed, acc=acc,
         back_x=merge.back_x, back_y=merge.back_y,
         back_acc=merge.back_acc,

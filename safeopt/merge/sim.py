@@ -31,7 +31,7 @@ from threadpoolctl import threadpool_limits
 
 from safeopt.errors import ModelError
 from safeopt.merge.checks import check_filter_output, check_policy_actions, validate_filter, validate_policy
-from safeopt.merge.features import ACC_LIMIT, ACC_WINDOW, feature_matrix
+from safeopt.merge.features import ACC_LIMIT, ACC_WINDOW, bc_inputs
 from safeopt.merge.geometry import FRAME_S, boxes_overlap, swept_overlap
 from safeopt.merge.rollout import Rollout, RolloutRecorder
 from safeopt.merge.scene import STATUS_PASSED, SafetyFilter, Scene, VehicleBatch
@@ -120,7 +120,7 @@ def _features(ego, veh, roles, speed_hist, acc_src, t):
     acc = np.clip((speed_hist[:, t] - past) / (FRAME_S * ACC_WINDOW), -ACC_LIMIT, ACC_LIMIT)
     f, b = veh.gather(roles["front"]), veh.gather(roles["back"])
     back_acc = np.take_along_axis(acc_src, np.maximum(roles["back"], 0)[:, None], axis=1)[:, 0]
-    return feature_matrix(x=ego.x, y=ego.y, speed=speed_hist[:, t], acc=acc, back_x=b.x, back_y=b.y,
+    return bc_inputs(x=ego.x, y=ego.y, speed=speed_hist[:, t], acc=acc, back_x=b.x, back_y=b.y,
                           back_acc=back_acc, back_present=b.present, front_x=f.x, front_rear_y=f.rear,
                           front_present=f.present)
 

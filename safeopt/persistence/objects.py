@@ -35,20 +35,27 @@ __all__ = ["RESULT_CLASSES", "save", "load", "load_mdp", "load_demonstrations", 
 
 def _result_classes() -> dict[str, type]:
     from safeopt.imitation.causal_entropy import GAILResult, MCEResult
-    from safeopt.imitation.results import BCResult, ImitationResult, L1Result, LPALResult, MaxEntResult, MaxMarginResult
+    from safeopt.imitation.results import (
+        ImitationResult,
+        L1Result,
+        LPALResult,
+        MaxEntResult,
+        MaxMarginResult,
+        TabularBCResult,
+    )
     from safeopt.mdp.lp import MDPLPResult
     from safeopt.mdp.planning import PlanningResult
     from safeopt.solvers.certification import Certificate
     from safeopt.solvers.lp import LPSolution
 
     classes = (MDPLPResult, LPSolution, Certificate, PlanningResult, ImitationResult, L1Result, LPALResult,
-               MaxMarginResult, MaxEntResult, BCResult, MCEResult, GAILResult)
+               MaxMarginResult, MaxEntResult, TabularBCResult, MCEResult, GAILResult)
     return {c.__name__: c for c in classes}
 
 
 #: Names of the result classes that :func:`load` rebuilds (filled on first use).
 RESULT_CLASSES: tuple[str, ...] = ("MDPLPResult", "LPSolution", "Certificate", "PlanningResult", "ImitationResult",
-                                   "L1Result", "LPALResult", "MaxMarginResult", "MaxEntResult", "BCResult",
+                                   "L1Result", "LPALResult", "MaxMarginResult", "MaxEntResult", "TabularBCResult",
                                    "MCEResult", "GAILResult")
 
 

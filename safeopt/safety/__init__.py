@@ -14,9 +14,9 @@ True
 """
 
 from safeopt.safety.artificial import DEFAULT_ALPHA, SafePolicy, artificial_reward, safe_policy
-from safeopt.safety.certificate import SafetyCertificate, certify_policy
 from safeopt.safety.forbidden import check_delta, state_mask
 from safeopt.safety.reach import ReachResult, avoid_forever_states, end_component_states, reach_probability
+from safeopt.safety.report import SafetyReport, safety_report
 from safeopt.safety.safe_lp import SafeImitationResult, safe_imitation_lp, safety_row
 from safeopt.safety.switching import (
     ImprovementCheck,
@@ -32,12 +32,12 @@ __all__ = [
     "ReachResult",
     "SafeImitationResult",
     "SafePolicy",
-    "SafetyCertificate",
+    "SafetyReport",
     "UnsafeSet",
     "artificial_reward",
     "avoid_forever_states",
     "certified_switching_policy",
-    "certify_policy",
+    "safety_report",
     "check_delta",
     "end_component_states",
     "improvement_condition",

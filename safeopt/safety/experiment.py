@@ -3,7 +3,7 @@
 Pipeline (one way): ground-truth reward -> expert (value iteration) -> demonstrations from random safe
 start states -> empirical occupancy -> imitation policy (the l1 minimax LP, eq. 4.10) -> unsafe sets
 (both definitions of eq. 4.11) -> ``pi_safe`` (artificial reward, eq. 4.13) -> switching policies (eq.
-4.12) and the safety-constrained LP -> exact certificates of every policy.
+4.12) and the safety-constrained LP -> exact safety reports of every policy.
 
 "Safe start states" are the transient states outside the forbidden set and outside the reach-unsafe
 set; ``d0`` is uniform over them, both for the demonstrations and for the evaluation.
@@ -28,7 +28,7 @@ from safeopt.mdp.model import MDP
 from safeopt.mdp.planning import policy_evaluation, value_iteration
 from safeopt.mdp.properness import improper_states
 from safeopt.safety.artificial import DEFAULT_ALPHA, safe_policy
-from safeopt.safety.certificate import SafetyCertificate, certify_policy
+from safeopt.safety.report import SafetyReport, safety_report
 from safeopt.safety.safe_lp import safe_imitation_lp
 from safeopt.safety.switching import certified_switching_policy, switching_policy
 from safeopt.safety.unsafe import UnsafeSet, unsafe_states
@@ -76,8 +76,8 @@ class GridSafetyExperiment:
     """Everything the experiment computed (for the table, the figures and the tests).
 
     ``policies`` maps a name to an ``(S,)`` or ``(S, A)`` policy; ``values`` to its ``(S,)`` value under
-    the true reward (``-inf`` from improper states); ``certificates`` to its
-    :class:`~safeopt.safety.certificate.SafetyCertificate`.
+    the true reward (``-inf`` from improper states); ``reports`` to its
+    :class:`~safeopt.safety.report.SafetyReport`.
     """
 
     grid: GridWorld
@@ -87,7 +87,7 @@ class GridSafetyExperiment:
     unsafe: dict[str, UnsafeSet]
     policies: dict[str, np.ndarray]
     values: dict[str, np.ndarray]
-    certificates: dict[str, SafetyCertificate]
+    reports: dict[str, SafetyReport]
     rows: tuple[PolicyRow, ...]
     delta: float
     n_demos: int
@@ -170,7 +170,7 @@ def run_gridworld_experiment(
     policies["pi_safe"] = sp_.policy
 
     values = {k: _values(mdp, p) for k, p in policies.items()}
-    certs = {k: certify_policy(mdp, p, F) for k, p in policies.items()}
+    certs = {k: safety_report(mdp, p, F) for k, p in policies.items()}
     v_exp = float(mdp.d0 @ values["expert"])
     rows = []
     for k in policies:

@@ -51,7 +51,7 @@ def failure_figure(exp, keys=("imitation (l1 LP)", "switching (reach)", "certifi
     """Beyond the thesis: the exact probability of ever entering a forbidden cell from each start cell."""
     fig, axes = new_figure(len(keys))
     for ax, key in zip(axes, keys):
-        c = exp.certificates[key]
+        c = exp.reports[key]
         draw_values(ax, exp.grid, c.failure_probability, title=f"P(fail) {key}\nfrom d0: {c.failure_from_d0:.4f}",
                     cmap="Reds")
     return fig

@@ -20,7 +20,7 @@ smallest achievable value.
 Ties (the l1 optimum's face can be large): a second LP minimises the expected episode length
 ``sum(mu)`` over the optimal face within ``face_tol`` (as in the imitation layer's ``"shortest"`` rule).
 The constraint is tightened by ``margin`` so that solver tolerance cannot push the extracted policy
-over ``delta``; its exact failure probability is then computed (:func:`certify_policy`) and checked.
+over ``delta``; its exact failure probability is then computed (:func:`safety_report`) and checked.
 """
 
 from __future__ import annotations
@@ -37,9 +37,9 @@ from safeopt.imitation.features import feature_matrix
 from safeopt.imitation.occupancy_lp import certified_solve
 from safeopt.mdp.model import MDP
 from safeopt.mdp.occupancy import flow_constraints, policy_from_occupancy
-from safeopt.safety.certificate import SafetyCertificate, certify_policy
 from safeopt.safety.forbidden import check_delta, state_mask
 from safeopt.safety.reach import reach_probability
+from safeopt.safety.report import SafetyReport, safety_report
 from safeopt.solvers import DEFAULT_TOL, LinearProgram, LPSolution, rhs_scale
 from safeopt.solvers.status import Status
 
@@ -51,7 +51,7 @@ COUNTS = ("entries", "visits")
 
 @dataclass(frozen=True, eq=False)
 class SafeImitationResult:
-    """The solution of :func:`safe_imitation_lp` with its certificates.
+    """The solution of :func:`safe_imitation_lp` with its certificates (the LPs') and its safety report.
 
     Attributes
     ----------
@@ -67,8 +67,8 @@ class SafeImitationResult:
         The smallest value of that quantity over the flow polytope.
     delta, count:
         The threshold and which quantity was constrained (``"entries"`` or ``"visits"``).
-    certificate:
-        :class:`~safeopt.safety.certificate.SafetyCertificate` of ``policy``: its exact failure
+    safety:
+        :class:`~safeopt.safety.report.SafetyReport` of ``policy``: its exact failure
         probability from ``d0`` is ``<= delta`` (checked).
     solutions:
         The certified :class:`~safeopt.solvers.LPSolution` objects (minimum, main LP, tie-break).
@@ -83,7 +83,7 @@ class SafeImitationResult:
     min_achievable: float
     delta: float
     count: str
-    certificate: SafetyCertificate
+    safety: SafetyReport
     solutions: tuple[LPSolution, ...]
     wall_time: float
 
@@ -235,7 +235,7 @@ def safe_imitation_lp(
 
     fill = reach_probability(mdp, F, mode="min").policy
     policy = policy_from_occupancy(mdp, mu, rule="marginal", fill=fill)
-    cert = certify_policy(mdp, policy, F)
+    cert = safety_report(mdp, policy, F)
     if cert.failure_from_d0 > delta + cert.bound:
         raise SolverError(
             f"safe_imitation_lp: the extracted policy fails with probability {cert.failure_from_d0:.6g} > "

@@ -1,4 +1,4 @@
-"""``SafetyCertificate``: what any policy does with respect to a forbidden set, computed exactly.
+"""``SafetyReport``: what any policy does with respect to a forbidden set, computed exactly.
 
 For a policy ``pi`` and a forbidden set ``F`` it holds, per start state: the probability of ever
 entering ``F`` (exact sparse solve, :func:`~safeopt.safety.reach.reach_probability`), the expected number
@@ -21,11 +21,11 @@ from safeopt.mdp.properness import improper_states
 from safeopt.safety.forbidden import state_mask
 from safeopt.safety.reach import reach_probability
 
-__all__ = ["SafetyCertificate", "certify_policy"]
+__all__ = ["SafetyReport", "safety_report"]
 
 
 @dataclass(frozen=True, eq=False)
-class SafetyCertificate:
+class SafetyReport:
     """Exact safety quantities of one policy (arrays ``(S,)`` indexed by the start state).
 
     Attributes
@@ -103,8 +103,8 @@ def _expected_counts(mdp: MDP, Ppi: sp.csr_matrix, rhs: np.ndarray, good: np.nda
     return v, float(np.abs(M @ sol - b).max(initial=0.0))
 
 
-def certify_policy(mdp: MDP, policy, forbidden) -> SafetyCertificate:
-    """The :class:`SafetyCertificate` of ``policy`` (deterministic ``(S,)`` or stochastic ``(S, A)``).
+def safety_report(mdp: MDP, policy, forbidden) -> SafetyReport:
+    """The :class:`SafetyReport` of ``policy`` (deterministic ``(S,)`` or stochastic ``(S, A)``).
 
     ``forbidden``: boolean mask ``(S,)`` or indices (nonempty, not terminal). The expected counts are
     exact solves on the states from which the policy is proper (their successors are proper too) and
@@ -133,7 +133,7 @@ def certify_policy(mdp: MDP, policy, forbidden) -> SafetyCertificate:
 
     for arr in (x, visits, entries, length, bad):
         arr.setflags(write=False)
-    return SafetyCertificate(
+    return SafetyReport(
         failure_probability=x,
         failure_from_d0=dot(x),
         worst_failure=float(x[inner].max(initial=0.0)),
