@@ -189,14 +189,16 @@ def solve(lp: LinearProgram, *, tol: float = DEFAULT_TOL, max_iter: int = 150,
                       factor_backend=factor_backend, correctors=correctors)
 
 
-def _solve(lp, *, tol, max_iter, inner_tol, history, factor_backend, correctors) -> BackendAnswer:
-    """The method itself (:func:`solve`, whose docstring it follows)."""
-    if not np.all(np.isfinite(lp.lb)):
-        raise SolverError("the 'ipm' backend needs finite lower bounds; use backend='clarabel'.",
-                          solver=NAME, status=Status.UNSUPPORTED)
-    eps = min(tol / 10.0, 1e-6) if inner_tol is None else inner_tol
-    n0, m_eq, m_ub = lp.n, lp.m_eq, lp.m_ub
-    if m_ub:  # slack columns: [A_eq 0; A_ub I] (x, s) = (b_eq, b_ub), s >= 0
+def _standard_form(lp: LinearProgram):
+    """``lp`` as ``A x = b, 0 <= x <= u`` for the method: ``(A, b, c, lo, u, perm, n_dense)``.
+
+    Inequality rows get slack columns (``[A_eq 0; A_ub I] (x, s) = (b_eq, b_ub)``, ``s >= 0``), lower
+    bounds ``lo`` are shifted to 0, and the rows are permuted by ``perm`` so that the ``n_dense`` rows with
+    many entries (feature rows) come last: their blocks of ``A D A'`` are formed densely, since a
+    sparse-times-sparse product through dense rows costs far more than the dense products.
+    """
+    m_eq, m_ub = lp.m_eq, lp.m_ub
+    if m_ub:
         A = sp.bmat([[lp.A_eq, sp.csr_matrix((m_eq, m_ub))], [lp.A_ub, sp.identity(m_ub, format="csr")]],
                     format="csr")
         lo = np.concatenate([lp.lb, np.zeros(m_ub)])
@@ -209,16 +211,77 @@ def _solve(lp, *, tol, max_iter, inner_tol, history, factor_backend, correctors)
         u = lp.ub - lo
         b = lp.b_eq - A @ lo
         c = lp.c
-    # rows with many entries (feature rows) go last and their blocks of A D A' are formed densely: a
-    # sparse-times-sparse product through dense rows costs far more than the dense products
     row_nnz = np.diff(A.indptr)
     dense = row_nnz > max(1000, A.shape[1] // 10)
     if dense.all():  # nothing sparse to factor: treat every row as sparse
         dense[:] = False
     perm = np.concatenate([np.flatnonzero(~dense), np.flatnonzero(dense)])
-    A = A[perm].tocsr()
-    b = b[perm]
-    normal = NormalEquations(A, int(dense.sum()), backend=factor_backend)
+    return A[perm].tocsr(), b[perm], c, lo, u, perm, int(dense.sum())
+
+
+def _step(normal, U, point, residuals, mu, correctors):
+    """One Mehrotra predictor-corrector direction with up to ``correctors`` Gondzio correctors, and its
+    primal and dual step lengths (at most 1, before the 0.995 back-off): ``(step, ap, ad)``.
+
+    ``point`` is ``(x, z, s, w)``, ``residuals`` ``(r_b, r_u, r_c)`` (all ``(n,)`` but ``r_b`` ``(m,)``),
+    ``U`` the mask of finite upper bounds; ``step`` is ``(dx, dy, dz, ds, dw)``.
+    """
+    x, z, s, w = point
+    r_b, r_u, r_c = residuals
+    n = x.shape[0]
+    d_inv = z / x + np.where(U, w / s, 0.0)
+    D = 1.0 / d_inv
+    lu = normal.factor(D)
+
+    def direction(r_xz, r_sw, st=(x, z, s, w, D, lu, r_b, r_u, r_c)):
+        return _newton(normal, U, st, r_xz, r_sw)
+
+    def steps(d):
+        """Largest primal and dual step lengths (at most 1) that keep the iterate positive."""
+        dx, _, dz, ds, dw = d
+        return (min(_max_step(x, dx), _max_step(s[U], ds[U]) if U.any() else 1.0),
+                min(_max_step(z, dz), _max_step(w[U], dw[U]) if U.any() else 1.0))
+
+    # predictor (affine scaling)
+    dx, dy, dz, ds, dw = direction(-x * z, np.where(U, -s * w, 0.0))
+    ap = min(_max_step(x, dx), _max_step(s[U], ds[U]) if U.any() else 1.0)
+    ad = min(_max_step(z, dz), _max_step(w[U], dw[U]) if U.any() else 1.0)
+    mu_aff = ((x + ap * dx) @ (z + ad * dz) + (s[U] + ap * ds[U]) @ (w[U] + ad * dw[U])) / (n + int(U.sum()))
+    sigma = (mu_aff / mu) ** 3
+    # corrector
+    r_xz = sigma * mu - x * z - dx * dz
+    r_sw = np.where(U, sigma * mu - s * w - ds * dw, 0.0)
+    step = direction(r_xz, r_sw)
+    ap, ad = steps(step)
+    # Gondzio's centrality correctors: push the products x z of a trial point (longer steps) back
+    # into [0.1, 10] sigma mu with the same factor; keep a corrector only if it lengthens the steps
+    for _ in range(correctors):
+        if min(ap, ad) >= 1.0:
+            break
+        tp, td = min(1.0, 1.5 * ap + 0.1), min(1.0, 1.5 * ad + 0.1)
+        target = sigma * mu
+        dx, _, dz, ds, dw = step
+        v = (x + tp * dx) * (z + td * dz)
+        corr = np.maximum(np.clip(v, 0.1 * target, 10.0 * target) - v, -10.0 * target)
+        vs = np.where(U, (s + tp * ds) * (w + td * dw), target)
+        corr_s = np.where(U, np.maximum(np.clip(vs, 0.1 * target, 10.0 * target) - vs, -10.0 * target), 0.0)
+        trial = direction(r_xz + corr, r_sw + corr_s)
+        tap, tad = steps(trial)
+        if tap + tad < 1.01 * (ap + ad):
+            break
+        step, ap, ad, r_xz, r_sw = trial, tap, tad, r_xz + corr, r_sw + corr_s
+    return step, ap, ad
+
+
+def _solve(lp, *, tol, max_iter, inner_tol, history, factor_backend, correctors) -> BackendAnswer:
+    """The method itself (:func:`solve`, whose docstring it follows)."""
+    if not np.all(np.isfinite(lp.lb)):
+        raise SolverError("the 'ipm' backend needs finite lower bounds; use backend='clarabel'.",
+                          solver=NAME, status=Status.UNSUPPORTED)
+    eps = min(tol / 10.0, 1e-6) if inner_tol is None else inner_tol
+    n0, m_eq = lp.n, lp.m_eq
+    A, b, c, lo, u, perm, n_dense = _standard_form(lp)
+    normal = NormalEquations(A, n_dense, backend=factor_backend)
     m, n = A.shape
     U = np.isfinite(u)
     uU = np.where(U, u, 0.0)
@@ -262,47 +325,7 @@ def _solve(lp, *, tol, max_iter, inner_tol, history, factor_backend, correctors)
             if stall >= 5:
                 status = "stalled"
                 break
-            d_inv = z / x + np.where(U, w / s, 0.0)
-            D = 1.0 / d_inv
-            lu = normal.factor(D)
-
-            def direction(r_xz, r_sw, st=(x, z, s, w, D, lu, r_b, r_u, r_c)):
-                return _newton(normal, U, st, r_xz, r_sw)
-
-            def steps(d, x=x, z=z, s=s, w=w):
-                """Largest primal and dual step lengths (at most 1) that keep the iterate positive."""
-                dx, _, dz, ds, dw = d
-                return (min(_max_step(x, dx), _max_step(s[U], ds[U]) if U.any() else 1.0),
-                        min(_max_step(z, dz), _max_step(w[U], dw[U]) if U.any() else 1.0))
-
-            # predictor (affine scaling)
-            dx, dy, dz, ds, dw = direction(-x * z, np.where(U, -s * w, 0.0))
-            ap = min(_max_step(x, dx), _max_step(s[U], ds[U]) if U.any() else 1.0)
-            ad = min(_max_step(z, dz), _max_step(w[U], dw[U]) if U.any() else 1.0)
-            mu_aff = ((x + ap * dx) @ (z + ad * dz) + (s[U] + ap * ds[U]) @ (w[U] + ad * dw[U])) / (n + int(U.sum()))
-            sigma = (mu_aff / mu) ** 3
-            # corrector
-            r_xz = sigma * mu - x * z - dx * dz
-            r_sw = np.where(U, sigma * mu - s * w - ds * dw, 0.0)
-            step = direction(r_xz, r_sw)
-            ap, ad = steps(step)
-            # Gondzio's centrality correctors: push the products x z of a trial point (longer steps) back
-            # into [0.1, 10] sigma mu with the same factor; keep a corrector only if it lengthens the steps
-            for _ in range(correctors):
-                if min(ap, ad) >= 1.0:
-                    break
-                tp, td = min(1.0, 1.5 * ap + 0.1), min(1.0, 1.5 * ad + 0.1)
-                target = sigma * mu
-                dx, _, dz, ds, dw = step
-                v = (x + tp * dx) * (z + td * dz)
-                corr = np.maximum(np.clip(v, 0.1 * target, 10.0 * target) - v, -10.0 * target)
-                vs = np.where(U, (s + tp * ds) * (w + td * dw), target)
-                corr_s = np.where(U, np.maximum(np.clip(vs, 0.1 * target, 10.0 * target) - vs, -10.0 * target), 0.0)
-                trial = direction(r_xz + corr, r_sw + corr_s)
-                tap, tad = steps(trial)
-                if tap + tad < 1.01 * (ap + ad):
-                    break
-                step, ap, ad, r_xz, r_sw = trial, tap, tad, r_xz + corr, r_sw + corr_s
+            step, ap, ad = _step(normal, U, (x, z, s, w), (r_b, r_u, r_c), mu, correctors)
             dx, dy, dz, ds, dw = step
             ap, ad = min(0.995 * ap, 1.0), min(0.995 * ad, 1.0)
             x = x + ap * dx
