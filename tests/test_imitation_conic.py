@@ -93,11 +93,12 @@ def test_conic_certificate_on_a_reference_program_and_a_liar():
     assert np.allclose(sol.x[:4], 0.25, atol=1e-8) and abs(-sol.objective - np.log(4)) < 1e-8
     assert max(sol.primal_residual, sol.dual_residual, sol.duality_gap) <= 1e-7
     cert = certify_conic(prog, sol.x, sol.z)  # recomputed from the points alone
-    assert cert["gap"] == sol.duality_gap == sol.certificate.gap
+    assert cert.gap == sol.duality_gap == sol.certificate.gap and cert.accepted()
     liar = sol.x.copy()
     liar[4:] += 0.1  # claims more entropy than the cones allow
-    assert certify_conic(prog, liar, sol.z)["primal_residual"] > 1e-3
-    assert certify_conic(prog, sol.x, -sol.z)["dual_residual"] > 1e-3
+    assert certify_conic(prog, liar, sol.z).primal_residual > 1e-3
+    assert certify_conic(prog, sol.x, -sol.z).dual_residual > 1e-3
+    assert certify_conic(prog, liar, sol.z).status == Status.CERTIFICATE_FAILED
 
 
 def test_exp_cone_violations():

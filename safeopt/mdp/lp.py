@@ -158,7 +158,7 @@ def _diagnose_infeasible(mdp: MDP, exc: InfeasibleError, which: str) -> SolverEr
     why = ("the SSP assumptions hold (checked on the transition graph), so a proper policy exists and every "
            "improper one has value -inf" if mdp.is_episodic else "a discounted MDP's LP is always feasible and bounded")
     return SolverError(
-        f"{which} LP of {mdp!r}: {exc.solver} reported it infeasible or unbounded (status {exc.status}), which is "
+        f"{which} LP of {mdp!r}: {exc.solver} reported it infeasible or unbounded (status {exc.reason}), which is "
         f"false: {why}, so the LP has an optimum. This is a numerical failure of the backend; try another "
         "backend (or 'structured').", solver=exc.solver, status=Status.NUMERICAL, reason=exc.reason)
 

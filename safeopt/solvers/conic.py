@@ -141,31 +141,30 @@ def _inf(v) -> float:
     return float(np.max(np.abs(v), initial=0.0))
 
 
-def certify_conic(prog: ConicProgram, x, z) -> dict:
+def certify_conic(prog: ConicProgram, x, z, *, tol: float = 1e-7, backend: str = "clarabel",
+                  reason: str = "") -> Certificate:
     """Recompute the scaled primal residual, dual residual and duality gap of ``(x, z)`` (module doc).
 
-    Pure: uses nothing a solver reported beyond the two vectors. Returns a dict with those three, the
-    primal and dual objectives, and the unscaled flow (zero-row) residual ``zero_residual``.
+    Pure: uses nothing a solver reported beyond the two vectors. Returns the
+    :class:`~safeopt.solvers.certification.Certificate` (status optimal iff all three are ``<= tol``, else
+    ``CERTIFICATE_FAILED``; ``backend``/``reason`` say who answered and what it said).
     """
     x, z = np.asarray(x, dtype=float), np.asarray(z, dtype=float)
     m0, m1 = prog.n_zero, prog.n_nonneg
     Ax = prog.A @ x
     s = prog.b - Ax
-    zero_res = _inf(s[:m0])
-    p_viol = max(zero_res, float(np.max(-s[m0:m0 + m1], initial=0.0)),
+    p_viol = max(_inf(s[:m0]), float(np.max(-s[m0:m0 + m1], initial=0.0)),
                  float(np.max(exp_cone_violation(s[m0 + m1:].reshape(-1, 3)), initial=0.0)))
     Atz = prog.A.T @ z
     d_viol = max(_inf(prog.c + Atz), float(np.max(-z[m0:m0 + m1], initial=0.0)),
                  float(np.max(dual_exp_cone_violation(z[m0 + m1:].reshape(-1, 3)), initial=0.0)))
     pobj, dobj = float(prog.c @ x), float(-prog.b @ z)
-    return {
-        "primal_residual": p_viol / (1.0 + max(_inf(prog.b), _inf(Ax))),
-        "dual_residual": d_viol / (1.0 + max(_inf(prog.c), _inf(Atz))),
-        "gap": abs(pobj - dobj) / (1.0 + abs(pobj) + abs(dobj)),
-        "primal_objective": pobj,
-        "dual_objective": dobj,
-        "zero_residual": zero_res,
-    }
+    p_res = p_viol / (1.0 + max(_inf(prog.b), _inf(Ax)))
+    d_res = d_viol / (1.0 + max(_inf(prog.c), _inf(Atz)))
+    gap = abs(pobj - dobj) / (1.0 + abs(pobj) + abs(dobj))
+    ok = max(p_res, d_res, gap) <= tol
+    return Certificate(p_res, d_res, gap, float(tol), Status.OPTIMAL if ok else Status.CERTIFICATE_FAILED, backend,
+                       reason, pobj, dobj)
 
 
 #: Clarabel settings of the first solve and of each re-solve: (tolerance, max step fraction, iteration factor).
@@ -240,11 +239,7 @@ def solve_conic(prog: ConicProgram, *, tol: float = 1e-7, max_iter: int = 200, v
         x, z = np.asarray(sol.x, dtype=float), np.asarray(sol.z, dtype=float)
         if x.size != prog.c.size or not (np.all(np.isfinite(x)) and np.all(np.isfinite(z))):
             continue
-        m = certify_conic(prog, x, z)
-        cert = Certificate(m["primal_residual"], m["dual_residual"], m["gap"], tol,
-                           Status.OPTIMAL if max(m["primal_residual"], m["dual_residual"], m["gap"]) <= tol
-                           else Status.CERTIFICATE_FAILED, "clarabel", word, m["primal_objective"],
-                           m["dual_objective"])
+        cert = certify_conic(prog, x, z, tol=tol, reason=word)
         last = attempt == len(SCHEDULE) - 1
         if cert.accepted() and (word == "Solved" or (last and word == "AlmostSolved")):
             r = float(check(x, z)) if check is not None else 0.0
