@@ -31,7 +31,7 @@ import warnings
 import numpy as np
 import scipy.sparse as sp
 
-from safeopt.errors import InfeasibleError, ModelError
+from safeopt.errors import ModelError
 from safeopt.imitation.causal_entropy import (
     GAILResult,
     causal_entropy,
@@ -152,17 +152,15 @@ def gail_tabular(mdp: MDP, data, *, lam: float = 0.01, tol: float = 1e-7, max_it
             f"lam = {lam:g} >= log 2 / (2 log A) = {bound:.3g}: in an SSP the entropy bonus then outgrows the JS "
             "cost per step, and the optimum favours very long (or endless) episodes (measured on a 4 x 4 grid: "
             "lam = 0.3 gave 1.6e5 expected steps against 5 demonstrated).", UserWarning, stacklevel=2)
-    try:
-        sol = solve_conic(prog, tol=tol, max_iter=max_iter, what="the tabular GAIL program",
-                          hint="" if mdp.is_episodic else DISCOUNTED_HINT, check_name="policy_residual",
-                          check=None if lam == 0 else
-                          lambda x, z: policy_residual(mdp, fl.to_full(x[:fl.n]), _reward(mdp, fl.to_full(x[:fl.n]),
-                                                                                          mu_hat, lam)[1]))
-    except InfeasibleError as exc:  # K is not empty (it holds every proper policy's occupancy): unbounded
-        raise InfeasibleError(
-            f"{exc} In an SSP the entropy bonus lam log A per step can outgrow the JS cost (log 2) / 2 per step, "
-            f"so never-ending episodes win: use lam < log 2 / (2 log A) = {bound:.3g} (or a discounted MDP).",
-            solver=exc.solver, status=exc.status, reason=exc.reason) from exc
+    # K is not empty (it holds every proper policy's occupancy), so a verdict means unbounded
+    sol = solve_conic(prog, tol=tol, max_iter=max_iter, what="the tabular GAIL program",
+                      hint="" if mdp.is_episodic else DISCOUNTED_HINT, check_name="policy_residual",
+                      verdict_hint=" In an SSP the entropy bonus lam log A per step can outgrow the JS cost "
+                      f"(log 2) / 2 per step, so never-ending episodes win: use lam < log 2 / (2 log A) = {bound:.3g} "
+                      "(or a discounted MDP).",
+                      check=None if lam == 0 else
+                      lambda x, z: policy_residual(mdp, fl.to_full(x[:fl.n]), _reward(mdp, fl.to_full(x[:fl.n]),
+                                                                                      mu_hat, lam)[1]))
     mu = fl.to_full(sol.x[:fl.n])
     V = np.zeros(mdp.n_states)
     V[fl.flow.states] = sol.z[:fl.A_eq.shape[0]]

@@ -38,7 +38,7 @@ import time
 import numpy as np
 import scipy.sparse as sp
 
-from safeopt.errors import InfeasibleError, ModelError
+from safeopt.errors import ModelError
 from safeopt.imitation.causal_entropy import (
     MCEResult,
     causal_entropy,
@@ -168,16 +168,12 @@ def mce_irl_convex(
             R[mdp.terminal] = 0.0
         return R
 
-    try:
-        sol = solve_conic(prog, tol=tol, max_iter=max_iter, what="the max-causal-entropy program",
-                          hint="" if mdp.is_episodic else DISCOUNTED_HINT, check_name="policy_residual",
-                          check=lambda x, z: policy_residual(mdp, fl.to_full(x[:n]), reward_of(z)))
-    except InfeasibleError as exc:
-        raise InfeasibleError(
-            f"{exc} No point of the flow polytope has these feature expectations"
-            + (" within the l1 budget eps" if eps_s is not None else "")
-            + "; use eps='min' (the smallest feasible l1 budget) or a larger eps.",
-            solver=exc.solver, status=exc.status, reason=exc.reason) from exc
+    sol = solve_conic(prog, tol=tol, max_iter=max_iter, what="the max-causal-entropy program",
+                      hint="" if mdp.is_episodic else DISCOUNTED_HINT, check_name="policy_residual",
+                      verdict_hint=" No point of the flow polytope has these feature expectations"
+                      + (" within the l1 budget eps" if eps_s is not None else "")
+                      + "; use eps='min' (the smallest feasible l1 budget) or a larger eps.",
+                      check=lambda x, z: policy_residual(mdp, fl.to_full(x[:n]), reward_of(z)))
     mu = fl.to_full(sol.x[:n])
     w = -sol.z[m:m + k]
     V = np.zeros(mdp.n_states)

@@ -199,7 +199,8 @@ def _clarabel_once(prog: ConicProgram, tol_inner: float, max_iter: int, verbose:
 
 
 def solve_conic(prog: ConicProgram, *, tol: float = 1e-7, max_iter: int = 200, verbose: bool = False,
-                what: str = "the conic program", hint: str = "", check=None, check_tol: float = 2e-6,
+                what: str = "the conic program", hint: str = "", verdict_hint: str = "", check=None,
+                check_tol: float = 2e-6,
                 check_name: str = "check") -> ConicSolution:
     """Solve ``prog`` with Clarabel (native API) and return it only if safeopt's certificate holds.
 
@@ -207,14 +208,16 @@ def solve_conic(prog: ConicProgram, *, tol: float = 1e-7, max_iter: int = 200, v
     ``InsufficientProgress``, ``MaxIterations`` or a failed certificate the program is solved again with
     the next settings of :data:`SCHEDULE` (tighter tolerances, shorter steps, more iterations). An answer
     is returned when Clarabel says ``Solved`` and the certificate holds at ``tol``; after the last
-    re-solve an ``AlmostSolved`` answer is returned only if the certificate holds (its status stays
-    ``AlmostSolved`` in the certificate). ``resolves`` counts the re-solves.
+    re-solve an ``AlmostSolved`` answer is returned only if the certificate holds (the certificate's
+    ``reason`` then says ``AlmostSolved``). ``resolves`` counts the re-solves. ``hint`` is appended to
+    the message of a failed solve, ``verdict_hint`` to that of an infeasible or unbounded verdict (what the
+    caller's user should change), so the verdict is worded here, once.
 
     ``check(x, z) -> float`` is an optional accuracy measure of a certified answer beyond the certificate
     (for the imitation programs: how far the policy of ``x`` is from the soft-optimal policy of the dual
     reward); an answer whose check exceeds ``check_tol`` is re-solved with the next, tighter settings, and
     if none passes, the certified answer with the smallest check is returned with a ``UserWarning``. The
-    value is stored in the certificate under ``check_name``.
+    value is stored in the solution's ``extra`` under ``check_name``.
 
     Raises
     ------
@@ -230,12 +233,11 @@ def solve_conic(prog: ConicProgram, *, tol: float = 1e-7, max_iter: int = 200, v
         sol, word = _clarabel_once(prog, inner, max_iter * factor, verbose, step)
         status = STATUS_MAP.get(word, Status.NUMERICAL)
         iters_total += int(sol.iterations)
-        if status == Status.INFEASIBLE:
-            raise InfeasibleError(f"clarabel: {what} is infeasible (status {word}).", solver="clarabel",
+        if status in (Status.INFEASIBLE, Status.UNBOUNDED):
+            said = ("infeasible (status" if status == Status.INFEASIBLE
+                    else "unbounded (its dual is infeasible; status")
+            raise InfeasibleError(f"clarabel: {what} is {said} {word}).{verdict_hint}", solver="clarabel",
                                   status=status, reason=word)
-        if status == Status.UNBOUNDED:
-            raise InfeasibleError(f"clarabel: {what} is unbounded (its dual is infeasible; status {word}).",
-                                  solver="clarabel", status=status, reason=word)
         x, z = np.asarray(sol.x, dtype=float), np.asarray(sol.z, dtype=float)
         if x.size != prog.c.size or not (np.all(np.isfinite(x)) and np.all(np.isfinite(z))):
             continue
