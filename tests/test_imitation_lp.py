@@ -134,7 +134,7 @@ def test_shortest_face_first_falls_back_when_that_face_cannot_match_the_features
     monkeypatch.setattr(l1_module, "_shortest_face_first", spy)
     res = imitate_l1(mdp, mu_hat, phi)
     assert outcomes == [None]  # the least-length face misses the features here: two stages
-    assert res.certificates[0].backend == "ipm"
+    assert res.certificates[0].backend == "clarabel"  # "auto" on a 10 x 10 grid: below AUTO_IPM_MIN_VARIABLES
     assert res.episode_length > _least_episode_length(mdp) * (1 + 1e-3)
 
 

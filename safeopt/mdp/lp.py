@@ -274,7 +274,7 @@ def solve_dual_lp(mdp: MDP, *, backend: str = "auto", tol: float = DEFAULT_TOL, 
     """Solve the occupancy-measure LP (thesis eq. 3.12), discounted or SSP, with a verified certificate.
 
     ``backend``: ``"auto"`` (the default everywhere in safeopt, :func:`safeopt.solvers.choose_backend`:
-    ``"ipm"`` for the dual LP from 100 state-action pairs on, Clarabel for the primal LP, whose values are
+    ``"ipm"`` for the dual LP from 2,000 state-action pairs on, Clarabel for the primal LP, whose values are
     free variables), ``"structured"`` or any LP backend of :mod:`safeopt.solvers` (``options`` go to it).
     Raises :class:`InfeasibleError` with the reason in MDP terms (for an SSP: which states have no
     proper policy, or which can loop forever with nonnegative reward), :class:`SolverError` otherwise.

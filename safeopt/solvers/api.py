@@ -69,9 +69,11 @@ def available_backends() -> list[str]:
 #: The default ``backend`` of every safeopt function that solves an LP: the rule of :func:`choose_backend`.
 DEFAULT_BACKEND = "auto"
 
-#: ``"auto"`` hands an LP to ``"ipm"`` only from this many variables on: below it Clarabel's setup is as
-#: cheap as the normal equations' and the interior-point method gains nothing.
-AUTO_IPM_MIN_VARIABLES = 100
+#: ``"auto"`` hands an LP to ``"ipm"`` only from this many variables on. Measured (``benchmarks/lp_auto.py``,
+#: CPU time per certified solve of gridworld flow LPs, both backends in the same run, under load): ipm /
+#: Clarabel 3.4-4.5 at 15-120 variables, 1.6 at 715, 1.04 at 1,995, 0.67 at 4,495 and 0.58 at 10,120; the
+#: l1 imitation LP with 16 features gave 2.9 (125 pairs), 2.0 (500) and 0.94 (2,000).
+AUTO_IPM_MIN_VARIABLES = 2000
 
 
 def choose_backend(lp: LinearProgram, options: dict | None = None) -> str:
