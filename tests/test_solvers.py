@@ -193,3 +193,19 @@ def test_every_backend_module_maps_its_statuses_onto_one_vocabulary():
     assert highs_backend.STATUS_MAP[2] == Status.INFEASIBLE
     assert cvxpy_backend.STATUS_MAP["unbounded"] == Status.UNBOUNDED
     assert [s.code for s in Status][:3] == [0, 1, 2] and Status.OPTIMAL == "optimal"
+
+
+def test_auto_falls_back_to_clarabel_and_says_why(monkeypatch):
+    from safeopt.solvers import AUTO_IPM_MIN_VARIABLES
+
+    n = AUTO_IPM_MIN_VARIABLES
+    lp = LinearProgram(c=np.linspace(1.0, 2.0, n), A_eq=np.ones((1, n)), b_eq=[1.0])
+
+    def stalls(lp, *, tol, **_):
+        raise SolverError("the 'ipm' backend stopped", solver="ipm", status=Status.MAX_ITER, reason="max_iter")
+
+    _, ok, hint = BACKENDS["ipm"]
+    monkeypatch.setitem(BACKENDS, "ipm", (stalls, ok, hint))
+    sol = solve_lp(lp)
+    assert sol.solver == "clarabel" and sol.certificate.accepted()
+    assert sol.certificate.reason.startswith("auto: ipm stopped (max_iter), clarabel answered")

@@ -11,6 +11,7 @@ and judged by the caller's ``verdict`` when given.
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from collections.abc import Callable
 
@@ -132,16 +133,16 @@ def solve_lp(lp: LinearProgram, *, backend: str = DEFAULT_BACKEND, tol: float = 
     if not isinstance(lp, LinearProgram):
         raise ModelError(f"solve_lp needs a safeopt.solvers.LinearProgram; got {type(lp).__name__}.")
     tol = check_tol(tol)
-    if backend == DEFAULT_BACKEND:
-        if choose_backend(lp, options) == "ipm":
-            try:
-                return _solve_on("ipm", lp, tol, {}, what, hint, verdict)
-            except InfeasibleError:
-                raise
-            except SolverError:
-                pass  # e.g. an infeasible LP, which only Clarabel can prove
-        backend = "clarabel"
-    return _solve_on(backend, lp, tol, options, what, hint, verdict)
+    if backend == DEFAULT_BACKEND and choose_backend(lp, options) == "ipm":
+        try:
+            return _solve_on("ipm", lp, tol, {}, what, hint, verdict)
+        except InfeasibleError:
+            raise
+        except SolverError as exc:  # e.g. an infeasible LP, which only Clarabel can prove
+            sol = _solve_on("clarabel", lp, tol, options, what, hint, verdict)
+            why = f"auto: ipm stopped ({exc.reason or exc.status.value}), clarabel answered: {sol.certificate.reason}"
+            return dataclasses.replace(sol, certificate=dataclasses.replace(sol.certificate, reason=why))
+    return _solve_on("clarabel" if backend == DEFAULT_BACKEND else backend, lp, tol, options, what, hint, verdict)
 
 
 def _run(backend: str, lp: LinearProgram, tol: float, options: dict) -> tuple[BackendAnswer, float]:
