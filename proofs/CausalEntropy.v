@@ -11,7 +11,7 @@
     itself is not named).
 
     Written proof: proofs/causal_entropy_concave.md.  Numerical test:
-    tests/test_proofs_causal_entropy.py::test_causal_entropy_is_concave_in_the_occupancy. *)
+    tests/proofs/test_causal_entropy.py::test_causal_entropy_is_concave_in_the_occupancy. *)
 
 From Coq Require Import Reals Lra Lia.
 From Safeopt Require Import FiniteSums.

@@ -6,7 +6,7 @@
     for episodic ones; see proofs/distribution_matching_bound.md).
 
     Written proof: proofs/distribution_matching_bound.md.  Numerical test:
-    tests/test_imitation_bounds.py::test_distribution_matching_bound. *)
+    tests/imitation/test_bounds.py::test_distribution_matching_bound. *)
 
 From Coq Require Import Reals Lra Lia.
 From Safeopt Require Import FiniteSums DualNorm.

@@ -1,7 +1,7 @@
 (** * Theorem 1: the dual norm of the l_inf norm is the l1 norm (thesis eq. 4.8).
 
     Written proof: proofs/dual_norm.md.  Numerical test:
-    tests/test_imitation_bounds.py::test_dual_norm_identity. *)
+    tests/imitation/test_bounds.py::test_dual_norm_identity. *)
 
 From Coq Require Import Reals Lra Lia.
 From Safeopt Require Import FiniteSums.

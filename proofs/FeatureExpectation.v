@@ -6,7 +6,7 @@
     [||w||_1 <= 1] (section 3.2.1), which implies [||w||_2 <= 1]: see [feature_expectation_bound_l1].
 
     Written proof: proofs/feature_expectation_bound.md.  Numerical test:
-    tests/test_imitation_bounds.py::test_feature_expectation_bound. *)
+    tests/imitation/test_bounds.py::test_feature_expectation_bound. *)
 
 From Coq Require Import Reals Lra Lia.
 From Safeopt Require Import FiniteSums.

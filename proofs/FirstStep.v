@@ -18,7 +18,7 @@
     infinite paths (continuity of the path measure from below).
 
     Written proof: proofs/switching_policy.md.  Numerical test:
-    tests/test_proofs_path_space.py::test_failure_probability_of_a_policy_against_monte_carlo_until_termination. *)
+    tests/proofs/test_path_space.py::test_failure_probability_of_a_policy_against_monte_carlo_until_termination. *)
 
 From Coq Require Import Reals Lra Lia.
 From Safeopt Require Import FiniteSums OccupancyNonneg VisitsBound SwitchingPolicy.

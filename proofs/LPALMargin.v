@@ -10,7 +10,7 @@
     [w . v_L >= w . v_E + beta - eps >= w . v_E - 2 eps].
 
     Written proof: proofs/lpal_margin.md.  Numerical test:
-    tests/test_imitation_bounds.py::test_lpal_feature_margin. *)
+    tests/imitation/test_bounds.py::test_lpal_feature_margin. *)
 
 From Coq Require Import Reals Lra Lia.
 From Safeopt Require Import FiniteSums.

@@ -7,7 +7,7 @@
     (the flow polytope) containing [mu_exp].
 
     Written proof: proofs/minimax_feature_bound.md.  Numerical test:
-    tests/test_imitation_bounds.py::test_minimax_feature_bound. *)
+    tests/imitation/test_bounds.py::test_minimax_feature_bound. *)
 
 From Coq Require Import Reals Lra Lia.
 From Safeopt Require Import FiniteSums DualNorm DistributionMatching.

@@ -8,7 +8,7 @@
     (for a square matrix the two are equivalent).
 
     Written proof: proofs/occupancy_nonnegative.md.  Numerical test:
-    tests/test_mdp_occupancy.py::test_occupancy_satisfies_flow_and_is_nonnegative. *)
+    tests/mdp/test_occupancy.py::test_occupancy_satisfies_flow_and_is_nonnegative. *)
 
 From Coq Require Import Reals Lra Lia.
 From Safeopt Require Import FiniteSums.

@@ -14,7 +14,7 @@
     injective, nonnegative): the occupancy is [(1 - gamma) sum_t gamma^t (P_pi^T)^t d0].
 
     Written proof: proofs/occupancy_nonnegative.md.  Numerical test:
-    tests/test_proofs_path_space.py::test_occupancy_is_the_limit_of_expected_visits. *)
+    tests/proofs/test_path_space.py::test_occupancy_is_the_limit_of_expected_visits. *)
 
 From Coq Require Import Reals Lra Lia.
 From Safeopt Require Import FiniteSums OccupancyNonneg VisitsBound FirstStep.

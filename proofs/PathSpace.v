@@ -12,7 +12,7 @@
     [(n+1)^T] such lists.
 
     Written proof: proofs/visits_bound_failure.md.  Numerical test:
-    tests/test_safety_guarantees.py::test_visits_bound_failure_probability. *)
+    tests/safety/test_guarantees.py::test_visits_bound_failure_probability. *)
 
 From Coq Require Import Reals Lra Lia List Bool.
 From Safeopt Require Import FiniteSums OccupancyNonneg VisitsBound.

@@ -9,7 +9,7 @@
     hypothesis ([discounted_occupancy_nonnegative]).
 
     Written proofs: proofs/occupancy_nonnegative.md, proofs/distribution_matching_bound.md.
-    Numerical test: tests/test_mdp_occupancy.py::test_occupancy_satisfies_flow_and_is_nonnegative. *)
+    Numerical test: tests/mdp/test_occupancy.py::test_occupancy_satisfies_flow_and_is_nonnegative. *)
 
 From Coq Require Import Reals Lra Lia.
 From Safeopt Require Import FiniteSums OccupancyNonneg VisitsBound.

@@ -22,7 +22,7 @@
     further: the guarantee holds for every action that meets the distance row, whatever else it meets.
 
     Written proof: proofs/qp_one_step.md.  Numerical test:
-    tests/test_proofs_qp_one_step.py::test_one_step_guarantee_on_random_instances. *)
+    tests/proofs/test_qp_one_step.py::test_one_step_guarantee_on_random_instances. *)
 
 From Coq Require Import Reals Lra.
 Open Scope R_scope.

@@ -17,7 +17,7 @@
       switching is no less safe either.
 
     Written proof: proofs/switching_policy.md.  Numerical test:
-    tests/test_safety_guarantees.py::test_switching_policy_improvement_condition. *)
+    tests/safety/test_guarantees.py::test_switching_policy_improvement_condition. *)
 
 From Coq Require Import Reals Lra Lia.
 From Safeopt Require Import FiniteSums OccupancyNonneg VisitsBound.

@@ -17,8 +17,8 @@
     - [markov_count]: the trajectory form, P(N >= 1) <= E[N] for a nonnegative count [N].
 
     Written proof: proofs/visits_bound_failure.md.  Numerical tests:
-    tests/test_safety_guarantees.py::test_visits_bound_failure_probability and
-    tests/test_safety_guarantees.py::test_safe_imitation_lp_failure_bound. *)
+    tests/safety/test_guarantees.py::test_visits_bound_failure_probability and
+    tests/safety/test_guarantees.py::test_safe_imitation_lp_failure_bound. *)
 
 From Coq Require Import Reals Lra Lia.
 From Safeopt Require Import FiniteSums OccupancyNonneg.

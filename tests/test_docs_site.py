@@ -3,11 +3,10 @@ package, so that nothing drops out of the site silently. Needs no MkDocs (the st
 in CI, `.ci/run`)."""
 
 import importlib.util
-from pathlib import Path
 
 import pytest
 
-ROOT = Path(__file__).resolve().parent.parent
+from tests.support.paths import ROOT
 
 
 def _load(name):

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import io
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -12,8 +11,7 @@ from safeopt.errors import ModelError
 from safeopt.merge.bc import BCConfig, train_bc
 from safeopt.merge.data import load_merges
 from safeopt.progress import progress
-
-DATA_DIR = Path(__file__).resolve().parents[1].parent / "shared/ngsim/us101-merges"
+from tests.support.paths import DATA_DIR
 
 
 def test_plain_lines_off_a_terminal():

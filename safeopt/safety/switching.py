@@ -3,7 +3,7 @@
 ``pi(s) = pi_safe(s)`` on the unsafe states, ``pi_IL(s)`` elsewhere (eq. 4.12).
 
 What holds (proved in proofs/switching_policy.md and proofs/SwitchingPolicy.v, tested in
-tests/test_safety_guarantees.py): let ``x_IL(s)`` be the
+tests/safety/test_guarantees.py): let ``x_IL(s)`` be the
 probability that ``pi_IL`` ever enters ``F`` from ``s``. If on every switched state ``s``
 
     sum_a pi_safe(a|s) sum_s' P(s'|s, a) x_IL(s')  <=  x_IL(s)          (one-step improvement)
