@@ -20,6 +20,7 @@ from safeopt.imitation import (
 )
 from safeopt.mdp import MDP, expected_episode_length, is_proper, occupancy, value_iteration
 from safeopt.testing import random_mdp, random_policy
+from tests.support.problems import infeasible_lp, trap_transitions
 
 
 def _problem(seed, *, episodic, S=15, A=3, n=40):
@@ -244,18 +245,8 @@ def test_tie_break_options_are_checked():
         distribution_matching(disc, mu_d, tie_break="shortest")
 
 
-def _trap_mdp():
-    """s0 -> s1 or terminal s2; s1 can only loop forever (action 0) or, in the LPAL variant, leave."""
-    P = np.zeros((3, 2, 3))
-    P[0, 0, 1] = 1.0
-    P[0, 1, 2] = 1.0
-    P[1, :, 1] = 1.0
-    P[2, :, 2] = 1.0
-    return P
-
-
 def test_infeasible_flow_polytope():
-    P = _trap_mdp()
+    P = trap_transitions()
     mdp = MDP.from_dense(P, np.full((3, 2), -1.0) * [[1], [1], [0]], [0.5, 0.5, 0.0], 1.0, [False, False, True])
     mu_hat = np.zeros((3, 2))
     mu_hat[0, 1] = 1.0
@@ -266,7 +257,7 @@ def test_infeasible_flow_polytope():
 
 
 def test_lpal_unbounded_with_reward_features_and_an_improper_policy():
-    P = _trap_mdp()
+    P = trap_transitions()
     P[1, 1, 1], P[1, 1, 2] = 0.0, 1.0  # s1: action 0 loops forever, action 1 terminates
     mdp = MDP.from_dense(P, np.full((3, 2), -1.0) * [[1], [1], [0]], [1.0, 0.0, 0.0], 1.0, [False, False, True])
     mu_hat = np.zeros((3, 2))
@@ -305,7 +296,7 @@ def test_ipm_backend_refuses_what_it_cannot_solve():
     with pytest.raises(SolverError, match="lb < ub"):
         solve_standard_lp(LinearProgram([1.0, 1.0], A_eq=[[1.0, 1.0]], b_eq=[1.0], ub=[1.0, 0.0]))
     with pytest.raises(SolverError, match="ipm"):  # infeasible: x1 + x2 = -1 with x >= 0
-        solve_standard_lp(LinearProgram([1.0, 1.0], A_eq=[[1.0, 1.0]], b_eq=[-1.0]))
+        solve_standard_lp(infeasible_lp())
     sol = solve_standard_lp(LinearProgram([1.0, 2.0], A_eq=[[1.0, 1.0]], b_eq=[1.0], ub=[0.5, np.inf]))
     assert sol.x == pytest.approx([0.5, 0.5], abs=1e-8) and sol.duality_gap <= 1e-7
 

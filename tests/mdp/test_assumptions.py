@@ -22,6 +22,7 @@ from safeopt.mdp.planning import _ssp_checkpoint
 from safeopt.solvers import BACKENDS, available_backends
 from safeopt.solvers.backend_answer import BackendAnswer
 from safeopt.solvers.status import Status
+from tests.support.problems import two_state_cycle, zero_loop_gridworld
 
 BACKENDS_ALL = [*available_backends(), "structured"]
 
@@ -33,30 +34,6 @@ def planners(mdp):
     for backend in BACKENDS_ALL:
         for solve in (solve_dual_lp, solve_primal_lp):
             yield f"{solve.__name__}[{backend}]", lambda s=solve, b=backend: s(mdp, backend=b)
-
-
-def zero_loop_gridworld() -> MDP:
-    """10 x 10 deterministic gridworld, negative rewards except 'stay' in the top-left cell, which costs 0.
-
-    Before: value iteration ran 165 s (100,000 iterations, each rebuilding and re-checking the improper
-    greedy policy at residual 0) and then raised; PI and the LPs returned V(0) = -5.7, though staying
-    gives 0.
-    """
-    g = GridWorld(10, 10, slip=0.0)
-    mdp = g.to_mdp(g.random_reward(np.random.default_rng(0)))
-    R = mdp.R.copy()
-    R[0, 4] = 0.0
-    return mdp.with_rewards(R)
-
-
-def two_state_cycle(r_cycle: tuple[float, float]) -> MDP:
-    """States 0 <-> 1 by action 0 with rewards ``r_cycle``; action 1 terminates at reward -1."""
-    P = np.zeros((3, 2, 3))
-    P[0, 0, 1] = P[1, 0, 0] = 1.0
-    P[0, 1, 2] = P[1, 1, 2] = 1.0
-    P[2, :, 2] = 1.0
-    R = np.array([[r_cycle[0], -1.0], [r_cycle[1], -1.0], [0.0, 0.0]])
-    return MDP.from_dense(P, R, np.array([1.0, 0.0, 0.0]), 1.0, np.array([False, False, True]))
 
 
 def test_zero_reward_loop_is_refused_immediately_by_every_planner():

@@ -5,7 +5,6 @@ import numpy as np
 import pytest
 from hypothesis import example, given, settings
 
-from safeopt import MDP
 from safeopt.mdp import (
     occupancy,
     policy_evaluation,
@@ -17,25 +16,11 @@ from safeopt.mdp import (
 )
 from safeopt.solvers import available_backends
 from safeopt.testing import random_mdp
+from tests.support.problems import four_state_ssp
 from tests.support.strategies import hide_states, mdps_missing_d0
 
 BACKENDS = [*available_backends(), "structured"]
 SOLVES = (solve_dual_lp, solve_primal_lp)
-
-
-def four_state_ssp() -> MDP:
-    """Every policy proper, every reward negative, d0 = state 0 only; V* = [-1, -1, -0.1, 0].
-
-    State s in {0, 1, 2}: action 0 terminates (reward -1, -1, -0.1), action 1 moves to s + 1 mod 3 at a
-    higher cost. States 1 and 2 are never reached by an optimal policy from d0, so the d0-LP leaves their
-    values free (before the fix: V = [-1, -0.22, +0.15, 0] on clarabel, [-1, 0.5, 1.5, 0] on highs).
-    """
-    P = np.zeros((4, 2, 4))
-    P[0, 0, 3] = P[1, 0, 3] = P[2, 0, 3] = 1.0
-    P[0, 1, 1] = P[1, 1, 2] = P[2, 1, 0] = 1.0
-    P[3, :, 3] = 1.0
-    R = np.array([[-1.0, -1.5], [-1.0, -1.0], [-0.1, -1.0], [0.0, 0.0]])
-    return MDP.from_dense(P, R, np.array([1.0, 0.0, 0.0, 0.0]), 1.0, np.array([False, False, False, True]))
 
 
 def assert_optimal_on_every_state(mdp, res, V_star, *, atol=1e-6):
@@ -67,9 +52,10 @@ def assert_lp_result_consistent(mdp, res, V_star):
 @pytest.mark.parametrize("solve", SOLVES, ids=["dual", "primal"])
 @pytest.mark.parametrize("backend", BACKENDS)
 def test_four_state_example_is_exact_on_every_state(backend, solve):
-    mdp = four_state_ssp()
+    ref = four_state_ssp()
+    mdp = ref.mdp
     pi = policy_iteration(mdp)
-    np.testing.assert_allclose(pi.V, [-1.0, -1.0, -0.1, 0.0], atol=1e-12)
+    np.testing.assert_allclose(pi.V, ref.V_star, atol=1e-12)
     res = solve(mdp, backend=backend)
     assert_optimal_on_every_state(mdp, res, pi.V, atol=1e-7)
     assert_lp_result_consistent(mdp, res, pi.V)
@@ -80,7 +66,7 @@ def test_four_state_example_is_exact_on_every_state(backend, solve):
 @pytest.mark.filterwarnings("ignore:SSP rewards are not strictly negative")
 @settings(max_examples=25, deadline=None)
 @given(mdps_missing_d0())
-@example(four_state_ssp())
+@example(four_state_ssp().mdp)
 def test_every_planner_matches_policy_iteration_on_every_state(mdp):
     assert np.any(mdp.d0[~mdp.terminal] == 0)  # d0 misses states
     pi = policy_iteration(mdp)

@@ -4,11 +4,9 @@ import warnings
 
 import numpy as np
 import pytest
-import scipy.sparse as sp
 
 from safeopt.envs.gridworld import GridWorld
 from safeopt.errors import InfeasibleError
-from safeopt.mdp.model import MDP
 from safeopt.mdp.occupancy import occupancy
 from safeopt.mdp.planning import policy_iteration
 from safeopt.safety import (
@@ -23,6 +21,7 @@ from safeopt.safety import (
     unsafe_states,
 )
 from safeopt.testing import random_mdp, random_policy
+from tests.support.problems import switching_counterexample
 from tests.support.safety_models import end_component_mdp, random_forbidden
 
 TOL = 1e-10
@@ -107,26 +106,6 @@ def test_visits_bound_failure_probability():
 
 
 # ------------------------------------------------------------------------------------ switching policy
-def _counterexample():
-    """Switching to pi_safe makes state 0 fail w.p. 1 instead of 0.2 (pi_IL is unsafe where pi_safe goes).
-
-    States: 0 (unsafe by both definitions), 1 (safe: it has a safe action), 2 = F, 3 = terminal.
-    State 0: a0 -> F 0.2 / terminal 0.8; a1 -> state 1 0.9 / F 0.1.
-    State 1: a0 -> F; a1 -> terminal. F: -> terminal. pi_IL = (a0, a0, ., .).
-    """
-    P = np.zeros((4, 2, 4))
-    P[0, 0, 2], P[0, 0, 3] = 0.2, 0.8
-    P[0, 1, 1], P[0, 1, 2] = 0.9, 0.1
-    P[1, 0, 2] = 1.0
-    P[1, 1, 3] = 1.0
-    P[2, :, 3] = 1.0
-    P[3, :, 3] = 1.0
-    R = -np.ones((4, 2))
-    R[3] = 0.0
-    mdp = MDP(sp.csr_matrix(P.reshape(8, 4)), R, [1.0, 0, 0, 0], 1.0, [False, False, False, True])
-    return mdp, np.array([False, False, True, False]), np.array([0, 0, 0, 0])
-
-
 def test_switching_policy_improvement_condition():
     """Switching is no less safe than pure imitation from EVERY start state when the one-step improvement
     condition (pi_safe against pi_IL's failure probabilities) holds on the switched states; without it,
@@ -153,7 +132,8 @@ def test_switching_policy_improvement_condition():
         assert np.all(reach_probability(mdp, F, policy=cert_pi).probability <= x_il + 1e-9)
     assert held >= 8
 
-    mdp, F, pi_il = _counterexample()
+    ref = switching_counterexample()
+    mdp, F, pi_il = ref.mdp, ref.forbidden, ref.pi_il
     pi_safe = safe_policy(mdp, F).policy
     assert pi_safe[0] == 1 and pi_safe[1] == 1
     for definition in ("one-step", "reach"):

@@ -2,12 +2,12 @@
 
 import numpy as np
 import pytest
-import scipy.sparse as sp
 
 from safeopt import InfeasibleError, ModelError, SolverError
 from safeopt.solvers import BACKENDS, LinearProgram, available_backends, certify, solve_lp
 from safeopt.solvers.backend_answer import BackendAnswer
 from safeopt.solvers.status import Status
+from tests.support.problems import infeasible_lp, reference_lps, simplex_lp, unbounded_lp
 
 ALL = available_backends()
 #: backends that take any LP and prove infeasibility; "ipm" needs finite lower bounds and cannot
@@ -30,23 +30,10 @@ def check_kkt(lp, sol, tol=1e-7):
     assert np.all(np.abs(np.maximum(r, 0) * np.minimum(at_lb, 1e6)) <= 1e-6)
 
 
-def reference_problems():
-    rng = np.random.default_rng(7)
-    yield "box", LinearProgram(c=[1.0, 2.0, -1.0], A_eq=[[1.0, 1.0, 1.0]], b_eq=[1.0], A_ub=[[0, 0, 1.0]],
-                               b_ub=[0.5], ub=[np.inf, np.inf, 0.7]), 0.0
-    yield "free", LinearProgram(c=[1.0, 1.0], A_ub=[[-1.0, 0.0], [0.0, -1.0], [-1.0, -1.0]],
-                                b_ub=[1.0, 1.0, -0.5], lb=-np.inf), 0.5
-    # a random transportation problem with known structure
-    m, n = 4, 5
-    supply, demand = np.full(m, 5.0), np.full(n, 4.0)
-    cost = rng.uniform(1, 3, size=(m, n))
-    A_eq = sp.vstack([sp.kron(sp.eye(m), np.ones((1, n))), sp.kron(np.ones((1, m)), sp.eye(n))])
-    yield "transport", LinearProgram(c=cost.ravel(), A_eq=A_eq, b_eq=np.concatenate([supply, demand])), None
-
-
 @pytest.mark.parametrize("backend", ALL)
-@pytest.mark.parametrize("name,lp,expected", list(reference_problems()), ids=lambda v: v if isinstance(v, str) else "")
-def test_reference_problems_on_every_backend(backend, name, lp, expected):
+@pytest.mark.parametrize("ref", list(reference_lps()), ids=lambda ref: ref.name)
+def test_reference_problems_on_every_backend(backend, ref):
+    lp, expected = ref.lp, ref.objective
     if backend == "ipm" and not np.all(np.isfinite(lp.lb)):
         with pytest.raises(SolverError, match="finite lower bounds"):
             solve_lp(lp, backend=backend)
@@ -66,20 +53,20 @@ def test_reference_problems_on_every_backend(backend, name, lp, expected):
 @pytest.mark.parametrize("backend", GENERAL)
 def test_infeasible_and_unbounded_are_reported(backend):
     with pytest.raises(InfeasibleError, match="infeasible"):
-        solve_lp(LinearProgram(c=[1.0, 1.0], A_eq=[[1.0, 1.0]], b_eq=[-1.0]), backend=backend)
+        solve_lp(infeasible_lp(), backend=backend)
     with pytest.raises(InfeasibleError, match="unbounded"):
-        solve_lp(LinearProgram(c=[-1.0, 0.0], A_eq=[[0.0, 1.0]], b_eq=[1.0]), backend=backend)
+        solve_lp(unbounded_lp(), backend=backend)
 
 
 def test_ipm_never_returns_an_answer_for_an_infeasible_lp():
     with pytest.raises(SolverError) as info:
-        solve_lp(LinearProgram(c=[1.0, 1.0], A_eq=[[1.0, 1.0]], b_eq=[-1.0]), backend="ipm")
+        solve_lp(infeasible_lp(), backend="ipm")
     assert info.value.solver == "ipm"
 
 
 def test_a_wrong_optimal_answer_is_never_returned(monkeypatch):
     """A backend that says 'optimal' with a wrong point is caught by safeopt's own certificate."""
-    lp = LinearProgram(c=[1.0, 2.0], A_eq=[[1.0, 1.0]], b_eq=[1.0])
+    lp = simplex_lp().lp
 
     def liar(lp, *, tol, **_):
         return BackendAnswer(Status.OPTIMAL, "Optimal", np.array([0.0, 1.0]), np.array([-1.0]), np.zeros(0))
@@ -92,7 +79,7 @@ def test_a_wrong_optimal_answer_is_never_returned(monkeypatch):
 
 def test_a_failed_solve_is_never_read_as_zero(monkeypatch):
     """The measured trap: HiGHS IPM stopping with 'Solve error' whose objective reads 0.0."""
-    lp = LinearProgram(c=[1.0, 2.0], A_eq=[[1.0, 1.0]], b_eq=[1.0])
+    lp = simplex_lp().lp
 
     def broken(lp, *, tol, **_):
         return BackendAnswer(Status.NUMERICAL, "4: Solve error", np.zeros(2), np.zeros(1), np.zeros(0))
@@ -136,7 +123,7 @@ def test_linear_program_validation():
 
 
 def test_certificate_measures_a_known_gap():
-    lp = LinearProgram(c=[1.0, 2.0], A_eq=[[1.0, 1.0]], b_eq=[1.0])
+    lp = simplex_lp().lp
     cert, r = certify(lp, np.array([0.0, 1.0]), np.array([-1.0]), np.zeros(0))
     assert cert.primal_residual == 0.0
     assert cert.primal_objective == 2.0 and cert.dual_objective == pytest.approx(1.0)
@@ -151,9 +138,9 @@ def test_auto_is_one_rule_by_structure_and_size():
     from safeopt.solvers import AUTO_IPM_MIN_VARIABLES, choose_backend
 
     n = AUTO_IPM_MIN_VARIABLES
-    simplex = LinearProgram(c=np.linspace(1.0, 2.0, n), A_eq=np.ones((1, n)), b_eq=[1.0])
+    simplex = simplex_lp(n).lp
     assert choose_backend(simplex) == "ipm" and solve_lp(simplex).solver == "ipm"
-    small = LinearProgram(c=[1.0, 2.0], A_eq=[[1.0, 1.0]], b_eq=[1.0])
+    small = simplex_lp().lp
     assert choose_backend(small) == "clarabel" and solve_lp(small).solver == "clarabel"
     free = LinearProgram(c=np.linspace(1.0, 2.0, n), A_eq=np.ones((1, n)), b_eq=[1.0], lb=-1.0, ub=1.0)
     assert choose_backend(free) == "ipm"
@@ -161,7 +148,7 @@ def test_auto_is_one_rule_by_structure_and_size():
     assert choose_backend(simplex, {"max_iter": 50}) == "clarabel"  # options under "auto" are Clarabel's
     assert solve_lp(simplex).objective == pytest.approx(solve_lp(simplex, backend="clarabel").objective, abs=1e-7)
     with pytest.raises(InfeasibleError, match="clarabel: the LP is infeasible") as info:
-        solve_lp(LinearProgram(c=np.ones(n), A_eq=np.ones((1, n)), b_eq=[-1.0]))
+        solve_lp(infeasible_lp(n))
     assert info.value.status == Status.INFEASIBLE
 
 
@@ -179,7 +166,7 @@ def test_every_answer_is_certified_exactly_once(backend, monkeypatch):
 
     monkeypatch.setattr(certify_module, "certify", counting)
     n = 120
-    lp = LinearProgram(c=np.linspace(1.0, 2.0, n), A_eq=np.ones((1, n)), b_eq=[1.0])
+    lp = simplex_lp(n).lp
     solve_lp(lp, backend=backend)
     assert len(calls) == 1
 
@@ -199,7 +186,7 @@ def test_auto_falls_back_to_clarabel_and_says_why(monkeypatch):
     from safeopt.solvers import AUTO_IPM_MIN_VARIABLES
 
     n = AUTO_IPM_MIN_VARIABLES
-    lp = LinearProgram(c=np.linspace(1.0, 2.0, n), A_eq=np.ones((1, n)), b_eq=[1.0])
+    lp = simplex_lp(n).lp
 
     def stalls(lp, *, tol, **_):
         raise SolverError("the 'ipm' backend stopped", solver="ipm", status=Status.MAX_ITER, reason="max_iter")

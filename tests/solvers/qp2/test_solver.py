@@ -19,6 +19,16 @@ from safeopt.solvers.qp2 import (
     solve_qp2_batch,
 )
 from safeopt.solvers.status import Status, status_of_code
+from tests.support.problems import (
+    SKEW_WEIGHT,
+    degenerate_vertex_qp,
+    infeasible_strip_qp,
+    outward_triangle_qp,
+    single_point_qp,
+    special_qp2s,
+    unconstrained_qp,
+    zero_row_infeasible_qp,
+)
 
 N = 10_000
 
@@ -97,40 +107,35 @@ def test_scalar_and_enumeration_agree_with_the_vectorised_solver(instances):
 
 
 def test_degenerate_geometry(engine):
-    # three lines through the vertex (1, 1), a duplicated row and a parallel redundant row
-    G = np.array([[1.0, 0.0], [0.0, 1.0], [1.0, 1.0], [1.0, 0.0], [2.0, 0.0]])
-    h = np.array([1.0, 1.0, 2.0, 1.0, 3.0])
-    for W in (None, np.array([[2.0, 0.5], [0.5, 1.0]])):
-        c = solve_qp2([3.0, 3.0], G, h, W=W)
-        assert c.accepted() and np.allclose(c.a, [1.0, 1.0], atol=1e-12)
-        b = solve_qp2_batch(np.array([[3.0, 3.0]]), G[None], h[None], W=W).solution(0)
+    for q in (degenerate_vertex_qp(), degenerate_vertex_qp(SKEW_WEIGHT)):
+        c = solve_qp2(q.a0, q.G, q.h, W=q.W)
+        assert c.accepted() and np.allclose(c.a, q.a_star, atol=1e-12)
+        b = solve_qp2_batch(q.a0[None], q.G[None], q.h[None], W=q.W).solution(0)
         assert b.accepted() and np.allclose(b.a, c.a, atol=1e-12)
     # a0 already feasible: returned unchanged, no active row
-    c = solve_qp2([0.2, -0.3], G, h)
+    q = degenerate_vertex_qp()
+    c = solve_qp2([0.2, -0.3], q.G, q.h)
     assert c.a.tolist() == [0.2, -0.3] and c.active == () and c.objective == 0.0
-    # a single point of feasibility (x <= 1, x >= 1, y <= 0, y >= 0)
-    G2 = np.array([[1.0, 0.0], [-1.0, 0.0], [0.0, 1.0], [0.0, -1.0]])
-    c = solve_qp2([5.0, -4.0], G2, np.array([1.0, -1.0, 0.0, 0.0]))
-    assert c.accepted() and np.allclose(c.a, [1.0, 0.0], atol=1e-12)
+    q = single_point_qp()
+    c = solve_qp2(q.a0, q.G, q.h)
+    assert c.accepted() and np.allclose(c.a, q.a_star, atol=1e-12)
 
 
 def test_infeasibility_is_detected_with_its_certificate(engine):
-    # x <= 0.5 and x >= 0.7: the smallest uniform relaxation is 0.1
-    c = solve_qp2([1.0, 2.0], [[1.0, 0.0], [-1.0, 0.0]], [0.5, -0.7])
-    assert c.status == "infeasible" and not c.accepted()
-    assert c.infeasibility == pytest.approx(0.1, abs=1e-12)
-    assert _farkas_ok(np.array([[1.0, 0.0], [-1.0, 0.0]]), np.array([0.5, -0.7]), c.farkas)
-    # a triangle pointing outwards: x >= 1, y >= 1, x + y <= 1
-    G = np.array([[-1.0, 0.0], [0.0, -1.0], [1.0, 1.0]])
-    h = np.array([-1.0, -1.0, 1.0])
-    c = solve_qp2([0.0, 0.0], G, h)
-    assert c.status == "infeasible" and _farkas_ok(G, h, c.farkas)
-    # a zero row with a negative right-hand side (0 <= -1)
-    c = solve_qp2([0.0, 0.0], [[0.0, 0.0], [1.0, 0.0]], [-1.0, 1.0])
-    assert c.status == "infeasible" and c.farkas.tolist() == [1.0, 0.0]
-    # no row at all: a0 is optimal
-    c = solve_qp2([1.0, 2.0], np.zeros((0, 2)), np.zeros(0))
-    assert c.accepted() and c.a.tolist() == [1.0, 2.0]
+    q = infeasible_strip_qp()
+    c = solve_qp2(q.a0, q.G, q.h)
+    assert c.status == q.status == "infeasible" and not c.accepted()
+    assert c.infeasibility == pytest.approx(q.infeasibility, abs=1e-12)
+    assert _farkas_ok(q.G, q.h, c.farkas)
+    q = outward_triangle_qp()
+    c = solve_qp2(q.a0, q.G, q.h)
+    assert c.status == q.status == "infeasible" and _farkas_ok(q.G, q.h, c.farkas)
+    q = zero_row_infeasible_qp()
+    c = solve_qp2(q.a0, q.G, q.h)
+    assert c.status == q.status == "infeasible" and c.farkas.tolist() == [1.0, 0.0]
+    q = unconstrained_qp()
+    c = solve_qp2(q.a0, q.G, q.h)
+    assert c.accepted() and c.a.tolist() == q.a_star.tolist() == [1.0, 2.0]
 
 
 def test_bad_input_raises_model_errors(engine):
@@ -402,25 +407,15 @@ def test_both_engines_give_the_same_answer(instances):
 def test_engines_agree_on_special_instances(engine):
     """Hand-made degenerate, infeasible and far-out instances through both engines (fixture), checked for the
     expected answers."""
-    G = np.array([[1.0, 0.0], [0.0, 1.0], [1.0, 1.0], [1.0, 0.0], [2.0, 0.0]])
-    h = np.array([1.0, 1.0, 2.0, 1.0, 3.0])
-    cases = [
-        ([3.0, 3.0], G, h, None),
-        ([3.0, 3.0], G, h, np.array([[2.0, 0.5], [0.5, 1.0]])),
-        ([5.0, -4.0], np.array([[1.0, 0.0], [-1.0, 0.0], [0.0, 1.0], [0.0, -1.0]]), np.array([1.0, -1.0, 0.0, 0.0]),
-         None),
-        ([1.0, 2.0], np.array([[1.0, 0.0], [-1.0, 0.0]]), np.array([0.5, -0.7]), None),  # infeasible strip
-        ([0.0, 0.0], np.array([[0.0, 0.0], [1.0, 0.0]]), np.array([-1.0, 1.0]), None),  # zero row 0 <= -1
-        ([0.0, 0.0], np.array([[0.0, 0.0], [1.0, 0.0]]), np.array([5.0, -1.0]), None),  # zero row 0 <= 5
-        ([2.0, 0.0], np.array([[1e-100, 0.0], [1.0, 0.0]]), np.array([1e-100, 2.0]), None),  # tiny row norm
-    ]
-    want = ["optimal", "optimal", "optimal", "infeasible", "infeasible", "optimal", "optimal"]
-    for (x, g, hh, w), status in zip(cases, want):
-        c = solve_qp2(x, g, hh, W=w)
-        assert c.status == status
-        assert c.accepted() == (status == "optimal")
-    assert np.allclose(solve_qp2(*cases[0][:3]).a, [1.0, 1.0], atol=1e-12)
-    assert np.allclose(solve_qp2(*cases[6][:3]).a, [1.0, 0.0], atol=1e-15)
+    cases = special_qp2s()
+    assert [q.status for q in cases] == ["optimal", "optimal", "optimal", "infeasible", "infeasible", "optimal",
+                                         "optimal"]
+    for q in cases:
+        c = solve_qp2(q.a0, q.G, q.h, W=q.W)
+        assert c.status == q.status, q.name
+        assert c.accepted() == (q.status == "optimal")
+    assert np.allclose(solve_qp2(cases[0].a0, cases[0].G, cases[0].h).a, cases[0].a_star, atol=1e-12)
+    assert np.allclose(solve_qp2(cases[6].a0, cases[6].G, cases[6].h).a, cases[6].a_star, atol=1e-15)
 
 
 def test_unknown_engine_is_a_model_error():
