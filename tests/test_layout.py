@@ -19,6 +19,7 @@ CROSS_CUTTING = {
     "test_examples.py": "the examples run",
     "test_layout.py": "this file",
     "test_progress.py": "safeopt/progress.py, a module, not a package",
+    "test_reference_problems.py": "the answers stated in tests/support/problems.py",
     "test_tabular_inputs.py": "bad input across safeopt.mdp, safeopt.solvers and safeopt.imitation",
 }
 

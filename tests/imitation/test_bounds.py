@@ -29,6 +29,7 @@ from safeopt.imitation import (
 from safeopt.mdp import occupancy, policy_evaluation, value_iteration
 from safeopt.solvers import LinearProgram, solve_lp
 from safeopt.testing import random_mdp, random_policy
+from tests.support.problems import negative_ssp
 
 SETTINGS = settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 
@@ -51,7 +52,7 @@ def problems(draw):
     episodic = draw(st.booleans())
     rng = np.random.default_rng(seed)
     if episodic:
-        mdp = random_mdp(rng, S, A, gamma=1.0, n_terminal=max(1, S // 10), reward_range=(-1.0, -0.1))
+        mdp = negative_ssp(rng, S, A, n_terminal=max(1, S // 10))
     else:
         mdp = random_mdp(rng, S, A, gamma=draw(st.sampled_from([0.8, 0.9])))
     expert = random_policy(rng, S, A, concentration=0.5)
@@ -85,7 +86,7 @@ def test_dual_norm_identity(k, seed):
 def test_dual_norm_identity_adversary_of_imitate_l1():
     """The adversary w* that imitate_l1 returns attains the dual norm at the returned mu."""
     rng = np.random.default_rng(3)
-    mdp = random_mdp(rng, 12, 3, gamma=1.0, n_terminal=2, reward_range=(-1, -0.1))
+    mdp = negative_ssp(rng, 12, 3)
     demos = sample_trajectories(mdp, random_policy(rng, 12, 3), 30, rng=rng)
     phi = random_features(rng, mdp, 5)
     res = imitate_l1(mdp, empirical_occupancy(mdp, demos), phi)

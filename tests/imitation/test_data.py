@@ -23,11 +23,12 @@ from safeopt.imitation import (
 )
 from safeopt.mdp import occupancy
 from safeopt.testing import random_mdp, random_policy
+from tests.support.problems import negative_ssp
 
 
 def _ssp(seed=0, S=8, A=3):
     rng = np.random.default_rng(seed)
-    return random_mdp(rng, S, A, gamma=1.0, n_terminal=2, reward_range=(-1, -0.1)), rng
+    return negative_ssp(rng, S, A), rng
 
 
 # ------------------------------------------------------------------------------------------ Trajectory
@@ -104,7 +105,7 @@ def test_sampling_bad_arguments():
 def test_empirical_occupancy_converges_to_the_exact_occupancy(episodic):
     rng = np.random.default_rng(2)
     if episodic:
-        mdp = random_mdp(rng, 10, 3, gamma=1.0, n_terminal=2, reward_range=(-1, -0.1))
+        mdp = negative_ssp(rng, 10, 3)
     else:
         mdp = random_mdp(rng, 10, 3, gamma=0.8)
     pi = random_policy(rng, 10, 3)

@@ -23,11 +23,12 @@ from safeopt.imitation import (
 from safeopt.imitation.maxent import finite_horizon_soft_policy
 from safeopt.mdp import MDP, is_proper, occupancy, value_iteration
 from safeopt.testing import random_mdp, random_policy
+from tests.support.problems import negative_ssp
 
 
 def _ssp(seed=0, S=12, A=3):
     rng = np.random.default_rng(seed)
-    return random_mdp(rng, S, A, gamma=1.0, n_terminal=2, reward_range=(-1, -0.1)), rng
+    return negative_ssp(rng, S, A), rng
 
 
 # ------------------------------------------------------------------------------------------ MaxEnt

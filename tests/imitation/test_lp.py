@@ -20,13 +20,13 @@ from safeopt.imitation import (
 )
 from safeopt.mdp import MDP, expected_episode_length, is_proper, occupancy, value_iteration
 from safeopt.testing import random_mdp, random_policy
-from tests.support.problems import infeasible_lp, trap_transitions
+from tests.support.problems import infeasible_lp, negative_ssp, trap_transitions
 
 
 def _problem(seed, *, episodic, S=15, A=3, n=40):
     rng = np.random.default_rng(seed)
     if episodic:
-        mdp = random_mdp(rng, S, A, gamma=1.0, n_terminal=2, reward_range=(-1.0, -0.1))
+        mdp = negative_ssp(rng, S, A)
     else:
         mdp = random_mdp(rng, S, A, gamma=0.9)
     expert = random_policy(rng, S, A)

@@ -13,6 +13,7 @@ import numpy as np
 
 from safeopt.mdp import occupancy
 from safeopt.testing import random_mdp, random_policy
+from tests.support.problems import negative_ssp
 
 
 def causal_entropy(mu: np.ndarray) -> float:
@@ -42,7 +43,7 @@ def _pairs(rng):
     for trial in range(30):
         S, A = int(rng.integers(2, 15)), int(rng.integers(2, 5))
         if trial % 3 == 0:
-            mdp = random_mdp(rng, S + 1, A, gamma=1.0, n_terminal=1, reward_range=(-1.0, -0.1))
+            mdp = negative_ssp(rng, S + 1, A, n_terminal=1)
         elif trial % 3 == 1:
             mdp = random_mdp(rng, S, A, gamma=0.9)
         else:

@@ -20,7 +20,8 @@ import numpy as np
 
 from safeopt.mdp import state_occupancy
 from safeopt.safety import reach_probability
-from safeopt.testing import random_mdp, random_policy
+from safeopt.testing import random_policy
+from tests.support.problems import negative_ssp
 from tests.support.safety_models import random_forbidden
 
 DELTA = 1e-9
@@ -122,7 +123,7 @@ def test_failure_probability_of_a_policy_against_monte_carlo_until_termination()
     N = 20_000
     t_hit = np.sqrt(np.log(2 / DELTA) / (2 * N))
     for trial in range(3):
-        mdp = random_mdp(rng, 10, 3, gamma=1.0, n_terminal=2, reward_range=(-1.0, -0.1))
+        mdp = negative_ssp(rng, 10, 3)
         F = random_forbidden(rng, mdp, 2)
         pi = random_policy(rng, mdp.n_states, mdp.n_actions, concentration=0.5)
         p = reach_probability(mdp, F, policy=pi).probability
@@ -166,7 +167,7 @@ def test_occupancy_is_the_limit_of_expected_visits():
     rng = np.random.default_rng(54)
     N = 20_000
     for trial in range(3):
-        mdp = random_mdp(rng, 9, 3, gamma=1.0, n_terminal=2, reward_range=(-1.0, -0.1))
+        mdp = negative_ssp(rng, 9, 3)
         pi = random_policy(rng, mdp.n_states, mdp.n_actions, concentration=0.5)
         rho = state_occupancy(mdp, pi)
         T_idx = mdp.transient

@@ -20,15 +20,11 @@ from safeopt.safety import (
     switching_policy,
     unsafe_states,
 )
-from safeopt.testing import random_mdp, random_policy
-from tests.support.problems import switching_counterexample
+from safeopt.testing import random_policy
+from tests.support.problems import negative_ssp, switching_counterexample
 from tests.support.safety_models import end_component_mdp, random_forbidden
 
 TOL = 1e-10
-
-
-def _ssp(rng, S=14, A=3, n_terminal=2):
-    return random_mdp(rng, S, A, gamma=1.0, n_terminal=n_terminal, reward_range=(-1.0, -0.1))
 
 
 # ------------------------------------------------------------------------------------ safe imitation LP
@@ -37,7 +33,7 @@ def test_safe_imitation_lp_failure_bound():
     rng = np.random.default_rng(10)
     checked = 0
     for trial in range(10):
-        mdp = _ssp(rng)
+        mdp = negative_ssp(rng, 14, 3)
         F = random_forbidden(rng, mdp, 2)
         d0 = np.where(F | mdp.terminal, 0.0, 1.0)
         mdp = mdp.with_initial(d0 / d0.sum())
@@ -90,7 +86,7 @@ def test_visits_bound_failure_probability():
     """E[visits to F] >= E[entries into F] >= P(ever enter F), per state and from d0, on random MDPs."""
     rng = np.random.default_rng(11)
     for trial in range(12):
-        mdp = _ssp(rng, S=12, A=3)
+        mdp = negative_ssp(rng, 12, 3)
         F = random_forbidden(rng, mdp, 1 + trial % 3)
         pi = random_policy(rng, mdp.n_states, mdp.n_actions, concentration=0.5)
         cert = safety_report(mdp, pi, F)
@@ -113,7 +109,7 @@ def test_switching_policy_improvement_condition():
     rng = np.random.default_rng(12)
     held = 0
     for trial in range(16):
-        mdp = _ssp(rng, S=15, A=3) if trial % 4 else end_component_mdp(rng, 12, 3)
+        mdp = negative_ssp(rng, 15, 3) if trial % 4 else end_component_mdp(rng, 12, 3)
         F = random_forbidden(rng, mdp, 2)
         pi_il = random_policy(rng, mdp.n_states, mdp.n_actions, concentration=0.3)
         x_il = reach_probability(mdp, F, policy=pi_il).probability
@@ -154,7 +150,7 @@ def _models():
     g = GridWorld(6, 6, forbidden=[(0, 5), (2, 2)])
     yield g.to_mdp(g.random_reward(rng)), g.forbidden_mask
     for _ in range(5):
-        mdp = _ssp(rng, S=20, A=3)
+        mdp = negative_ssp(rng, 20, 3)
         yield mdp, random_forbidden(rng, mdp, 2)
 
 
@@ -181,7 +177,7 @@ def test_switching_on_a_set_closed_under_the_pmin_policy_is_no_less_safe():
     rng = np.random.default_rng(14)
     tested = 0
     for _ in range(20):
-        mdp = _ssp(rng, S=12, A=3)
+        mdp = negative_ssp(rng, 12, 3)
         F = random_forbidden(rng, mdp, 2)
         pmin = reach_probability(mdp, F, mode="min")
         pi_il = random_policy(rng, mdp.n_states, mdp.n_actions, concentration=0.3)

@@ -19,6 +19,7 @@ import scipy.sparse as sp
 from safeopt import MDP
 from safeopt.envs import GridWorld
 from safeopt.solvers import LinearProgram
+from safeopt.testing import random_mdp
 
 
 # ----------------------------------------------------------------------------------------------- MDPs
@@ -281,3 +282,11 @@ def special_qp2s() -> list[KnownQP2]:
     """The hand-made degenerate, infeasible and far-out instances, in a fixed order."""
     return [degenerate_vertex_qp(), degenerate_vertex_qp(SKEW_WEIGHT), single_point_qp(), infeasible_strip_qp(),
             zero_row_infeasible_qp(), zero_row_redundant_qp(), tiny_row_qp()]
+
+
+# --------------------------------------------------------------------------------------- random SSPs
+def negative_ssp(rng: np.random.Generator, S: int, A: int, n_terminal: int = 2) -> MDP:
+    """A random SSP (``S`` states, ``A`` actions, the last ``n_terminal >= 1`` states terminal, gamma = 1)
+    with every reward uniform on [-1, -0.1]: ``safeopt.testing.random_mdp`` gives every transient (s, a)
+    positive mass on a terminal state, so every policy is proper and the SSP assumptions hold."""
+    return random_mdp(rng, S, A, gamma=1.0, n_terminal=n_terminal, reward_range=(-1.0, -0.1))
