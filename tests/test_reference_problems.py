@@ -18,6 +18,7 @@ from tests.support.problems import (
     two_state_cycle,
     unbounded_lp,
     unconstrained_qp,
+    unit_cost_gridworld,
 )
 
 
@@ -38,6 +39,13 @@ def _bellman_residual(mdp, V):
 def test_the_four_state_ssp_values_satisfy_the_bellman_equation():
     ref = four_state_ssp()
     assert _bellman_residual(ref.mdp, ref.V_star) == 0.0 and ref.V_star[ref.mdp.terminal].tolist() == [0.0]
+
+
+def test_the_unit_cost_gridworld_values_are_the_shortest_paths():
+    ref = unit_cost_gridworld()
+    assert _bellman_residual(ref.mdp, ref.V_star) == 0.0
+    assert ref.V_star[ref.grid.state(0, 0)] == -8.0 and ref.V_star[ref.mdp.terminal].tolist() == [0.0]
+    assert unit_cost_gridworld(start=3).mdp.d0.tolist() == np.eye(25)[3].tolist()
 
 
 def test_the_negative_mean_cycle_has_the_stated_values():

@@ -20,6 +20,7 @@ from safeopt.mdp import (
     state_occupancy,
 )
 from safeopt.testing import random_policy
+from tests.support.problems import unit_cost_gridworld
 from tests.support.strategies import mdps, ssp_mdps
 
 FAST = settings(max_examples=40, deadline=None)
@@ -85,8 +86,8 @@ def test_lp_vertex_gives_a_deterministic_policy_and_argmax_rule():
 
 
 def test_unvisited_states_get_the_documented_default_or_the_fill():
-    g = GridWorld(slip=0.0)
-    mdp = g.to_mdp(-np.ones(g.n_states), d0=np.eye(g.n_states)[0])
+    ref = unit_cost_gridworld(start=0)
+    g, mdp = ref.grid, ref.mdp
     pi = np.full(g.n_states, 3)  # always down: column 0 only, never reaches the terminal corner
     pi[g.state(4, 0):] = 0  # bottom row: right, towards the terminal
     mu = occupancy(mdp, pi)
@@ -111,8 +112,7 @@ def test_ssp_flow_has_rows_only_for_transient_states(mdp):
 
 
 def test_bad_mu_and_improper_policy_raise():
-    g = GridWorld(slip=0.0)
-    mdp = g.to_mdp(-np.ones(g.n_states))
+    mdp = unit_cost_gridworld().mdp
     with pytest.raises(ModelError, match="mu must have shape"):
         policy_from_occupancy(mdp, np.ones((3, 5)))
     with pytest.raises(ModelError, match="is negative"):

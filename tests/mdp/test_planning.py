@@ -22,6 +22,7 @@ from safeopt.mdp import (
     value_iteration,
 )
 from safeopt.testing import random_policy
+from tests.support.problems import unit_cost_gridworld
 from tests.support.strategies import discounted_mdps, mdps, ssp_mdps
 
 FAST = settings(max_examples=30, deadline=None)
@@ -124,8 +125,8 @@ def test_stochastic_and_deterministic_evaluation_agree():
 
 
 def test_improper_policies_are_detected_and_reported():
-    g = GridWorld(slip=0.0)
-    mdp = g.to_mdp(-np.ones(g.n_states))
+    ref = unit_cost_gridworld()
+    g, mdp = ref.grid, ref.mdp
     stay = np.full(g.n_states, 4)
     assert not is_proper(mdp, stay)
     with pytest.raises(ModelError, match="improper from state"):

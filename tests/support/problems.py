@@ -48,6 +48,28 @@ def four_state_ssp() -> KnownMDP:
     return KnownMDP(mdp, np.array([-1.0, -1.0, -0.1, 0.0]))
 
 
+@dataclass(frozen=True)
+class KnownGridWorld:
+    """A gridworld, its MDP and the MDP's optimal values ``V_star`` (shape ``(n_states,)``, reward units)."""
+
+    grid: GridWorld
+    mdp: MDP
+    V_star: np.ndarray
+
+
+def unit_cost_gridworld(start: int | None = None) -> KnownGridWorld:
+    """The default 5 x 5 gridworld without slip, reward -1 in every state, terminal corner (4, 4): the
+    shortest path is optimal, so V*(row, col) = -(|4 - row| + |4 - col|), from -8 at (0, 0) to 0. ``start``
+    puts all of d0 on that state (default: the gridworld's own d0)."""
+    g = GridWorld(slip=0.0)
+    d0 = None if start is None else np.eye(g.n_states)[start]
+    mdp = g.to_mdp(-np.ones(g.n_states), d0=d0)
+    rows, cols = np.divmod(np.arange(g.n_states), g.n_cols)
+    (t_row, t_col), = g.terminal
+    V_star = 0.0 - (np.abs(t_row - rows) + np.abs(t_col - cols)).astype(float)
+    return KnownGridWorld(g, mdp, V_star)
+
+
 def two_state_discounted(gamma: float = 0.9, terminal: np.ndarray | None = None, **override) -> MDP:
     """A valid two-state, two-action discounted MDP; ``override`` replaces any of ``P``, ``R``, ``d0``,
     ``gamma``, ``terminal`` (dense, ``P`` of shape ``(2, 2, 2)``) to build a deliberately broken variant."""
