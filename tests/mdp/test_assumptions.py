@@ -22,7 +22,7 @@ from safeopt.mdp.planning import _ssp_checkpoint
 from safeopt.solvers import BACKENDS, available_backends
 from safeopt.solvers.backend_answer import BackendAnswer
 from safeopt.solvers.status import Status
-from tests.support.problems import two_state_cycle, zero_loop_gridworld
+from tests.support.problems import doomed_state_ssp, two_state_cycle, zero_loop_gridworld
 
 BACKENDS_ALL = [*available_backends(), "structured"]
 
@@ -84,16 +84,7 @@ def test_vi_stops_at_an_exact_fixed_point_with_an_improper_greedy_policy():
 def test_almost_sure_termination_and_empty_flow_polytope():
     """State 1 reaches the terminal state 3 but may fall into the trap 2 under its only action; state 0
     can avoid 1. The polytope is empty iff d0 puts mass on a doomed state."""
-    P = np.zeros((4, 2, 4))
-    P[0, 0, 3] = 1.0
-    P[0, 1, 1] = 1.0
-    P[1, :, 3] = P[1, :, 2] = 0.5
-    P[2, :, 2] = 1.0
-    P[3, :, 3] = 1.0
-    R = -np.ones((4, 2))
-    R[3] = 0.0
-    term = np.array([False, False, False, True])
-    mdp = MDP.from_dense(P, R, np.array([1.0, 0.0, 0.0, 0.0]), 1.0, term)
+    mdp = doomed_state_ssp()
     np.testing.assert_array_equal(almost_sure_termination(mdp), [True, False, False, True])
     assert doomed_start_states(mdp).size == 0
     np.testing.assert_array_equal(doomed_start_states(mdp.with_initial([0.5, 0.5, 0.0, 0.0])), [1])

@@ -22,7 +22,7 @@ from safeopt.mdp import (
     value_iteration,
 )
 from safeopt.testing import random_policy
-from tests.support.problems import unit_cost_gridworld
+from tests.support.problems import positive_self_loop_ssp, unit_cost_gridworld
 from tests.support.strategies import discounted_mdps, mdps, ssp_mdps
 
 FAST = settings(max_examples=30, deadline=None)
@@ -158,12 +158,7 @@ def test_no_proper_policy_is_reported_with_the_states():
 
 
 def test_improper_policy_with_positive_reward_loop_is_reported_clearly():
-    P = np.zeros((2, 2, 2))
-    P[0, 0, 1] = 1.0  # action 0: terminate
-    P[0, 1, 0] = 1.0  # action 1: stay forever, reward +0.5 per step
-    P[1, :, 1] = 1.0
-    R = np.array([[-1.0, 0.5], [0.0, 0.0]])
-    mdp = MDP.from_dense(P, R, np.array([1.0, 0.0]), 1.0, np.array([False, True]))
+    mdp = positive_self_loop_ssp()
     # decided up front on the graph (a +0.5 self-loop is a nonnegative-reward end component), the same
     # ModelError from every planner, naming the state
     msg = r"SSP assumptions fail at state\(s\) 0: .* reward >= 0"

@@ -137,6 +137,37 @@ def trap_transitions() -> np.ndarray:
     return P
 
 
+def doomed_state_ssp() -> MDP:
+    """An SSP whose state 1 terminates (state 3) or falls into the trap 2 with probability 1/2 under both
+    actions, so that only state 0 (action 0: terminate; action 1: go to 1) and 3 terminate almost surely.
+
+    With d0 = state 0 the flow polytope is non-empty (no start state is doomed) but V is undefined on states
+    1 and 2; with mass on state 1 (``mdp.with_initial([0.5, 0.5, 0, 0])``) state 1 is a doomed start state.
+    """
+    P = np.zeros((4, 2, 4))
+    P[0, 0, 3] = 1.0
+    P[0, 1, 1] = 1.0
+    P[1, :, 3] = P[1, :, 2] = 0.5
+    P[2, :, 2] = 1.0
+    P[3, :, 3] = 1.0
+    R = -np.ones((4, 2))
+    R[3] = 0.0
+    term = np.array([False, False, False, True])
+    return MDP.from_dense(P, R, np.array([1.0, 0.0, 0.0, 0.0]), 1.0, term)
+
+
+def positive_self_loop_ssp() -> MDP:
+    """Two states: in state 0, action 0 terminates (reward -1) and action 1 stays forever (reward +0.5 a
+    step); state 1 is terminal. Staying is improper with value +inf: the SSP assumptions fail at state 0
+    (a nonnegative-reward end component, decided on the graph)."""
+    P = np.zeros((2, 2, 2))
+    P[0, 0, 1] = 1.0  # action 0: terminate
+    P[0, 1, 0] = 1.0  # action 1: stay forever, reward +0.5 per step
+    P[1, :, 1] = 1.0
+    R = np.array([[-1.0, 0.5], [0.0, 0.0]])
+    return MDP.from_dense(P, R, np.array([1.0, 0.0]), 1.0, np.array([False, True]))
+
+
 @dataclass(frozen=True)
 class KnownSwitching:
     """An SSP, its forbidden set ``F`` (shape ``(S,)``, bool) and an imitation policy ``pi_il`` (``(S,)``)."""
