@@ -14,7 +14,7 @@ from safeopt.merge.bc import split_by_merge
 from safeopt.sweep.config import load_config, parse_config
 from safeopt.sweep.executors import ProcessExecutor, SerialExecutor
 from safeopt.sweep.space import build, expand
-from safeopt.sweep.store import Store
+from safeopt.sweep.store import TIMING, Store
 from safeopt.sweep.trial import make_context, run_sweep
 from safeopt.testing import ConstantMergePolicy
 
@@ -79,7 +79,7 @@ def test_bad_toml_and_a_bad_value_are_clear(tmp_path):
 
 
 def _strip(frame):
-    return frame.drop(columns=["wall_s"]).reset_index(drop=True)
+    return frame.drop(columns=list(TIMING)).reset_index(drop=True)
 
 
 def test_sweep_store_resume_and_executors_agree(tmp_path):
@@ -108,8 +108,8 @@ def test_sweep_store_resume_and_executors_agree(tmp_path):
                         on_trial=ran.append)
     assert ran == [2, 3, 4]  # the finished trials are skipped
     pd.testing.assert_frame_equal(_strip(resumed), _strip(full))
-    cut = pd.read_csv(tmp_path / "cut" / "trials.csv").drop(columns=["wall_s"])
-    pd.testing.assert_frame_equal(cut, pd.read_csv(tmp_path / "full" / "trials.csv").drop(columns=["wall_s"]))
+    cut = pd.read_csv(tmp_path / "cut" / "trials.csv").drop(columns=list(TIMING))
+    pd.testing.assert_frame_equal(cut, pd.read_csv(tmp_path / "full" / "trials.csv").drop(columns=list(TIMING)))
     for t in range(5):
         assert (tmp_path / "cut" / "episodes" / f"trial-{t:04d}.csv").read_bytes() == \
             (tmp_path / "full" / "episodes" / f"trial-{t:04d}.csv").read_bytes()

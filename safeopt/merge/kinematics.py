@@ -9,6 +9,8 @@ car becomes the closest one); a jump in position starts a new segment and no der
 
 from __future__ import annotations
 
+from functools import lru_cache
+
 import numpy as np
 from scipy.signal import savgol_coeffs, savgol_filter
 
@@ -21,6 +23,16 @@ __all__ = [
     "smoothed_derivative",
     "smoothed_track",
 ]
+
+
+@lru_cache(maxsize=256)
+def _coeffs(window: int, order: int, *, deriv: int, use: str) -> np.ndarray:
+    """:func:`scipy.signal.savgol_coeffs`, computed once per (window, order, deriv, use): the metrics ask for
+    the same few filters once per episode (a least-squares solve each time otherwise). Read-only."""
+    c = savgol_coeffs(window, order, deriv=deriv, use=use)
+    c.setflags(write=False)
+    return c
+
 
 #: Savitzky-Golay window (frames, odd) and polynomial order.
 SMOOTH_WINDOW = 11
@@ -75,7 +87,7 @@ def smoothed_velocity(pos: np.ndarray, starts: np.ndarray | None = None, *, wind
     for h in range(1, window // 2 + 1):
         at = np.flatnonzero(half == h)
         if at.size:
-            c = savgol_coeffs(2 * h + 1, min(order, 2 * h), deriv=1, use="dot")
+            c = _coeffs(2 * h + 1, min(order, 2 * h), deriv=1, use="dot")
             out[at] = pos[at[:, None] + np.arange(-h, h + 1)[None, :]] @ c
     head = (half == 0) & (idx == first) & (last > idx)
     tail = (half == 0) & (idx == last) & (first < idx)
@@ -106,7 +118,7 @@ def smoothed_derivative(pos: np.ndarray, deriv: int, *, window: int = 21, order:
             continue
         at = np.flatnonzero(half == h)
         if at.size:
-            c = savgol_coeffs(2 * h + 1, order, deriv=deriv, use="dot")
+            c = _coeffs(2 * h + 1, order, deriv=deriv, use="dot")
             out[at] = pos[at[:, None] + np.arange(-h, h + 1)[None, :]] @ c
     return out
 

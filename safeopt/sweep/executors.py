@@ -1,19 +1,23 @@
 """Where trials run: :class:`SerialExecutor` (default, in this process), :class:`ProcessExecutor` (a local
-process pool) and :class:`RayExecutor` (Ray tasks: a local Ray, or an existing cluster by ``address``).
+process pool) and :class:`RayExecutor` (Ray actors: a local Ray, or an existing cluster by ``address``).
 
 Each has ``map(fn, context, tasks)``: it sends ``context`` once to every worker and yields ``fn(context,
 task)`` for each task as the tasks finish (in any order; the store sorts them). A trial's result
-depends only on its task and the context, so every executor gives the same results.
+depends only on its task and the context, so every executor gives the same results. Each worker runs
+one thread for BLAS, OpenMP and torch (:func:`pin_threads`): with as many workers as cores, a
+library's own threads would only contend with the other workers.
 """
 
 from __future__ import annotations
 
+import sys
 from collections.abc import Iterator
 from pathlib import Path
 
 from safeopt.errors import ModelError
 
-__all__ = ["SerialExecutor", "ProcessExecutor", "RayExecutor", "make_executor", "EXECUTORS"]
+__all__ = ["SerialExecutor", "ProcessExecutor", "RayExecutor", "TrialWorker", "make_executor", "pin_threads",
+           "EXECUTORS", "THREAD_VARS"]
 
 EXECUTORS = ("serial", "process", "ray")
 
@@ -28,11 +32,33 @@ class SerialExecutor:
             yield fn(context, task)
 
 
+#: Environment variables that cap the threads of the numerical libraries (set in every worker).
+THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMEXPR_NUM_THREADS",
+               "NUMBA_NUM_THREADS")
+
 _CONTEXT = None
+_LIMITS = None
+
+
+def pin_threads() -> None:
+    """One thread per worker for BLAS/OpenMP (threadpoolctl, for libraries already loaded, and the
+    environment, for those loaded later) and torch: a worker is one CPU's share, and a trial's
+    products are small (n x 64), so more threads only contend with the other workers for the cores."""
+    global _LIMITS
+    import os
+
+    for name in THREAD_VARS:
+        os.environ[name] = "1"
+    from threadpoolctl import threadpool_limits
+
+    _LIMITS = threadpool_limits(limits=1)  # kept: the limit holds for the worker's life
+    if "torch" in sys.modules:
+        sys.modules["torch"].set_num_threads(1)
 
 
 def _init(context) -> None:
     global _CONTEXT
+    pin_threads()
     _CONTEXT = context
 
 
@@ -41,7 +67,8 @@ def _call(fn, task):
 
 
 class ProcessExecutor:
-    """A local pool of ``workers`` processes; the context is sent to each once."""
+    """A local pool of ``workers`` processes, one thread each; the context is sent to each once (with
+    the fork start method, the default on Linux, it is inherited, not copied)."""
 
     def __init__(self, workers: int) -> None:
         self.workers = workers
@@ -52,7 +79,8 @@ class ProcessExecutor:
         tasks = list(tasks)
         if not tasks:
             return
-        pool = ProcessPoolExecutor(max_workers=self.workers, initializer=_init, initargs=(context,))
+        pool = ProcessPoolExecutor(max_workers=min(self.workers, len(tasks)), initializer=_init,
+                                   initargs=(context,))
         try:
             futures = [pool.submit(_call, fn, t) for t in tasks]
             for fut in as_completed(futures):
@@ -61,14 +89,23 @@ class ProcessExecutor:
             pool.shutdown(wait=True, cancel_futures=True)
 
 
-def _ray_call(fn, context, task):
-    return fn(context, task)
+class TrialWorker:
+    """A Ray actor's state: the context, fetched from the object store and unpickled once per worker
+    process (not once per task), and one thread for the numerical libraries."""
+
+    def __init__(self, context) -> None:
+        pin_threads()
+        self.context = context
+
+    def run(self, fn, task):
+        return fn(self.context, task)
 
 
 class RayExecutor:
-    """Trials as Ray tasks, one CPU each. ``address`` None: a local Ray with ``workers`` CPUs (started
-    here, shut down after); else the address of an existing cluster (``ray://host:10001`` or ``auto``),
-    whose nodes must have safeopt installed."""
+    """Trials on Ray: ``workers`` actors (default: the cluster's CPUs), one CPU each, that hold the
+    context (put once into the object store) and run one trial after the other. ``address`` None: a
+    local Ray with ``workers`` CPUs (started here, shut down after); else the address of an existing
+    cluster (``ray://host:10001`` or ``auto``), whose nodes must have safeopt installed."""
 
     def __init__(self, workers: int | None = None, address: str | None = None) -> None:
         try:
@@ -78,31 +115,44 @@ class RayExecutor:
                              "checkout)") from exc
         self.workers, self.address = workers, address
 
+    def _start(self) -> bool:
+        import ray
+
+        if ray.is_initialized():
+            return False
+        if self.address is None:
+            root = str(Path(__file__).resolve().parents[2])  # so that local workers import this safeopt
+            env = {"PYTHONPATH": root, **{name: "1" for name in THREAD_VARS}}
+            ray.init(num_cpus=self.workers, include_dashboard=False, log_to_driver=False,
+                     runtime_env={"env_vars": env})
+        else:
+            ray.init(address=self.address, log_to_driver=False)
+        return True
+
     def map(self, fn, context, tasks) -> Iterator:
         import ray
 
-        tasks = list(tasks)
-        if not tasks:
+        queue = list(tasks)
+        if not queue:
             return
-        started = not ray.is_initialized()
-        if started:
-            if self.address is None:
-                root = str(Path(__file__).resolve().parents[2])  # so that local workers import this safeopt
-                ray.init(num_cpus=self.workers, include_dashboard=False, log_to_driver=False,
-                         runtime_env={"env_vars": {"PYTHONPATH": root}})
-            else:
-                ray.init(address=self.address, log_to_driver=False)
-        pending = []
+        started = self._start()
+        actors, running = [], {}
         try:
-            remote = ray.remote(num_cpus=1)(_ray_call)
+            n = self.workers or max(int(ray.cluster_resources().get("CPU", 1)), 1)
             ctx, fn_ref = ray.put(context), ray.put(fn)
-            pending = [remote.remote(fn_ref, ctx, t) for t in tasks]
-            while pending:
-                ready, pending = ray.wait(pending, num_returns=1)
-                yield ray.get(ready[0])
+            actors = [ray.remote(num_cpus=1)(TrialWorker).remote(ctx) for _ in range(min(n, len(queue)))]
+            for actor in actors:
+                running[actor.run.remote(fn_ref, queue.pop(0))] = actor
+            while running:
+                (ready,), _ = ray.wait(list(running), num_returns=1)
+                actor = running.pop(ready)
+                result = ray.get(ready)
+                if queue:  # the next trial starts before this one is stored
+                    running[actor.run.remote(fn_ref, queue.pop(0))] = actor
+                yield result
         finally:
-            for ref in pending:  # left after an error or Ctrl-C
-                ray.cancel(ref, force=True)
+            for actor in actors:  # after an error or Ctrl-C too: the trials not finished are dropped
+                ray.kill(actor)
             if started:
                 ray.shutdown()
 

@@ -4,8 +4,9 @@
   config (:class:`~safeopt.errors.ModelError` otherwise, naming both hashes);
 * ``trials.csv``: one row per finished trial, sorted by trial: ``trial``, ``config`` (the overrides as
   JSON, ``{}`` = the defaults), one column per swept key (``param.<key>``), the metrics per subset and
-  traffic mode (``train.closed.failed``, ``fold0.replay.collided``, ...), ``wall_s``, ``version``,
-  ``seed``;
+  traffic mode (``train.closed.failed``, ``fold0.replay.collided``, ...), ``wall_s`` and ``cpu_s``
+  (:data:`TIMING`: the trial's wall and CPU seconds, the only columns that differ between runs),
+  ``version``, ``seed``;
 * ``episodes/trial-NNNN.csv``: the per-merge episodes of each trial.
 
 Every file is written atomically (:mod:`safeopt.files`), the episodes before the row that points to them:
@@ -23,11 +24,13 @@ import pandas as pd
 from safeopt.errors import ModelError
 from safeopt.files import atomic_path, write_text_atomic
 
-__all__ = ["Store", "STORE_FILE", "TRIALS_FILE"]
+__all__ = ["Store", "STORE_FILE", "TRIALS_FILE", "TIMING"]
 
 STORE_FILE = "store.json"
 TRIALS_FILE = "trials.csv"
 FORMAT = "safeopt-sweep-store-1"
+#: The columns of a trial's row that are measured, not computed: they differ from run to run.
+TIMING = ("wall_s", "cpu_s")
 
 
 class Store:

@@ -1,5 +1,13 @@
-"""One trial: one whole configuration over the merges of the split, by
-:func:`~safeopt.merge.experiment.run_comparison`; the shared :class:`TrialContext` and the sweep loop."""
+"""One trial: one whole configuration over the merges of the split; the shared :class:`TrialContext`
+and the sweep loop.
+
+What no filter config changes is built once per sweep (:func:`make_context`) and shared by every
+trial: the merges, the tracks and the world of each traffic mode over the selection merges and over
+the test merges (:func:`~safeopt.merge.prepared.prepare_worlds`), and the policy (BC, trained once).
+A trial then runs only the filtered policy (:func:`~safeopt.merge.prepared.run_policies`): not the
+human or the unfiltered rows, and the worlds are rebuilt (from the shared tracks) only for a trial
+that sets ``world.*`` keys.
+"""
 
 from __future__ import annotations
 
@@ -11,7 +19,9 @@ from dataclasses import dataclass
 import numpy as np
 import pandas as pd
 
-__all__ = ["TrialContext", "make_context", "run_trial", "run_sweep", "evaluate", "Progress"]
+from safeopt.merge.prepared import PreparedWorlds
+
+__all__ = ["TrialContext", "make_context", "run_trial", "run_sweep", "evaluate", "evaluate_unfiltered", "Progress"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -19,7 +29,8 @@ class TrialContext:
     """What every trial shares (built once; sent once to each worker): the merges (all of them, so that the
     world holds every car), the policy (BC, trained once), the filter's registry name, the traffic modes,
     the merges a trial simulates (``train_ids``: the selection merges), their ``folds`` (k lists of ids;
-    one list for no k-fold) and the held-out ``test_ids`` (only :func:`evaluate` runs them)."""
+    one list for no k-fold), the held-out ``test_ids`` (only :func:`evaluate` runs them) and the prepared
+    worlds (default world options) of the selection merges (``selection``) and of the test merges (``test``)."""
 
     merges: tuple
     policy: Callable
@@ -28,55 +39,84 @@ class TrialContext:
     train_ids: tuple[str, ...]
     folds: tuple[tuple[str, ...], ...]
     test_ids: tuple[str, ...]
+    selection: PreparedWorlds
+    test: PreparedWorlds
 
 
 def make_context(config, merges: Sequence, policy: Callable, split) -> TrialContext:
     """The context of ``config``: selection merges = the split's training and validation merges (at most
-    ``max_merges``, spread over them), cut into ``folds`` by merge with the split seed; test = its test merges."""
+    ``max_merges``, spread over them), cut into ``folds`` by merge with the split seed; test = its test
+    merges. Builds the tracks once and the world of each traffic mode over each set of merges."""
     from safeopt.errors import ModelError
+    from safeopt.merge.prepared import prepare_worlds
+    from safeopt.merge.world.tracks import build_tracks
 
     pool = sorted(set(split.train) | set(split.validation))
     if config.max_merges is not None and config.max_merges < len(pool):
         pool = [pool[i] for i in np.linspace(0, len(pool) - 1, config.max_merges).round().astype(int)]
     if config.folds > len(pool):
         raise ModelError(f"[split] folds = {config.folds} exceeds the {len(pool)} selection merges; use fewer folds")
+    if not split.test:
+        raise ModelError("the split has no test merges; give [split] fractions a test share that leaves at least one")
     order = np.random.default_rng(config.split_seed).permutation(len(pool))
     folds = tuple(tuple(sorted(pool[i] for i in part)) for part in np.array_split(order, config.folds))
-    return TrialContext(merges=tuple(merges), policy=policy, filter=config.filter, traffic=tuple(config.traffic),
-                        train_ids=tuple(pool), folds=folds, test_ids=tuple(sorted(split.test)))
+    merges = tuple(merges)
+    tracks = build_tracks(merges)
+    test_ids = tuple(sorted(split.test))
+    prepared = {name: prepare_worlds(merges, traffics=config.traffic, simulate_ids=ids, tracks=tracks)
+                for name, ids in (("selection", pool), ("test", test_ids))}
+    return TrialContext(merges=merges, policy=policy, filter=config.filter, traffic=tuple(config.traffic),
+                        train_ids=tuple(pool), folds=folds, test_ids=test_ids, **prepared)
 
 
-def _run(context: TrialContext, overrides: dict, ids: Sequence[str], subsets: dict) -> tuple[dict, pd.DataFrame]:
-    from safeopt.merge.experiment import run_comparison
+def _metrics(episodes: pd.DataFrame, subsets: dict) -> dict:
     from safeopt.merge.metrics import summarize
     from safeopt.sweep.config import METRICS
+
+    summary = summarize(episodes, subsets=subsets)
+    return {f"{r.subset}.{r.traffic}.{m}": getattr(r, m) for r in summary.itertuples() for m in METRICS}
+
+
+def _run(context: TrialContext, overrides: dict, prepared: PreparedWorlds, subsets: dict,
+         policy: Callable | None = None, *, filtered: bool = True) -> tuple[dict, pd.DataFrame]:
+    """Metrics (per subset and traffic mode) and episodes of the policy + the filter of ``overrides``
+    (or of the policy alone, ``filtered=False``) in the worlds of ``prepared``."""
+    from safeopt.merge.metrics import episode_metrics
+    from safeopt.merge.prepared import rebuild_worlds, run_policies
     from safeopt.sweep.space import build
 
     flt, sim, world = build(context.filter, overrides)
-    res = run_comparison(list(context.merges), context.policy, test_ids=[], filters={context.filter: flt},
-                         traffics=context.traffic, world=world, sim=sim, simulate_ids=list(ids))
-    episodes = res.episodes[res.episodes.policy == f"bc+{context.filter}"].drop(columns=["test_merge"])
-    summary = summarize(episodes, subsets=subsets)
-    metrics = {f"{r.subset}.{r.traffic}.{m}": getattr(r, m) for r in summary.itertuples() for m in METRICS}
-    return metrics, episodes.reset_index(drop=True)
+    prepared = rebuild_worlds(prepared, context.merges, world)
+    runs = run_policies(prepared, context.policy if policy is None else policy, sim=sim, unfiltered=not filtered,
+                        filters={context.filter: flt} if filtered else {})
+    episodes = pd.concat([episode_metrics(r) for r in runs.rollouts.values()], ignore_index=True)
+    return _metrics(episodes, subsets), episodes
 
 
 def run_trial(context: TrialContext, task: tuple[int, dict]) -> tuple[int, dict, pd.DataFrame]:
     """``(trial, row, episodes)`` of ``task = (trial, overrides)`` on the selection merges; ``row``: the
-    metrics per subset ("train", and "fold<i>" with k-fold) and traffic mode, and the wall time."""
+    metrics per subset ("train", and "fold<i>" with k-fold) and traffic mode, the wall time ``wall_s``
+    and the CPU time ``cpu_s`` of this process (s)."""
     trial, overrides = task
-    start = time.perf_counter()
+    start, cpu = time.perf_counter(), time.process_time()
     subsets = {"train": list(context.train_ids)}
     if len(context.folds) > 1:
         subsets.update({f"fold{i}": list(f) for i, f in enumerate(context.folds)})
-    metrics, episodes = _run(context, overrides, context.train_ids, subsets)
+    metrics, episodes = _run(context, overrides, context.selection, subsets)
     episodes.insert(0, "trial", trial)
-    return trial, {**metrics, "wall_s": round(time.perf_counter() - start, 3)}, episodes
+    return trial, {**metrics, "wall_s": round(time.perf_counter() - start, 3),
+                   "cpu_s": round(time.process_time() - cpu, 3)}, episodes
 
 
-def evaluate(context: TrialContext, overrides: dict) -> tuple[dict, pd.DataFrame]:
-    """Metrics (subset "test") and episodes of ``overrides`` on the held-out test merges."""
-    return _run(context, overrides, context.test_ids, {"test": list(context.test_ids)})
+def evaluate(context: TrialContext, overrides: dict, policy: Callable | None = None) -> tuple[dict, pd.DataFrame]:
+    """Metrics (subset "test") and episodes of ``overrides`` on the held-out test merges, with ``policy``
+    (default: the context's; another BC seed for the seed spread)."""
+    return _run(context, overrides, context.test, {"test": list(context.test_ids)}, policy)
+
+
+def evaluate_unfiltered(context: TrialContext, policy: Callable | None = None) -> tuple[dict, pd.DataFrame]:
+    """Metrics (subset "test") and episodes of the policy alone (no filter) on the held-out test merges."""
+    return _run(context, {}, context.test, {"test": list(context.test_ids)}, policy, filtered=False)
 
 
 class Progress:
