@@ -155,6 +155,7 @@ def test_selection_report_and_front_figure(tmp_path):
 
     matplotlib.use("Agg")
     from safeopt.sweep import report, select
+    from safeopt.sweep.heldout import held_out, seed_spread
     from safeopt.sweep.trial import evaluate
 
     config = parse_config(RAW)
@@ -171,9 +172,19 @@ def test_selection_report_and_front_figure(tmp_path):
     pts = front[list(select.FRONT)].to_numpy()
     for i in np.flatnonzero(front.pareto):  # no point dominates a Pareto point
         assert not (np.all(pts <= pts[i], axis=1) & np.any(pts < pts[i], axis=1)).any()
-    test = {"selected": evaluate(context, json.loads(frame.config[chosen]))[0], "default": evaluate(context, {})[0]}
+    policies = {0: ConstantMergePolicy(), 1: ConstantMergePolicy(-0.2, 3.5), 2: ConstantMergePolicy(-0.4, 4.5)}
+    test = held_out(context, chosen, json.loads(frame.config[chosen]), policies, log=lambda line: None)
+    assert list(test.which) == ["selected", "default", "bc"] * 3 and list(test.seed) == [0] * 3 + [1] * 3 + [2] * 3
+    assert (test[test.which == "default"].drop(columns=["which", "trial"]).reset_index(drop=True).equals(
+        pd.DataFrame([{"seed": s, **evaluate(context, {}, p)[0]} for s, p in policies.items()])))
+    spread = seed_spread(test, config.traffic)
+    merged = spread[(spread.metric == "merged") & (spread.which == "bc")].iloc[0]
+    per_seed = test[test.which == "bc"]["test.replay.merged"]
+    assert (merged["mean"], merged["min"], merged["max"], merged["seeds"]) == (
+        per_seed.mean(), per_seed.min(), per_seed.max(), 3)
     text = report.report_markdown(config, frame, chosen, test, context, kfold=folds, front=front)
     assert f"## Selected: trial {chosen}" in text and "Held-out test merges (2" in text
+    assert "3 seed(s) (0, 1, 2" in text and "BC alone" in text
     fig = report.front_figure(front, chosen)
     fig.savefig(tmp_path / "front.png")
     assert (tmp_path / "front.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
@@ -229,13 +240,17 @@ def test_sweep_command_end_to_end_and_resumed(tmp_path, capsys):
     trials = pd.read_csv(out / "trials.csv")
     assert list(trials.trial) == [0, 1] and {"train.replay.failed", "fold1.replay.collided"} <= set(trials.columns)
     test = pd.read_csv(out / "test.csv")
-    assert list(test.which) == ["selected", "default"] and (test["test.replay.merged"] >= 0).all()
+    assert list(test.which) == ["selected", "default", "bc"] * 3 and sorted(set(test.seed)) == [0, 1, 2]
+    assert (test["test.replay.merged"] >= 0).all()
+    for seed in (1, 2):  # the report's seeds: each network trained once, kept in the store
+        assert (out / f"bc-seed-{seed}" / "bc_config.json").is_file()
     report_text = (out / "report.md").read_text()
     assert "Held-out test merges" in report_text and "2-fold by merge" in report_text
     capsys.readouterr()
     # run again: every trial is in the store, none runs again; the results are the same
     assert main(["sweep", str(cfg), "--out", str(out), "--data", str(data)]) == 0
-    assert "trials" not in capsys.readouterr().err
+    rerun = capsys.readouterr()
+    assert "trials" not in rerun.err and "training BC" not in rerun.out  # nothing retrained
     pd.testing.assert_frame_equal(pd.read_csv(out / "trials.csv"), trials)
     cfg.write_text(cfg.read_text().replace("[0]", "[10]"))
     assert main(["sweep", str(cfg), "--out", str(out), "--data", str(data)]) == 1
@@ -249,3 +264,46 @@ def test_the_example_config_is_valid():
     trials = expand(config)
     assert config.filter == "qp-assist" and config.folds == 3 and trials[0] == {}
     assert len(trials) == 4 * 3 * 2 * 2  # the grid, the default combination (hold 40, margin 3, 0.3, 0.05) once
+
+
+def test_a_trial_on_the_shared_worlds_equals_the_comparisons_filtered_rows():
+    from safeopt.merge.experiment import run_comparison
+    from safeopt.sweep.space import build
+    from safeopt.sweep.trial import run_trial
+
+    raw = {**RAW, "sweep": {**RAW["sweep"], "traffic": ["replay", "closed"]}, "split": {**RAW["split"], "folds": 1}}
+    config = parse_config(raw)
+    ms = merges()
+    context = context_for(config, ms)
+    for overrides in ({}, {"qp.gamma": 0.2}, {"world.extra_frames": 5, "qp.gamma": 0.05}):
+        _, row, episodes = run_trial(context, (7, overrides))
+        flt, sim, world = build("qp", overrides)
+        res = run_comparison(ms, context.policy, test_ids=[], filters={"qp": flt}, traffics=config.traffic,
+                             world=world, sim=sim, simulate_ids=list(context.train_ids))
+        ref = res.episodes[res.episodes.policy == "bc+qp"].drop(columns=["test_merge"]).reset_index(drop=True)
+        pd.testing.assert_frame_equal(episodes.drop(columns=["trial"]), ref)
+        ref_summary = res.summary[(res.summary.subset == "all") & (res.summary.policy == "bc+qp")]
+        for r in ref_summary.itertuples():
+            assert row[f"train.{r.traffic}.failed"] == r.failed and row[f"train.{r.traffic}.merged"] == r.merged
+        assert row["cpu_s"] >= 0 and row["wall_s"] >= 0
+
+
+def _threads(context, task):
+    import os
+
+    from threadpoolctl import threadpool_info
+
+    return os.environ.get("OMP_NUM_THREADS"), max((p["num_threads"] for p in threadpool_info()), default=1)
+
+
+def test_workers_run_one_thread_each():
+    assert list(ProcessExecutor(2).map(_threads, None, [0, 1])) == [("1", 1), ("1", 1)]
+
+
+def test_prepared_worlds_refuse_unknown_merges():
+    from safeopt.merge.prepared import prepare_worlds
+
+    with pytest.raises(ModelError, match="not among the merges given"):
+        prepare_worlds(merges(3), traffics=("replay",), simulate_ids=["syn:0", "nope"])
+    with pytest.raises(ModelError, match="traffic modes must be among"):
+        prepare_worlds(merges(3), traffics=("open",))

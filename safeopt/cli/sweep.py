@@ -4,14 +4,16 @@ on the held-out test merges.
 CONFIG is a TOML file (see examples/sweep_qp_assist.toml and docs/qp_filter.md): the filter, the traffic
 modes, the merge split (with k-fold by merge as an option), the search space over any config field by
 dotted keys (qp.gamma, world.extra_frames; grids, lists and seeded random samples) and the lexicographic
-selection objective. BC is trained once (seed and epochs of the config) and shared by every trial; a trial
-runs one whole configuration over the selection merges (the split's training and validation merges).
+selection objective. BC is trained once (seed and epochs of the config) and shared by every trial, and so
+are the tracks and the world of each traffic mode (built once); a trial runs one whole configuration over
+the selection merges (the split's training and validation merges), filtered runs only.
 
 ``--out`` is the results store: ``store.json`` (config and its hash), ``trials.csv`` (one row per trial),
 ``episodes/`` (per-merge episodes of each trial), the network; a sweep interrupted and run again skips the
 finished trials, and a store made from another config is refused. When every trial is done, the selected
-trial and the defaults (trial 0) are run once on the test merges: ``report.md``, ``test.csv``,
-``selected.json``, ``front.csv``, ``front.png`` and the manifest ``run.json``.
+trial, the defaults (trial 0) and BC alone are run once on the test merges with BC retrained on each of
+--bc-seeds (cached in the store): ``report.md`` (mean [min, max] over the seeds), ``test.csv`` (a row per
+seed), ``selected.json``, ``front.csv``, ``front.png`` and the manifest ``run.json``.
 """
 
 from __future__ import annotations
@@ -19,7 +21,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from safeopt.cli.args import positive_int
+from safeopt.cli.args import nonnegative_int, positive_int
 
 
 def register(sub) -> None:
@@ -32,20 +34,11 @@ def register(sub) -> None:
                    help="serial (default), a local process pool, or Ray tasks")
     p.add_argument("--workers", type=positive_int, default=None, help="workers of process / local Ray (default: CPUs)")
     p.add_argument("--address", default=None, help="with --executor ray: an existing cluster's address")
+    p.add_argument("--bc-seeds", type=nonnegative_int, nargs="+", default=None, metavar="SEED",
+                   help="BC training seeds of the held-out report, at least 3 for a spread "
+                        "(default: the config's seed and the next two)")
     p.add_argument("--no-progress", action="store_true", help="no progress lines")
     p.set_defaults(func=run)
-
-
-def _bc(merges, store, config, checksums):
-    """The network of the store if it is there (a resumed sweep uses the same policy), else trained once."""
-    from safeopt.merge.bc import CONFIG_FILE, BCConfig, load_bc, save_bc, train_bc
-
-    folder = store.path / "bc"
-    if (folder / CONFIG_FILE).is_file():
-        return load_bc(folder)
-    bc = train_bc(merges, BCConfig(epochs=config.epochs, seed=config.seed, fractions=config.fractions))
-    save_bc(bc, folder, data_checksums=checksums)
-    return bc
 
 
 def run(args) -> int:
@@ -58,15 +51,15 @@ def run(args) -> int:
 
     import matplotlib.pyplot as plt
 
-    from safeopt.cli.output import MANIFEST, _manifest
+    from safeopt.cli.output import MANIFEST, RunFolder, _manifest
     from safeopt.files import atomic_path, write_text_atomic
     from safeopt.merge.bc import split_by_merge
     from safeopt.merge.data import data_checksums, load_merges, locate_data
-    from safeopt.sweep import report, select
+    from safeopt.sweep import heldout, report, select
     from safeopt.sweep.config import load_config
     from safeopt.sweep.executors import make_executor
     from safeopt.sweep.store import Store
-    from safeopt.sweep.trial import evaluate, make_context, run_sweep
+    from safeopt.sweep.trial import make_context, run_sweep
 
     started = time.time()
     config = load_config(args.config)
@@ -76,21 +69,26 @@ def run(args) -> int:
     folder = locate_data(args.data)
     merges = load_merges(folder)
     checksums = data_checksums(folder)
-    bc = _bc(merges, store, config, checksums)
+    seeds = args.bc_seeds or [config.seed, config.seed + 1, config.seed + 2]
+    if len(set(seeds)) < 3:
+        import warnings
+
+        warnings.warn(f"--bc-seeds {' '.join(map(str, seeds))}: fewer than 3 BC seeds give no meaningful spread "
+                      "in the held-out report", stacklevel=1)
+    bc = heldout.bc_policies(merges, store.path, config, [config.seed], checksums=checksums)[config.seed]
     split = split_by_merge([m.merge_id for m in merges], fractions=config.fractions, seed=config.split_seed)
-    context = make_context(config, merges, bc.policy, split)
+    print("preparing the shared worlds (tracks; each traffic mode over the selection and test merges)", flush=True)
+    context = make_context(config, merges, bc, split)
     print(f"sweep {config.hash}: {len(context.train_ids)} selection merges, {len(context.test_ids)} test merges")
     frame = run_sweep(config, context, store, executor, progress=not args.no_progress)
     chosen = select.select(frame, config.objective, config.traffic)
     folds = select.kfold(frame, config.objective, config.traffic, config.folds) if config.folds > 1 else None
     front = select.front(frame, config.traffic)
     overrides = json.loads(frame.set_index("trial").loc[chosen, "config"])
-    test = {"selected": evaluate(context, overrides)[0], "default": evaluate(context, {})[0]}
+    policies = heldout.bc_policies(merges, store.path, config, seeds, checksums=checksums)
+    test = heldout.held_out(context, chosen, overrides, policies, log=lambda line: print(line, flush=True))
     with atomic_path(out / "test.csv") as tmp:
-        import pandas as pd
-
-        pd.DataFrame([{"which": k, "trial": chosen if k == "selected" else 0, **v} for k, v in test.items()]
-                     ).to_csv(tmp, index=False)
+        test.to_csv(tmp, index=False)
     write_text_atomic(out / "selected.json", json.dumps({"trial": chosen, "config": overrides}, indent=2) + "\n")
     with atomic_path(out / "front.csv") as tmp:
         front.to_csv(tmp, index=False)
@@ -100,8 +98,6 @@ def run(args) -> int:
     plt.close(fig)
     write_text_atomic(out / "report.md", report.report_markdown(config, frame, chosen, test, context, kfold=folds,
                                                                 front=front))
-    from safeopt.cli.output import RunFolder
-
     record = RunFolder(path=out, final=out, previous=None, record={"data": {"folder": str(folder),
                                                                             "checksums": checksums}})
     manifest = _manifest(record, command="sweep", args=args, argv=getattr(args, "argv", None), started=started)

@@ -1,13 +1,16 @@
-"""The sweep's report: the selected configuration against the defaults on the held-out test merges
-(once, after the selection), the k-fold estimate, and the front figure (failed vs unsafe vs correction)."""
+"""The sweep's report: the selected configuration against the defaults and BC alone on the held-out test
+merges (once, after the selection; mean [min, max] over the BC seeds), the k-fold estimate, and the
+front figure (failed vs unsafe vs correction)."""
 
 from __future__ import annotations
 
 import json
 
+import numpy as np
 import pandas as pd
 
 from safeopt.sweep.config import METRICS
+from safeopt.sweep.heldout import seed_spread
 from safeopt.sweep.select import value
 
 __all__ = ["report_markdown", "front_figure"]
@@ -20,15 +23,28 @@ def _table(rows: list[list], header: list[str]) -> str:
 
 
 def _fmt(v: float) -> str:
+    if not np.isfinite(v):
+        return "n/a"
     return f"{v:.4g}" if v != int(v) else str(int(v))
 
 
-def report_markdown(config, frame: pd.DataFrame, selected: int, test: dict, context, *, kfold=None,
+def _spread(spread: pd.DataFrame, metric: str, which: str) -> str:
+    r = spread[(spread.metric == metric) & (spread.which == which)].iloc[0]
+    if r["min"] == r["max"]:
+        return _fmt(r["mean"])
+    return f"{_fmt(r['mean'])} [{_fmt(r['min'])}, {_fmt(r['max'])}]"
+
+
+def report_markdown(config, frame: pd.DataFrame, selected: int, test: pd.DataFrame, context, *, kfold=None,
                     front=None) -> str:
-    """Markdown: what was swept, the selection (on the training merges), and the test-merge report."""
+    """Markdown: what was swept, the selection (on the training merges), and the test-merge report.
+    ``test``: the rows of :func:`~safeopt.sweep.heldout.held_out` (one per role and BC seed)."""
     traffic = config.traffic
     records = {int(r["trial"]): r for r in frame.to_dict("records")}
     sel = json.loads(records[selected]["config"])
+    spread = seed_spread(test, traffic)
+    seeds = sorted(set(int(s) for s in test.seed))
+    n_seeds = len(seeds)
     objective = ", then ".join(str(o) for o in config.objective)
     out = [
         f"# Sweep of {config.filter} (config {config.hash})", "",
@@ -42,9 +58,11 @@ def report_markdown(config, frame: pd.DataFrame, selected: int, test: dict, cont
         _table([[m, _fmt(value(records[0], m, traffic)), _fmt(value(records[selected], m, traffic))]
                 for m in METRICS], ["metric (sum over traffic; means averaged)", "defaults", "selected"]), "",
         f"## Held-out test merges ({len(context.test_ids)}, never used for choosing)", "",
-        "Run once, after the selection:", "",
-        _table([[m, _fmt(value(test["default"], m, traffic, "test")), _fmt(value(test["selected"], m, traffic, "test"))]
-                for m in METRICS], ["metric", "defaults", "selected"]), "",
+        f"Run once, after the selection, with BC retrained on each of {n_seeds} seed(s) "
+        f"({', '.join(str(s) for s in seeds)}; the selection used seed {config.seed}): mean [min, max] over "
+        "the seeds; each seed's row is in `test.csv`.", "",
+        _table([[m, *(_spread(spread, m, w) for w in ("default", "selected", "bc"))] for m in METRICS],
+               ["metric (sum over traffic; means averaged)", "defaults", "selected", "BC alone"]), "",
     ]
     if kfold is not None:
         out += [f"## {len(kfold)}-fold by merge (within the selection merges)", "",
