@@ -6,7 +6,8 @@ Each side runs the same trials (qp-assist, ``--trials`` settings of ``qp.seek_ho
 (``--executor process``, the default, or ``ray``); the policy is the constant merge policy of
 ``safeopt.testing`` (no network is trained or timed). The shared context (tracks, worlds) is built
 once, before either side, as ``safeopt sweep`` builds it once; the wall time of a side includes
-starting its workers and sending them the context.
+starting its workers and sending them the context. With ``--executor ray`` the local Ray itself is
+started once, before both sides (its start-up is printed; a sweep pays it once, not per worker).
 
 Printed per side: wall s, trials/s, the CPU s per trial (``cpu_s`` of the store: the trial's own
 process time) and the utilisation = CPU s of the workers / (wall s x workers); for the process
@@ -81,6 +82,12 @@ def main() -> int:
     context = make_context(config, merges, ConstantMergePolicy(-0.3, 4.0), split)
     print(f"shared context (tracks, worlds of {len(context.train_ids)} + {len(context.test_ids)} merges, "
           f"{len(args.traffic)} traffic): {time.process_time() - t0:.1f} CPU s, once")
+    if args.executor == "ray":
+        from safeopt.sweep.executors import start_local_ray
+
+        t0 = time.perf_counter()
+        start_local_ray(2)
+        print(f"local Ray started in {time.perf_counter() - t0:.1f} s wall, once")
     load = [os.getloadavg()[0]]
     sides = {}
     for workers in (1, 2):
@@ -90,6 +97,10 @@ def main() -> int:
               f"{len(args.traffic)} traffic in {s['wall']:.1f} s wall = {n / s['wall']:.3f} trials/s; "
               f"{s['trial_cpu'] / n:.2f} CPU s per trial; utilisation {s['worker_cpu'] / (s['wall'] * workers):.2f}")
         load.append(os.getloadavg()[0])
+    if args.executor == "ray":
+        import ray
+
+        ray.shutdown()
     one, two = sides[1], sides[2]
     same = one["frame"].drop(columns=list(TIMING)).equals(two["frame"].drop(columns=list(TIMING)))
     print(f"speed-up of 2 workers over 1: {one['wall'] / two['wall']:.2f} (results identical: {same}; "

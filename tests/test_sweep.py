@@ -264,6 +264,29 @@ def test_the_example_config_is_valid():
     trials = expand(config)
     assert config.filter == "qp-assist" and config.folds == 3 and trials[0] == {}
     assert len(trials) == 4 * 3 * 2 * 2  # the grid, the default combination (hold 40, margin 3, 0.3, 0.05) once
+    quick = load_config(Path(__file__).resolve().parents[1] / "examples" / "sweep_qp_assist_quick.toml")
+    assert quick.filter == "qp-assist" and len(expand(quick)) == 10
+
+
+def test_the_example_configs_trials_run():
+    """Every key of the shipped selection config applies and runs (on small synthetic merges: the real
+    sweep is what the docs time)."""
+    from pathlib import Path
+
+    from safeopt.sweep.trial import run_trial
+
+    config = load_config(Path(__file__).resolve().parents[1] / "examples" / "sweep_qp_assist.toml")
+    config = parse_config({**{"sweep": {"filter": config.filter, "traffic": list(config.traffic), "epochs": 1}},
+                           "split": {"fractions": [0.5, 0.17, 0.33]},
+                           "space": {p.key: {p.kind: list(p.spec)} for p in config.space}})
+    trials = expand(config)
+    context = context_for(config, merges())
+    n = len(context.train_ids)
+    for i in (1, len(trials) - 1):
+        trial, row, episodes = run_trial(context, (i, trials[i]))
+        assert trial == i and set(episodes.traffic) == set(config.traffic) and len(episodes) == 2 * n
+        assert row["train.closed.merged"] + row["train.closed.failed"] + row["train.closed.collided"] \
+            + row["train.closed.unresolved"] == n
 
 
 def test_a_trial_on_the_shared_worlds_equals_the_comparisons_filtered_rows():

@@ -17,7 +17,7 @@ from pathlib import Path
 from safeopt.errors import ModelError
 
 __all__ = ["SerialExecutor", "ProcessExecutor", "RayExecutor", "TrialWorker", "make_executor", "pin_threads",
-           "EXECUTORS", "THREAD_VARS"]
+           "start_local_ray", "EXECUTORS", "THREAD_VARS"]
 
 EXECUTORS = ("serial", "process", "ray")
 
@@ -101,6 +101,17 @@ class TrialWorker:
         return fn(self.context, task)
 
 
+def start_local_ray(cpus: int | None = None) -> None:
+    """Start a local Ray with ``cpus`` CPUs (default: all) whose workers import this safeopt and run one
+    thread each. A :class:`RayExecutor` without ``address`` calls it (and shuts Ray down after its trials)
+    unless Ray is already running; the benchmark calls it once for both of its sides."""
+    import ray
+
+    root = str(Path(__file__).resolve().parents[2])  # so that local workers import this safeopt
+    env = {"PYTHONPATH": root, **{name: "1" for name in THREAD_VARS}}
+    ray.init(num_cpus=cpus, include_dashboard=False, log_to_driver=False, runtime_env={"env_vars": env})
+
+
 class RayExecutor:
     """Trials on Ray: ``workers`` actors (default: the cluster's CPUs), one CPU each, that hold the
     context (put once into the object store) and run one trial after the other. ``address`` None: a
@@ -121,10 +132,7 @@ class RayExecutor:
         if ray.is_initialized():
             return False
         if self.address is None:
-            root = str(Path(__file__).resolve().parents[2])  # so that local workers import this safeopt
-            env = {"PYTHONPATH": root, **{name: "1" for name in THREAD_VARS}}
-            ray.init(num_cpus=self.workers, include_dashboard=False, log_to_driver=False,
-                     runtime_env={"env_vars": env})
+            start_local_ray(self.workers)
         else:
             ray.init(address=self.address, log_to_driver=False)
         return True
