@@ -184,7 +184,7 @@ def test_selection_report_and_front_figure(tmp_path):
         per_seed.mean(), per_seed.min(), per_seed.max(), 3)
     text = report.report_markdown(config, frame, chosen, test, context, kfold=folds, front=front)
     assert f"## Selected: trial {chosen}" in text and "Held-out test merges (2" in text
-    assert "3 seed(s) (0, 1, 2" in text and "BC alone" in text
+    assert "3 seed(s) (0, 1, 2" in text and "BC alone" in text and "CPU s per trial" in text
     fig = report.front_figure(front, chosen)
     fig.savefig(tmp_path / "front.png")
     assert (tmp_path / "front.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"

@@ -53,6 +53,8 @@ def report_markdown(config, frame: pd.DataFrame, selected: int, test: pd.DataFra
         f"{', '.join(traffic)}; BC trained once ({config.epochs} epochs, seed {config.seed}) and shared by "
         "every trial.",
         f"Objective (lexicographic, on the selection merges only): {objective}.", "",
+        *([f"Cost: {frame.cpu_s.mean():.1f} CPU s per trial (mean; {frame.cpu_s.sum():.0f} CPU s in all, "
+           f"{frame.wall_s.sum():.0f} s of trial wall time).", ""] if "cpu_s" in frame else []),
         f"## Selected: trial {selected}", "", "```json", json.dumps(sel, indent=2, sort_keys=True), "```", "",
         "### On the selection merges", "",
         _table([[m, _fmt(value(records[0], m, traffic)), _fmt(value(records[selected], m, traffic))]
