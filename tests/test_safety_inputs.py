@@ -7,10 +7,10 @@ from safeopt.envs.gridworld import GridWorld
 from safeopt.errors import ModelError
 from safeopt.safety import (
     artificial_reward,
-    certify_policy,
     improvement_condition,
     safe_imitation_lp,
     safe_policy,
+    safety_report,
     safety_row,
     switching_policy,
     unsafe_states,
@@ -27,7 +27,7 @@ MU = np.zeros((25, 5))
     lambda f: unsafe_states(MDP5, f, 0.05),
     lambda f: artificial_reward(MDP5, f),
     lambda f: safe_policy(MDP5, f),
-    lambda f: certify_policy(MDP5, np.zeros(25, dtype=int), f),
+    lambda f: safety_report(MDP5, np.zeros(25, dtype=int), f),
     lambda f: safe_imitation_lp(MDP5, MU, None, f, 0.05),
     lambda f: safety_row(MDP5, f),
 ])
@@ -94,7 +94,7 @@ def test_policies_of_the_wrong_shape():
     with pytest.raises(ModelError, match="unsafe must be an UnsafeSet or a boolean mask of shape \\(25,\\)"):
         switching_policy(det, det, np.zeros(24, dtype=bool))
     with pytest.raises(ModelError, match="deterministic policy must have shape \\(25,\\)"):
-        certify_policy(MDP5, np.zeros(24, dtype=int), F)
+        safety_report(MDP5, np.zeros(24, dtype=int), F)
     with pytest.raises(ModelError, match="policy must be deterministic with shape"):
         improvement_condition(MDP5, np.full((25, 3), 1 / 3), det, np.zeros(25, dtype=bool), F)
 
@@ -103,11 +103,26 @@ def test_safe_imitation_lp_bad_options():
     with pytest.raises(ModelError, match="needs an episodic MDP"):
         mdp = random_mdp(np.random.default_rng(0), 6, 2, gamma=0.9)
         safe_imitation_lp(mdp, np.zeros((6, 2)), None, [0], 0.1)
-    with pytest.raises(ModelError, match="bound must be one of"):
-        safe_imitation_lp(MDP5, MU, None, F, 0.05, bound="hits")
+    with pytest.raises(ModelError, match="count must be one of"):
+        safe_imitation_lp(MDP5, MU, None, F, 0.05, count="hits")
     with pytest.raises(ModelError, match="tie_break must be 'shortest' or 'none'"):
         safe_imitation_lp(MDP5, MU, None, F, 0.05, tie_break="closest")
     with pytest.raises(ModelError, match=r"margin must lie in \[0, 1\)"):
         safe_imitation_lp(MDP5, MU, None, F, 0.05, margin=-1e-3)
     with pytest.raises(ModelError, match="mu_hat must have shape"):
         safe_imitation_lp(MDP5, np.zeros((25, 4)), None, F, 0.05)
+
+
+def test_gridworld_experiment_refuses_a_grid_without_a_start_cell_before_any_warning():
+    """n = 1 (the one cell is the terminal corner) is refused by name, before d0 = 0 / 0 warns."""
+    import warnings
+
+    from safeopt.safety.experiment import run_gridworld_experiment
+
+    for n in (1, 0, 2.5):
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")  # a numpy RuntimeWarning ahead of the error would fail here
+            with pytest.raises(ModelError, match="needs n >= 2"):
+                run_gridworld_experiment(n, rng=np.random.default_rng(0))
+    with pytest.raises(ModelError, match="no start cell"):
+        run_gridworld_experiment(2, forbidden=[(0, 0), (0, 1), (1, 0)], rng=np.random.default_rng(0))
