@@ -75,3 +75,4 @@ nav:
       - safeopt.merge.world: api/safeopt.merge.world.md
       - safeopt.persistence: api/safeopt.persistence.md
       - safeopt.sweep: api/safeopt.sweep.md
+      - safeopt.experiments: api/safeopt.experiments.md

@@ -26,9 +26,9 @@ import argparse
 
 import numpy as np
 
+from safeopt.experiments.merge import run_comparison
 from safeopt.merge.bc import load_bc
 from safeopt.merge.data import load_merges, locate_data
-from safeopt.merge.experiment import run_comparison
 from safeopt.merge.geometry import FRAME_S, boxes_overlap
 from safeopt.merge.scene import VehicleBatch
 from safeopt.merge.world.limits import G_FT_S2, LIMIT_NAMES, VehicleLimits, admissible_step, limit_violations

@@ -10,9 +10,9 @@ from gymnasium.utils.env_checker import check_env
 
 from safeopt.envs import MergeEnv, SafetyFilterWrapper
 from safeopt.errors import ModelError
+from safeopt.experiments.merge import run_comparison
 from safeopt.merge.bc import BCConfig, train_bc
 from safeopt.merge.data import load_merges
-from safeopt.merge.experiment import run_comparison
 from safeopt.merge.filters.registry import make_filter
 from safeopt.merge.world.tracks import build_tracks
 

@@ -9,7 +9,7 @@ import pytest
 from merge_worlds import constant, recorded_car
 
 from safeopt.errors import ModelError
-from safeopt.merge.experiment import run_comparison
+from safeopt.experiments.merge import run_comparison
 from safeopt.merge.filters.base import (
     Decision,
     FilterBase,

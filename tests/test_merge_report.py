@@ -5,8 +5,8 @@ import matplotlib
 import numpy as np
 from merge_worlds import constant, recorded_car
 
+from safeopt.experiments.merge import run_comparison
 from safeopt.merge import goals, report, scene_figures
-from safeopt.merge.experiment import run_comparison
 from safeopt.merge.filters.rule import RuleBasedFilter
 
 matplotlib.use("Agg")

@@ -221,10 +221,10 @@ def _run(args, run_dir) -> int:
     import matplotlib.pyplot as plt
 
     from safeopt.errors import DataError
+    from safeopt.experiments.merge import run_comparison
     from safeopt.merge import report, scene_figures
     from safeopt.merge.bc import BCConfig, split_by_merge
     from safeopt.merge.data import data_checksums, load_merges, locate_data
-    from safeopt.merge.experiment import run_comparison
     from safeopt.merge.filters.rule import RuleFilterParams
     from safeopt.merge.metrics import DRAC_CONFLICT_FT_S2, UNSAFE_DISTANCE_FT, UNSAFE_TTC_S
     from safeopt.merge.world.idm import IDMParams
@@ -363,8 +363,8 @@ def _run(args, run_dir) -> int:
 def _traffic_fill(args, out: Path, merges, sim_merges, policy, split, filters, world, res, notes: list[str]):
     """Closed traffic with the synthetic lane-5 fill off and per fill seed, and the density audit:
     writes traffic_fill.csv and lane5_density.csv, adds a note; returns (markdown, filled tracks)."""
+    from safeopt.experiments.merge import fill_comparison
     from safeopt.merge import report
-    from safeopt.merge.experiment import fill_comparison
     from safeopt.merge.world.fill import density_table, fill_tracks
 
     fills = fill_comparison(merges, policy, test_ids=split.test, filters=filters, world=world,

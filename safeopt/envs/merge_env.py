@@ -65,7 +65,7 @@ class MergeEnv(gym.Env):
     ``draw_from`` (default every merge; e.g. ``split.test`` of :func:`safeopt.merge.bc.split_by_merge`)
     with the environment's seeded generator; ``reset(options={"merge_id": id})`` picks one for that
     episode. ``traffic`` in ``("replay", "closed")``; ``world``, ``sim``: the simulator's options (as in
-    :func:`safeopt.merge.experiment.run_comparison`); ``tracks``: prebuilt ``build_tracks(merges)``.
+    :func:`safeopt.experiments.merge.run_comparison`); ``tracks``: prebuilt ``build_tracks(merges)``.
     """
 
     metadata = {"render_modes": []}

@@ -1,4 +1,5 @@
-"""Tables and summary figures of the chapter-5 comparison (built here, written by :mod:`safeopt.cli.merge`).
+"""Tables and summary figures of the chapter-5 comparison (built here; :mod:`safeopt.experiments.merge`
+assembles them into its report).
 
 Figures of single episodes are in :mod:`safeopt.merge.scene_figures`, the goals in
 :mod:`safeopt.merge.goals`.
@@ -9,11 +10,11 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
-from safeopt.merge.experiment import THESIS_REFERENCE
 from safeopt.merge.rollout import Rollout
 from safeopt.merge.world.fill import REGION_FT, is_synthetic
 
 __all__ = [
+    "THESIS_REFERENCE",
     "SUMMARY_COLUMNS",
     "MAIN_COLUMNS",
     "DEFINITIONS",
@@ -29,6 +30,15 @@ __all__ = [
     "pick_showcase_merge",
     "paired_filter_figure",
 ]
+
+#: What the thesis reports over the 280 merges (section 5.2.5), for the side-by-side table.
+THESIS_REFERENCE = {
+    "filter activations": "35 of 280 (12.5%)",
+    "BC + filter: crashes": "0",
+    "BC + filter: unsafe merges": "0",
+    "BC + filter: failed merges": "3",
+    "human drivers: unsafe maneuvers": "6 (not defined numerically in the thesis)",
+}
 
 #: The long table's columns (summary.csv holds them and more; summary.md shows :data:`MAIN_COLUMNS`).
 SUMMARY_COLUMNS = (

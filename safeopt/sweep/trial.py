@@ -1,5 +1,5 @@
 """One trial: one whole configuration over the merges of the split, by
-:func:`~safeopt.merge.experiment.run_comparison`; the shared :class:`TrialContext` and the sweep loop."""
+:func:`~safeopt.experiments.merge.run_comparison`; the shared :class:`TrialContext` and the sweep loop."""
 
 from __future__ import annotations
 
@@ -47,7 +47,7 @@ def make_context(config, merges: Sequence, policy: Callable, split) -> TrialCont
 
 
 def _run(context: TrialContext, overrides: dict, ids: Sequence[str], subsets: dict) -> tuple[dict, pd.DataFrame]:
-    from safeopt.merge.experiment import run_comparison
+    from safeopt.experiments.merge import run_comparison
     from safeopt.merge.metrics import summarize
     from safeopt.sweep.config import METRICS
     from safeopt.sweep.space import build

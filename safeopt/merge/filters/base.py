@@ -11,7 +11,7 @@
 (:class:`safeopt.merge.scene.SafetyFilter`: ``name``, ``reset(n)``, ``__call__(scene, a_bc)``) plus
 ``statistics()``. A filter of a user's own that has no ``statistics()`` still gets them:
 :func:`with_statistics` wraps it in :class:`TimedFilter`, which times its calls and counts the
-statuses it returns; ``merge.experiment`` does this for every filter it runs.
+statuses it returns; ``safeopt.experiments.comparison`` does this for every filter it runs.
 """
 
 from __future__ import annotations

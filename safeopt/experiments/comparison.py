@@ -1,7 +1,9 @@
-"""The chapter-5 comparison: human drivers, BC alone and BC + safety filter, in both traffic modes.
+"""The chapter-5 comparison: human drivers, a policy alone and the policy + each safety filter, in each
+traffic mode.
 
-Pure (no files): takes the merges and a trained policy, builds the world's tracks once, and returns
-every rollout and the per-episode metrics; :mod:`safeopt.cli.merge` writes them.
+Pure (no files): takes the merges and a policy, builds the world's tracks once, and returns every
+rollout and the per-episode metrics. :mod:`safeopt.experiments.merge` runs it as the ``safeopt merge``
+experiment; the sweep (:mod:`safeopt.sweep`) runs it once per trial.
 """
 
 from __future__ import annotations
@@ -19,16 +21,7 @@ from safeopt.merge.sim import SimConfig, human_rollout, simulate
 from safeopt.merge.world.tracks import Tracks, build_tracks
 from safeopt.merge.world.traffic import WorldConfig, episode_world, overlapping_pairs
 
-__all__ = ["ComparisonResult", "run_comparison", "fill_comparison", "THESIS_REFERENCE"]
-
-#: What the thesis reports over the 280 merges (section 5.2.5), for the side-by-side table.
-THESIS_REFERENCE = {
-    "filter activations": "35 of 280 (12.5%)",
-    "BC + filter: crashes": "0",
-    "BC + filter: unsafe merges": "0",
-    "BC + filter: failed merges": "3",
-    "human drivers: unsafe maneuvers": "6 (not defined numerically in the thesis)",
-}
+__all__ = ["ComparisonResult", "run_comparison", "fill_comparison"]
 
 
 @dataclass(frozen=True, eq=False)
