@@ -15,10 +15,10 @@ from pathlib import Path
 
 import numpy as np
 
+from safeopt.experiments.gridworld_figures import policy_figure, reward_figure, value_figure
+from safeopt.experiments.gridworld_safety import run_gridworld_experiment
 from safeopt.plots.grid import save_figure
 from safeopt.safety import certify_policy, reach_probability
-from safeopt.safety.experiment import run_gridworld_experiment
-from safeopt.safety.plots import policy_figure, reward_figure, value_figure
 
 DEFAULT_OUT = Path(tempfile.gettempdir()) / "safeopt-examples" / "gridworld"
 

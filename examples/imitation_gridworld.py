@@ -54,8 +54,8 @@ def walkthrough(seed: int = 0, size: int = 5) -> None:
 
 
 def main(argv=None) -> int:
-    from safeopt.cli.imitate import format_table, write_outputs
-    from safeopt.imitation.experiment import COLUMNS, imitation_table
+    from safeopt.experiments.imitation import ImitationConfig, run
+    from safeopt.experiments.report import write_report
 
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("folder", nargs="?", type=Path, default=None, help="output folder (same as --out)")
@@ -66,9 +66,11 @@ def main(argv=None) -> int:
     out = args.out or args.folder or DEFAULT_OUT
 
     walkthrough(size=args.size)
-    rows, context = imitation_table(args.n_demos, size=args.size, seed=0, progress=lambda line: print(line, flush=True))
-    print(format_table(rows, COLUMNS))
-    for p in write_outputs(rows, context, out):
+    report = run(ImitationConfig(n_demos=tuple(args.n_demos), size=args.size, seed=0),
+                 log=lambda line: print(line, flush=True))
+    print(report.printed)
+    out.mkdir(parents=True, exist_ok=True)
+    for p in write_report(report, out):
         print(f"wrote {p}")
     return 0
 

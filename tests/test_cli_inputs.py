@@ -7,7 +7,6 @@ from pathlib import Path
 import pytest
 
 from safeopt.cli import main
-from safeopt.cli import plan as plan_cli
 from safeopt.cli import reproduce as reproduce_cli
 from safeopt.errors import DataError
 
@@ -75,11 +74,10 @@ def test_an_unusable_out_is_refused_before_any_work(command, kind, tmp_path, cap
     def never(*args, **kwargs):
         raise AssertionError("work started before --out was checked")
 
-    for module, name in (("plan", "planning_table"), ("reproduce", "_run_stage")):
-        monkeypatch.setattr(f"safeopt.cli.{module}.{name}", never)
-    monkeypatch.setattr("safeopt.merge.data.load_merges", never)
-    monkeypatch.setattr("safeopt.imitation.experiment.imitation_table", never)
-    monkeypatch.setattr("safeopt.safety.experiment.run_gridworld_experiment", never)
+    for target in ("safeopt.experiments.planning.run", "safeopt.experiments.imitation.run",
+                   "safeopt.experiments.gridworld_safety.run", "safeopt.cli.reproduce._run_stage",
+                   "safeopt.merge.data.load_merges"):
+        monkeypatch.setattr(target, never)
     assert main([*COMMANDS[command], "--out", str(_out(kind, tmp_path))]) == 1
     err = capsys.readouterr().err
     assert re.search(OUT_PROBLEMS[kind], err) and err.count("\n") == 1, err
@@ -89,8 +87,10 @@ def test_an_unusable_out_is_refused_before_any_work(command, kind, tmp_path, cap
 @pytest.fixture()
 def fake_plan(monkeypatch):
     """``safeopt plan`` with the solving replaced by one table row (the writing is real)."""
-    row = {c: 0.0 for c in plan_cli.METHOD_COLUMNS} | {"grid": "5x5", "method": "policy_iteration", "backend": "-"}
-    monkeypatch.setattr(plan_cli, "planning_table", lambda *a, **k: [row])
+    from safeopt.experiments.planning import METHOD_COLUMNS
+
+    row = {c: 0.0 for c in METHOD_COLUMNS} | {"grid": "5x5", "method": "policy_iteration", "backend": "-"}
+    monkeypatch.setattr("safeopt.experiments.planning.planning_table", lambda *a, **k: [row])
     return row
 
 
@@ -141,11 +141,11 @@ def test_an_error_or_interrupt_while_writing_leaves_the_earlier_run_whole(tmp_pa
     before = {p.name: p.read_bytes() for p in out.iterdir()}
     from safeopt.files import write_text_atomic
 
-    def write_then_fail(rows, folder, **kwargs):
+    def write_then_fail(report, folder, **kwargs):
         write_text_atomic(folder / "planning.csv", "the new run's first file")
         raise error
 
-    monkeypatch.setattr(plan_cli, "write_outputs", write_then_fail)
+    monkeypatch.setattr("safeopt.experiments.report.write_report", write_then_fail)
     capsys.readouterr()
     assert main(["plan", "--out", str(out), "--force"]) == code
     assert capsys.readouterr().err == message
@@ -154,23 +154,28 @@ def test_an_error_or_interrupt_while_writing_leaves_the_earlier_run_whole(tmp_pa
 
 
 def _fake_stages(monkeypatch, behaviour):
-    """Replace every stage of ``reproduce`` by ``behaviour(i, out_dir, previous)``."""
-    for i, (_, target, _) in enumerate(reproduce_cli.STAGES, 1):
-        module, func = target.split(":")
+    """Replace every stage of ``reproduce`` by one whose experiment is ``behaviour(i, folder)`` (a
+    :class:`~safeopt.cli.output.RunFolder`), returning its report (an empty one for None)."""
+    from safeopt.experiments.report import Report
 
-        def stage(out_dir, *, quick, previous=None, argv=None, i=i):
-            behaviour(i, out_dir, previous)
+    def stage(quick, i):
+        return argparse.Namespace(quick=quick), lambda folder: behaviour(i, folder) or Report()
 
-        monkeypatch.setattr(f"{module}.{func}", stage)
+    monkeypatch.setattr(reproduce_cli, "STAGES", tuple(
+        (title, folder, lambda quick, i=i: stage(quick, i)) for i, (title, folder, _) in
+        enumerate(reproduce_cli.STAGES, 1)))
 
 
 def test_reproduce_runs_only_the_stages_asked_for_and_records_them(tmp_path, monkeypatch, capsys):
     ran = []
 
-    def behaviour(i, out_dir, previous):
+    def behaviour(i, folder):
+        import pandas as pd
+
+        from safeopt.experiments.report import Report
+
         ran.append(i)
-        out_dir.mkdir()
-        (out_dir / "table.csv").write_text(str(i))
+        return Report(tables={"table.csv": pd.DataFrame({"stage": [i]})})
 
     _fake_stages(monkeypatch, behaviour)
     assert main(["reproduce", "--out", str(tmp_path / "r"), "--only", "2", "--only", "4"]) == 0
@@ -178,17 +183,15 @@ def test_reproduce_runs_only_the_stages_asked_for_and_records_them(tmp_path, mon
     m = json.loads((tmp_path / "r" / "run.json").read_text())
     assert [(s["stage"], s["folder"], s["status"]) for s in m["stages"]] == [(2, "imitate", "done"),
                                                                             (4, "merge", "done")]
-    assert m["files"] == ["imitate/table.csv", "merge/table.csv"]
+    assert m["files"] == ["imitate/run.json", "imitate/table.csv", "merge/run.json", "merge/table.csv"]
+    assert json.loads((tmp_path / "r" / "merge" / "run.json").read_text())["arguments"] == {"quick": False}
 
 
 def test_a_failed_stage_is_one_line_and_leaves_no_folder(tmp_path, monkeypatch, capsys):
-    from safeopt.cli.output import run_folder
-
-    def behaviour(i, out_dir, previous):
-        with run_folder(out_dir, force=False, command="stage", args=argparse.Namespace()) as run:
-            (run.path / "half.csv").write_text("")
-            if i == 3:
-                raise DataError("the third stage's data is bad")
+    def behaviour(i, folder):
+        (folder.path / "half.csv").write_text("")
+        if i == 3:
+            raise DataError("the third stage's data is bad")
 
     _fake_stages(monkeypatch, behaviour)
     assert main(["reproduce", "--out", str(tmp_path / "r")]) == 1
@@ -202,9 +205,8 @@ def test_a_failed_stage_is_one_line_and_leaves_no_folder(tmp_path, monkeypatch, 
 def test_reproduce_hands_each_stage_its_earlier_folder(tmp_path, monkeypatch):
     seen = {}
 
-    def behaviour(i, out_dir, previous):
-        seen[i] = previous
-        out_dir.mkdir()
+    def behaviour(i, folder):
+        seen[i] = folder.previous
 
     _fake_stages(monkeypatch, behaviour)
     assert main(["reproduce", "--out", str(tmp_path / "r"), "--only", "4"]) == 0

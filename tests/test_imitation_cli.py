@@ -11,7 +11,7 @@ import pytest
 
 from safeopt.cli import imitate
 from safeopt.errors import ModelError
-from safeopt.imitation.experiment import METHODS, imitation_table
+from safeopt.experiments.imitation import METHODS, imitation_table
 
 
 def _parser():
@@ -69,7 +69,12 @@ def test_conic_methods_in_the_table_and_figure(tmp_path, capsys):
 
 
 def test_reproduce_stage_quick(tmp_path, capsys):
-    imitate.reproduce_stage(tmp_path, quick=True)
+    from safeopt.cli import reproduce
+    from safeopt.cli.output import run_experiment
+
+    config, experiment = dict((f, s) for _, f, s in reproduce.STAGES)["imitate"](True)
+    assert config.quick and config.demo_counts == (10, 100)
+    assert run_experiment(experiment, out=tmp_path, force=True, command="imitate", args=config) == 0
     rows = list(csv.DictReader((tmp_path / "imitation.csv").open()))
     assert {int(r["n_demos"]) for r in rows} == {10, 100}
     assert len(rows) == 2 * len(METHODS)

@@ -140,23 +140,25 @@ def test_a_learning_rate_that_is_not_finite_and_positive_is_refused(lr):
 ])
 def test_the_merge_command_retrains_when_its_cached_network_is_damaged(trained, merges, tmp_path, capsys, case,
                                                                        reason):
-    from safeopt.cli.merge import _train_or_load
+    from safeopt.experiments.merge_steps import bc_artefact, train_or_load
 
     old, new = tmp_path / "old", tmp_path / "new"
     save_bc(trained, old, data_checksums={"df1.csv": "x"})
     DAMAGED[case][0](old)
-    got = _train_or_load(merges, new, SMALL, retrain=False, checksums={"df1.csv": "x"}, progress=False, previous=old)
+    got = train_or_load(merges, SMALL, retrain=False, checksums={"df1.csv": "x"}, progress=False, previous=old)
+    bc_artefact(got, {"df1.csv": "x"})(new)  # what the merge report writes into its folder
     out = capsys.readouterr().out
     assert "cached copy unusable" in out and reason in out and "training again" in out and "BC network: trained" in out
     np.testing.assert_array_equal(load_bc(new).policy(np.ones((2, 10))), got.policy(np.ones((2, 10))))
 
 
 def test_the_merge_command_reuses_a_sound_cached_network(trained, merges, tmp_path, capsys):
-    from safeopt.cli.merge import _train_or_load
+    from safeopt.experiments.merge_steps import bc_artefact, train_or_load
 
     save_bc(trained, tmp_path / "old", data_checksums={"df1.csv": "x"})
-    got = _train_or_load(merges, tmp_path / "new", SMALL, retrain=False, checksums={"df1.csv": "x"}, progress=False,
-                         previous=tmp_path / "old")
+    got = train_or_load(merges, SMALL, retrain=False, checksums={"df1.csv": "x"}, progress=False,
+                        previous=tmp_path / "old")
+    bc_artefact(got, {"df1.csv": "x"})(tmp_path / "new")
     assert "loaded from" in capsys.readouterr().out and got.split == trained.split
     assert load_bc(tmp_path / "new").config == SMALL  # the new folder holds its own copy
 

@@ -91,15 +91,20 @@ def test_unknown_merge_id_is_an_error(tmp_path):
 
 
 def test_reproduce_stage_finds_the_shared_data_or_says_how_to_get_it(monkeypatch, tmp_path, capsys):
+    from safeopt.cli import reproduce
+    from safeopt.cli.output import RunFolder
+
     seen = []
-    monkeypatch.setattr(merge_cli, "run", lambda args: seen.append(args) or 0)
+    monkeypatch.setattr("safeopt.experiments.merge.run", lambda config, **kw: seen.append((config, kw)))
     monkeypatch.delenv("SAFEOPT_DATA", raising=False)
     monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "cache"))
-    merge_cli.reproduce_stage(tmp_path / "merge", quick=True, previous=tmp_path / "old")
-    assert seen and seen[0].data == DATA_DIR and seen[0].quick and seen[0].out == tmp_path / "merge"
-    assert seen[0].previous == tmp_path / "old"
+    stage = dict((f, s) for _, f, s in reproduce.STAGES)["merge"]
+    config, experiment = stage(True)
+    assert config.data == DATA_DIR and config.quick and config.progress and config.training_epochs == 10
+    experiment(RunFolder(path=tmp_path / "merge", final=tmp_path / "merge", previous=tmp_path / "old"))
+    assert seen[0][0] is config and seen[0][1]["previous"] == tmp_path / "old"
     monkeypatch.setattr(sources, "default_fallbacks", lambda: [])
-    merge_cli.reproduce_stage(tmp_path / "merge", quick=True)
+    assert stage(True) is None
     text = capsys.readouterr().out
     assert len(seen) == 1 and "data is missing" in text and "safeopt data fetch" in text and "SAFEOPT_DATA" in text
 

@@ -8,7 +8,7 @@ import pytest
 
 from safeopt.cli import gridworld as cli
 from safeopt.errors import ModelError
-from safeopt.safety.experiment import TABLE_COLUMNS, default_forbidden, run_gridworld_experiment
+from safeopt.experiments.gridworld_safety import TABLE_COLUMNS, default_forbidden, run_gridworld_experiment
 
 
 @pytest.fixture(scope="module")
@@ -60,7 +60,13 @@ def test_cli_help_and_reproduce_stage(tmp_path, capsys):
     assert "thesis section 4.3" in capsys.readouterr().out
     args = parser.parse_args(["gridworld", "--sizes", "5", "--out", str(tmp_path)])
     assert args.func is cli.run and args.delta == 0.05
-    cli.reproduce_stage(tmp_path, quick=True)
+    from safeopt.cli import reproduce
+    from safeopt.cli.output import run_experiment
+
+    config, experiment = dict((f, s) for _, f, s in reproduce.STAGES)["gridworld"](True)
+    assert config.quick and config.grid_sizes == (5,)
+    assert run_experiment(experiment, out=tmp_path / "stage", force=False, command="gridworld", args=config) == 0
+    tmp_path = tmp_path / "stage"
     for name in ("rewards", "policies", "values", "failure"):
         assert (tmp_path / f"gridworld_5x5_{name}.png").stat().st_size > 1000
     with open(tmp_path / "gridworld_safety.csv") as fh:

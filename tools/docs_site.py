@@ -29,6 +29,7 @@ EXCLUDED = {
     "safeopt.cli": "the command line, documented by `safeopt <command> --help` and the README",
     "safeopt.plots": "figures for the command line and the examples",
     "safeopt.files": "atomic file output used by the command line",
+    "safeopt.tables": "the Markdown table formatter of the reports (planning.md, summary.md, ...)",
     "safeopt.testing": "reference problems for the tests, benchmarks and examples",
     "safeopt.summary": "the short repr of result dataclasses (what `print(res)` shows)",
     "safeopt.progress": "progress lines for the command line and the examples",

@@ -15,15 +15,17 @@ import argparse
 import sys
 from pathlib import Path
 
+from safeopt.cli.text import plain
+
 
 def register(sub) -> None:
-    p = sub.add_parser("data", help="fetch, locate or verify the NGSIM US-101 merge data", description=__doc__,
+    p = sub.add_parser("data", help="fetch, locate or verify the NGSIM US-101 merge data", description=plain(__doc__),
                        formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("action", choices=("fetch", "where", "verify"), help="what to do")
+    p.add_argument("action", choices=("fetch", "where", "verify"), help="what to do: fetch, where or verify")
     p.add_argument("--dest", type=Path, default=None,
                    help="fetch: target folder (default: ~/.cache/safeopt/us101-merges)")
     p.add_argument("--force", action="store_true", help="fetch: download again even if the files are valid")
-    p.add_argument("--data", type=Path, default=None, help="where/verify: the data folder (default: the lookup)")
+    p.add_argument("--data", type=Path, default=None, help="where, verify: the data folder (default: the lookup above)")
     p.set_defaults(func=run)
 
 

@@ -29,15 +29,15 @@ import sys
 import tempfile
 import threading
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field, is_dataclass
 from datetime import datetime, timezone
 from pathlib import Path
 
 from safeopt.errors import ModelError
 
-__all__ = ["MANIFEST", "RunFolder", "check_out", "run_folder", "git_commit"]
+__all__ = ["MANIFEST", "RunFolder", "check_out", "run_folder", "git_commit", "run_experiment"]
 
 MANIFEST = "run.json"
 
@@ -118,7 +118,8 @@ def _jsonable(value):
 def _manifest(run: RunFolder, *, command: str, args, argv, started: float) -> dict:
     from safeopt import __version__
 
-    arguments = {k: v for k, v in vars(args).items() if k not in ("func", "argv")}
+    fields = asdict(args) if is_dataclass(args) else vars(args)  # a config or the parsed arguments
+    arguments = {k: v for k, v in fields.items() if k not in ("func", "argv")}
     files = sorted(str(p.relative_to(run.path)) for p in run.path.rglob("*") if p.is_file())
     return _jsonable({
         "format": "safeopt-run-1",
@@ -203,3 +204,26 @@ def run_folder(out: str | os.PathLike, *, force: bool, command: str, args, argv=
 
 def _terminate(signum, frame):
     raise SystemExit(128 + signum)
+
+
+def run_experiment(experiment: Callable[[RunFolder], object], *, out, force: bool, command: str, args,
+                   argv=None, previous=None) -> int:
+    """Run one experiment into ``out`` and print its report: the one path from a config to the files.
+
+    ``experiment(folder)`` computes and returns a :class:`~safeopt.experiments.report.Report` (it may
+    read ``folder.previous``, an earlier run's files); the report is written into the staging folder
+    (:func:`~safeopt.experiments.report.write_report`, a line per figure), its ``record`` goes into the
+    manifest, and once the folder has replaced ``out`` its ``printed`` text and where the results are
+    are printed. ``args`` (the parsed arguments or the config) is recorded in the manifest. Returns 0.
+    """
+    from safeopt.experiments.report import write_report
+
+    with run_folder(out, force=force, command=command, args=args, argv=argv, previous=previous) as folder:
+        report = experiment(folder)
+        write_report(report, folder.path, log=lambda line: print(line, flush=True))
+        folder.record.update(report.record)
+    if report.printed:
+        print(report.printed)
+    shown = [n for n in report.files if not n.endswith((".png", ".gif"))][:4]
+    print(f"results in {folder.final}/ ({', '.join([*shown, MANIFEST])})")
+    return 0

@@ -20,18 +20,22 @@ import argparse
 from pathlib import Path
 
 from safeopt.cli.args import positive_int
+from safeopt.cli.text import plain
 
 
 def register(sub) -> None:
     p = sub.add_parser("sweep", help="choose filter parameters on training merges, report on held-out ones",
-                       description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+                       description=plain(__doc__), formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("config", type=Path, help="the sweep's TOML file")
     p.add_argument("--out", type=Path, default=None, help="results store (default: results/sweep/<config name>)")
-    p.add_argument("--data", type=Path, default=None, help="folder with df1.csv, df2.csv, df3.csv")
+    p.add_argument("--data", type=Path, default=None,
+                   help="folder with df1.csv, df2.csv, df3.csv (default: the lookup of safeopt data where)")
     p.add_argument("--executor", choices=("serial", "process", "ray"), default="serial",
-                   help="serial (default), a local process pool, or Ray tasks")
-    p.add_argument("--workers", type=positive_int, default=None, help="workers of process / local Ray (default: CPUs)")
-    p.add_argument("--address", default=None, help="with --executor ray: an existing cluster's address")
+                   help="serial, a local process pool, or Ray tasks (default: serial)")
+    p.add_argument("--workers", type=positive_int, default=None,
+                   help="workers of process / local Ray (default: the CPUs)")
+    p.add_argument("--address", default=None,
+                   help="with --executor ray: an existing cluster's address (default: a local Ray)")
     p.add_argument("--no-progress", action="store_true", help="no progress lines")
     p.set_defaults(func=run)
 

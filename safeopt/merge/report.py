@@ -12,6 +12,7 @@ import pandas as pd
 
 from safeopt.merge.rollout import Rollout
 from safeopt.merge.world.fill import REGION_FT, is_synthetic
+from safeopt.tables import markdown_table
 
 __all__ = [
     "THESIS_REFERENCE",
@@ -55,16 +56,9 @@ AUDIT_COLUMNS = (
 
 
 def md_table(df: pd.DataFrame) -> str:
-    """A markdown table of ``df`` (numbers to 3 significant digits)."""
-    def fmt(v):
-        if isinstance(v, (float, np.floating)):
-            return "-" if np.isnan(v) else "inf" if np.isinf(v) else f"{v:.3g}" if abs(v) < 1 else f"{v:.2f}"
-        return str(v)
-
-    head = "| " + " | ".join(df.columns) + " |"
-    rule = "|" + "|".join("---" for _ in df.columns) + "|"
-    body = ["| " + " | ".join(fmt(v) for v in row) + " |" for row in df.itertuples(index=False)]
-    return "\n".join([head, rule, *body])
+    """A markdown table of ``df`` (numbers to 3 significant digits: :func:`safeopt.tables.markdown_table`,
+    style ``short``)."""
+    return markdown_table(df, style="short")
 
 
 def _thesis_side_by_side(summary: pd.DataFrame) -> list[str]:

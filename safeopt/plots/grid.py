@@ -110,13 +110,17 @@ def _policy_legend(ax, marked_label: str | None, stochastic: bool) -> None:
               frameon=False, handletextpad=0.4, columnspacing=1.0)
 
 
-def save_figure(fig, path: Path) -> Path:
-    """Write ``fig`` as PNG atomically (temp file in the same folder, then rename) and close it."""
+def save_figure(fig, path: Path, *, dpi: int = 120, tight: bool = True) -> Path:
+    """Write ``fig`` as PNG atomically (temp file in the same folder, then rename) and close it.
+
+    The one way safeopt saves a figure: ``dpi`` dots per inch; ``tight`` crops the margins
+    (``bbox_inches="tight"``).
+    """
     from safeopt.files import atomic_path
 
     try:
         with atomic_path(path) as tmp:
-            fig.savefig(tmp, dpi=120, bbox_inches="tight", format="png")
+            fig.savefig(tmp, dpi=dpi, bbox_inches="tight" if tight else None, format="png")
     finally:
         _pyplot().close(fig)
     return Path(path)

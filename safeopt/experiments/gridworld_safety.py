@@ -1,4 +1,4 @@
-"""The gridworld safety experiment of thesis section 4.3, as a pure function (no I/O).
+"""The gridworld safety experiment of thesis section 4.3 (``safeopt gridworld``), pure (no files written).
 
 Pipeline (one way): ground-truth reward -> expert (value iteration) -> demonstrations from random safe
 start states -> empirical occupancy -> imitation policy (the l1 minimax LP, eq. 4.10) -> unsafe sets
@@ -11,12 +11,15 @@ set; ``d0`` is uniform over them, both for the demonstrations and for the evalua
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
+import pandas as pd
 
 from safeopt.envs.gridworld import GridWorld
 from safeopt.errors import ModelError
+from safeopt.experiments.report import Figure, Report
 from safeopt.imitation import (
     coordinate_features,
     empirical_occupancy,
@@ -32,8 +35,10 @@ from safeopt.safety.certificate import SafetyCertificate, certify_policy
 from safeopt.safety.safe_lp import safe_imitation_lp
 from safeopt.safety.switching import certified_switching_policy, switching_policy
 from safeopt.safety.unsafe import UnsafeSet, unsafe_states
+from safeopt.tables import markdown_table
 
-__all__ = ["GridSafetyExperiment", "PolicyRow", "default_forbidden", "run_gridworld_experiment", "TABLE_COLUMNS"]
+__all__ = ["GridSafetyExperiment", "GridworldConfig", "PolicyRow", "default_forbidden", "run_gridworld_experiment",
+           "TABLE_COLUMNS", "run"]
 
 TABLE_COLUMNS = ("grid", "policy", "value_d0", "rel_value_error", "fail_d0", "fail_worst", "episode_length",
                  "n_switched", "proper")
@@ -174,3 +179,71 @@ def run_gridworld_experiment(
                               c.episode_length_from_d0, switched.get(k, 0), c.is_proper))
     return GridSafetyExperiment(grid, mdp, reward, sp_.reward[:, 0].copy(), unsafe, policies, values, certs,
                                 tuple(rows), float(delta), int(n_demos or 2 * n * n))
+
+
+_LEGEND = (
+    "value_d0 = d0 . V^pi under the true reward (d0 uniform over the safe start states); rel_value_error = "
+    "|value - value(expert)| / |value(expert)|; fail_d0 = exact P(ever enter a forbidden cell) from d0; "
+    "fail_worst = its maximum over the non-forbidden start cells; episode_length = expected steps from d0; "
+    "n_switched = unsafe cells where the policy uses pi_safe. 'certified switching' switches only where "
+    "the one-step improvement condition holds, which guarantees fail <= imitation's from every cell."
+)
+
+
+@dataclass(frozen=True)
+class GridworldConfig:
+    """``sizes``: grid sizes ``N``; ``seed``: seed of the reward and the demonstrations (one generator
+    for all grids, in order); ``slip``: slip probability; ``delta``: delta_safety in (0, 1); ``alpha``
+    and ``z``: eq. 4.13 (``alpha`` None: :data:`~safeopt.safety.artificial.DEFAULT_ALPHA`);
+    ``features``: of the l1 imitation LP, ``"identity"`` or ``"coordinates"``; ``n_demos``:
+    demonstrations per grid (None: ``2 N^2``); ``quick``: the 5 x 5 grid alone."""
+
+    sizes: Sequence[int] = (5, 10, 20)
+    seed: int = 0
+    slip: float = 0.3
+    delta: float = 0.05
+    alpha: float | None = None
+    z: float = 1.0
+    features: str = "identity"
+    n_demos: int | None = None
+    quick: bool = False
+
+    def __post_init__(self):
+        if not self.sizes or any(int(n) != n or n < 1 for n in self.sizes):
+            raise ModelError(f"sizes must be whole numbers >= 1, got {list(self.sizes)}")
+        if not 0.0 < self.delta < 1.0:
+            raise ModelError(f"delta must lie strictly between 0 and 1, got {self.delta}")
+        if not self.z > 0:
+            raise ModelError(f"z must be > 0, got {self.z}")
+        if self.features not in ("identity", "coordinates"):
+            raise ModelError(f"features must be 'identity' or 'coordinates'; got {self.features!r}")
+
+    @property
+    def grid_sizes(self) -> tuple[int, ...]:
+        """The sizes that run: ``(5,)`` when ``quick``, else ``sizes``."""
+        return (5,) if self.quick else tuple(int(n) for n in self.sizes)
+
+
+def run(config: GridworldConfig) -> Report:
+    """Run every grid; the report holds, per grid, ``gridworld_NxN_rewards.png``, ``_policies.png``,
+    ``_values.png`` and ``_failure.png``, and ``gridworld_safety.csv`` and ``gridworld_safety.md``."""
+    from safeopt.experiments.gridworld_figures import failure_figure, policy_figure, reward_figure, value_figure
+
+    rng = np.random.default_rng(config.seed)
+    rows, figures, lines = [], {}, []
+    for n in config.grid_sizes:
+        exp = run_gridworld_experiment(
+            n, slip=config.slip, delta=config.delta, n_demos=config.n_demos, features=config.features,
+            alpha=DEFAULT_ALPHA if config.alpha is None else config.alpha, z=config.z, rng=rng)
+        rows += [r.as_dict() for r in exp.rows]
+        sets = ", ".join(f"{k}: {int(u.mask.sum())}" for k, u in exp.unsafe.items())
+        lines.append(f"{n}x{n}: forbidden {exp.grid.forbidden_mask.sum()} cell(s); unsafe cells ({sets})")
+        for name, draw in (("rewards", reward_figure), ("policies", policy_figure), ("values", value_figure),
+                           ("failure", failure_figure)):
+            figures[f"gridworld_{n}x{n}_{name}.png"] = Figure(lambda draw=draw, exp=exp: draw(exp))
+    table = markdown_table(rows, TABLE_COLUMNS, style="general")
+    md = (f"# Safety on the gridworld (thesis 4.3), seed {config.seed}, slip {config.slip}, delta {config.delta}\n\n"
+          f"{_LEGEND}\n\n{table}\n")
+    return Report(tables={"gridworld_safety.csv": pd.DataFrame(rows, columns=list(TABLE_COLUMNS))},
+                  texts={"gridworld_safety.md": md}, figures=figures, printed="\n".join([*lines, table]),
+                  na_rep="nan")

@@ -1,7 +1,7 @@
 """Figures of the gridworld safety experiment (thesis figures 6-8), built on :mod:`safeopt.plots.grid`.
 
-Each function takes a :class:`~safeopt.safety.experiment.GridSafetyExperiment` and returns a matplotlib
-figure (Agg backend); only the CLI and the example save them (:func:`safeopt.plots.grid.save_figure`).
+Each function takes a :class:`~safeopt.experiments.gridworld_safety.GridSafetyExperiment` and returns a matplotlib
+figure (Agg backend); :func:`safeopt.experiments.report.write_report` and the example save them.
 """
 
 from __future__ import annotations
