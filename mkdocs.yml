@@ -54,6 +54,7 @@ validation:
 nav:
   - Home: index.md
   - Guide:
+      - Architecture: architecture.md
       - MDP core: mdp.md
       - Imitation: imitation.md
       - Safety: safety.md

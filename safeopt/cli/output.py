@@ -224,6 +224,6 @@ def run_experiment(experiment: Callable[[RunFolder], object], *, out, force: boo
         folder.record.update(report.record)
     if report.printed:
         print(report.printed)
-    shown = [n for n in report.files if not n.endswith((".png", ".gif"))][:4]
+    shown = [*report.texts, *report.tables][:4]
     print(f"results in {folder.final}/ ({', '.join([*shown, MANIFEST])})")
     return 0

@@ -54,16 +54,16 @@ def _bc(merges, store, config, checksums):
 
 def run(args) -> int:
     import json
+    import time
 
     import matplotlib
 
     matplotlib.use("Agg")
-    import time
-
-    import matplotlib.pyplot as plt
+    import pandas as pd
 
     from safeopt.cli.output import MANIFEST, _manifest
-    from safeopt.files import atomic_path, write_text_atomic
+    from safeopt.experiments.report import Figure, Report, write_report
+    from safeopt.files import write_text_atomic
     from safeopt.merge.bc import split_by_merge
     from safeopt.merge.data import data_checksums, load_merges, locate_data
     from safeopt.sweep import report, select
@@ -90,20 +90,14 @@ def run(args) -> int:
     front = select.front(frame, config.traffic)
     overrides = json.loads(frame.set_index("trial").loc[chosen, "config"])
     test = {"selected": evaluate(context, overrides)[0], "default": evaluate(context, {})[0]}
-    with atomic_path(out / "test.csv") as tmp:
-        import pandas as pd
-
-        pd.DataFrame([{"which": k, "trial": chosen if k == "selected" else 0, **v} for k, v in test.items()]
-                     ).to_csv(tmp, index=False)
-    write_text_atomic(out / "selected.json", json.dumps({"trial": chosen, "config": overrides}, indent=2) + "\n")
-    with atomic_path(out / "front.csv") as tmp:
-        front.to_csv(tmp, index=False)
-    fig = report.front_figure(front, chosen)
-    with atomic_path(out / "front.png") as tmp:
-        fig.savefig(tmp, dpi=110)
-    plt.close(fig)
-    write_text_atomic(out / "report.md", report.report_markdown(config, frame, chosen, test, context, kfold=folds,
-                                                                front=front))
+    results = Report(
+        tables={"test.csv": pd.DataFrame([{"which": k, "trial": chosen if k == "selected" else 0, **v}
+                                          for k, v in test.items()]),
+                "front.csv": front},
+        texts={"selected.json": json.dumps({"trial": chosen, "config": overrides}, indent=2) + "\n",
+               "report.md": report.report_markdown(config, frame, chosen, test, context, kfold=folds, front=front)},
+        figures={"front.png": Figure(lambda: report.front_figure(front, chosen), dpi=110, tight=False)})
+    write_report(results, out)
     from safeopt.cli.output import RunFolder
 
     record = RunFolder(path=out, final=out, previous=None, record={"data": {"folder": str(folder),

@@ -23,6 +23,7 @@ from safeopt.errors import DataError, ModelError
 from safeopt.experiments import merge_steps as steps
 from safeopt.experiments.comparison import ComparisonResult, fill_comparison, run_comparison
 from safeopt.experiments.report import Animation, Figure, Report
+from safeopt.merge.filters.registry import DEFAULT_FILTERS
 
 __all__ = ["ComparisonResult", "fill_comparison", "run_comparison", "MergeConfig", "run", "FULL_EPOCHS",
            "QUICK_EPOCHS", "PRINTED_COLUMNS"]
@@ -55,7 +56,7 @@ class MergeConfig:
     seed: int = 0
     retrain: bool = False
     traffic: Sequence[str] = ("replay", "closed")
-    filters: Sequence[str] = ("rule", "qp", "qp-assist")
+    filters: Sequence[str] = DEFAULT_FILTERS
     user_filters: Sequence[str] = ()
     policy: str | None = None
     extra_frames: int = 20
