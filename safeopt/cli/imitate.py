@@ -60,14 +60,10 @@ def config(args):
 
 
 def run(args) -> int:
-    from safeopt.cli.output import run_experiment
+    from safeopt.cli.output import run_experiment, say
     from safeopt.experiments import imitation
 
     cfg = config(args)
     data = imitation.load_user_data(cfg)  # read and checked before the output folder is touched
-    return run_experiment(lambda folder: imitation.run(cfg, data=data, log=_say), out=args.out, force=args.force,
+    return run_experiment(lambda folder: imitation.run(cfg, data=data, log=say), out=args.out, force=args.force,
                           command="imitate", args=args, argv=getattr(args, "argv", None))
-
-
-def _say(line: str) -> None:
-    print(line, flush=True)

@@ -107,13 +107,9 @@ def config(args):
 
 
 def run(args) -> int:
-    from safeopt.cli.output import run_experiment
+    from safeopt.cli.output import run_experiment, say
     from safeopt.experiments import merge
 
     cfg = config(args)
-    return run_experiment(lambda folder: merge.run(cfg, previous=folder.previous, log=_say), out=args.out,
+    return run_experiment(lambda folder: merge.run(cfg, previous=folder.previous, log=say), out=args.out,
                           force=args.force, command="merge", args=args, argv=getattr(args, "argv", None))
-
-
-def _say(line: str) -> None:
-    print(line, flush=True)

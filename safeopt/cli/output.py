@@ -37,7 +37,7 @@ from pathlib import Path
 
 from safeopt.errors import ModelError
 
-__all__ = ["MANIFEST", "RunFolder", "check_out", "run_folder", "git_commit", "run_experiment"]
+__all__ = ["MANIFEST", "RunFolder", "check_out", "run_folder", "git_commit", "run_experiment", "say"]
 
 MANIFEST = "run.json"
 
@@ -207,23 +207,30 @@ def _terminate(signum, frame):
 
 
 def run_experiment(experiment: Callable[[RunFolder], object], *, out, force: bool, command: str, args,
-                   argv=None, previous=None) -> int:
+                   argv=None, previous=None, shown: Path | None = None) -> int:
     """Run one experiment into ``out`` and print its report: the one path from a config to the files.
 
     ``experiment(folder)`` computes and returns a :class:`~safeopt.experiments.report.Report` (it may
     read ``folder.previous``, an earlier run's files); the report is written into the staging folder
     (:func:`~safeopt.experiments.report.write_report`, a line per figure), its ``record`` goes into the
     manifest, and once the folder has replaced ``out`` its ``printed`` text and where the results are
-    are printed. ``args`` (the parsed arguments or the config) is recorded in the manifest. Returns 0.
+    are printed (``shown``: the folder to name instead of ``out``, for a stage of ``reproduce`` whose
+    ``out`` is inside a staging folder). ``args`` (the parsed arguments or the config) is recorded in
+    the manifest. Returns 0.
     """
     from safeopt.experiments.report import write_report
 
     with run_folder(out, force=force, command=command, args=args, argv=argv, previous=previous) as folder:
         report = experiment(folder)
-        write_report(report, folder.path, log=lambda line: print(line, flush=True))
+        write_report(report, folder.path, log=say)
         folder.record.update(report.record)
     if report.printed:
         print(report.printed)
-    shown = [*report.texts, *report.tables][:4]
-    print(f"results in {folder.final}/ ({', '.join([*shown, MANIFEST])})")
+    names = [*report.texts, *report.tables][:4]
+    print(f"results in {shown or folder.final}/ ({', '.join([*names, MANIFEST])})")
     return 0
+
+
+def say(line: str) -> None:
+    """A progress line of a command, printed at once (the experiments' ``log``)."""
+    print(line, flush=True)

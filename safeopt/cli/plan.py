@@ -39,9 +39,9 @@ def config(args):
 
 
 def run(args) -> int:
-    from safeopt.cli.output import run_experiment
+    from safeopt.cli.output import run_experiment, say
     from safeopt.experiments import planning
 
     cfg = config(args)
-    return run_experiment(lambda folder: planning.run(cfg), out=args.out, force=args.force, command="plan",
+    return run_experiment(lambda folder: planning.run(cfg, log=say), out=args.out, force=args.force, command="plan",
                           args=args, argv=getattr(args, "argv", None))

@@ -22,28 +22,32 @@ from safeopt.cli.text import plain
 
 
 def _plan(quick: bool):
+    from safeopt.cli.output import say
     from safeopt.experiments import planning
 
     config = planning.PlanningConfig(sizes=(5, 10, 20), quick=quick)
-    return config, lambda folder: planning.run(config)
+    return config, lambda folder: planning.run(config, log=say)
 
 
 def _imitate(quick: bool):
+    from safeopt.cli.output import say
     from safeopt.experiments import imitation
 
     config = imitation.ImitationConfig(n_demos=(10, 100, 1000), quick=quick)
-    return config, lambda folder: imitation.run(config)
+    return config, lambda folder: imitation.run(config, log=say)
 
 
 def _gridworld(quick: bool):
+    from safeopt.cli.output import say
     from safeopt.experiments import gridworld_safety
 
     config = gridworld_safety.GridworldConfig(sizes=(5, 10, 20), quick=quick)
-    return config, lambda folder: gridworld_safety.run(config)
+    return config, lambda folder: gridworld_safety.run(config, log=say)
 
 
 def _merge(quick: bool):
     """The merge stage, or None (after saying why and how to get the data) if the data is missing."""
+    from safeopt.cli.output import say
     from safeopt.errors import DataError
     from safeopt.experiments import merge
     from safeopt.merge.data import locate_data
@@ -55,8 +59,7 @@ def _merge(quick: bool):
         print("Run `safeopt data fetch` (or set SAFEOPT_DATA to a folder holding df1.csv, df2.csv, df3.csv).")
         return None
     config = merge.MergeConfig(data=data, quick=quick)
-    return config, lambda folder: merge.run(config, previous=folder.previous,
-                                            log=lambda line: print(line, flush=True))
+    return config, lambda folder: merge.run(config, previous=folder.previous, log=say)
 
 
 #: (title, subfolder of --out, stage) in the order they run. ``stage(quick)`` returns the experiment's
@@ -122,7 +125,7 @@ def _run_stage(i: int, title: str, folder: str, stage: Callable, run, *, quick: 
         if built is not None:
             config, experiment = built
             run_experiment(experiment, out=run.path / folder, force=False, command=folder, args=config, argv=argv,
-                           previous=previous)
+                           previous=previous, shown=run.final / folder)
     except (SafeoptError, OSError) as exc:  # a failed stage must not hide the others
         status = f"failed: {exc}"
         print(f"stage {i} failed: {exc}", file=sys.stderr)

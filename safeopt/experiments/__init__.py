@@ -26,5 +26,6 @@ The experiments:
 """
 
 from safeopt.experiments.comparison import ComparisonResult, fill_comparison, run_comparison
+from safeopt.experiments.report import Animation, Figure, Report, write_report
 
-__all__ = ["ComparisonResult", "fill_comparison", "run_comparison"]
+__all__ = ["Animation", "ComparisonResult", "Figure", "Report", "fill_comparison", "run_comparison", "write_report"]

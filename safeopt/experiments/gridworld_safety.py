@@ -11,7 +11,7 @@ set; ``d0`` is uniform over them, both for the demonstrations and for the evalua
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -224,14 +224,17 @@ class GridworldConfig:
         return (5,) if self.quick else tuple(int(n) for n in self.sizes)
 
 
-def run(config: GridworldConfig) -> Report:
+def run(config: GridworldConfig, *, log: Callable[[str], None] | None = None) -> Report:
     """Run every grid; the report holds, per grid, ``gridworld_NxN_rewards.png``, ``_policies.png``,
-    ``_values.png`` and ``_failure.png``, and ``gridworld_safety.csv`` and ``gridworld_safety.md``."""
+    ``_values.png`` and ``_failure.png``, and ``gridworld_safety.csv`` and ``gridworld_safety.md``.
+    ``log``: a line before each grid."""
     from safeopt.experiments.gridworld_figures import failure_figure, policy_figure, reward_figure, value_figure
 
     rng = np.random.default_rng(config.seed)
     rows, figures, lines = [], {}, []
     for n in config.grid_sizes:
+        if log is not None:
+            log(f"{n}x{n}: expert, imitation, unsafe sets, pi_safe, switching, safe imitation LP")
         exp = run_gridworld_experiment(
             n, slip=config.slip, delta=config.delta, n_demos=config.n_demos, features=config.features,
             alpha=DEFAULT_ALPHA if config.alpha is None else config.alpha, z=config.z, rng=rng)

@@ -10,7 +10,7 @@ recomputed by safeopt (``primal_res``, ``dual_res``, ``gap``).
 from __future__ import annotations
 
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -58,8 +58,10 @@ class PlanningConfig:
         return (5,) if self.quick else tuple(int(n) for n in self.sizes)
 
 
-def planning_table(sizes, *, seed: int, slip: float, backends=None) -> list[dict]:
-    """Rows of the planning comparison, one per (grid, method, backend), with :data:`METHOD_COLUMNS`."""
+def planning_table(sizes, *, seed: int, slip: float, backends=None,
+                   log: Callable[[str], None] | None = None) -> list[dict]:
+    """Rows of the planning comparison, one per (grid, method, backend), with :data:`METHOD_COLUMNS`;
+    ``log``, if given, gets a line before each grid is solved."""
     from safeopt.envs import GridWorld
     from safeopt.mdp import policy_iteration, solve_dual_lp, solve_primal_lp, value_iteration
     from safeopt.solvers import available_backends
@@ -67,6 +69,8 @@ def planning_table(sizes, *, seed: int, slip: float, backends=None) -> list[dict
     backends = backends or ["structured", *available_backends()]
     rows = []
     for N in sizes:
+        if log is not None:
+            log(f"{N}x{N}: policy iteration, value iteration, both LPs on {len(backends)} backends")
         grid = GridWorld(N, N, slip=slip)
         mdp = grid.to_mdp(grid.random_reward(np.random.default_rng(seed)))
         t0 = time.perf_counter()
@@ -116,10 +120,10 @@ def _gridworld_figure(seed: int, slip: float):
     return fig
 
 
-def run(config: PlanningConfig) -> Report:
+def run(config: PlanningConfig, *, log: Callable[[str], None] | None = None) -> Report:
     """Solve every grid by every method; the report holds ``planning.csv``, ``planning.md`` and
-    ``planning_gridworld.png`` (the 5 x 5 grid's reward, value and policy)."""
-    rows = planning_table(config.grid_sizes, seed=config.seed, slip=config.slip, backends=config.backends)
+    ``planning_gridworld.png`` (the 5 x 5 grid's reward, value and policy). ``log``: progress lines."""
+    rows = planning_table(config.grid_sizes, seed=config.seed, slip=config.slip, backends=config.backends, log=log)
     table = markdown_table(rows, METHOD_COLUMNS)
     md = f"# Planning on the gridworld: every method, every backend\n\n{_LEGEND}\n\n{table}\n"
     return Report(tables={"planning.csv": pd.DataFrame(rows, columns=list(METHOD_COLUMNS))},
