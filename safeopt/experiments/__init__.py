@@ -23,9 +23,7 @@ The experiments:
 * :mod:`~safeopt.experiments.merge`: BC and the safety filters on the NGSIM merges (``safeopt merge``);
   its core, :func:`~safeopt.experiments.comparison.run_comparison`, is also what each trial of
   :mod:`safeopt.sweep` runs.
+
+The package imports none of its modules, so that ``safeopt plan`` does not load the merge code; import
+the module you need (``from safeopt.experiments.merge import run_comparison``).
 """
-
-from safeopt.experiments.comparison import ComparisonResult, fill_comparison, run_comparison
-from safeopt.experiments.report import Animation, Figure, Report, write_report
-
-__all__ = ["Animation", "ComparisonResult", "Figure", "Report", "fill_comparison", "run_comparison", "write_report"]
