@@ -260,9 +260,11 @@ def test_ctrl_c_or_sigterm_in_a_real_process_leaves_nothing_behind(tmp_path, sig
     import time
 
     out = tmp_path / "p"
+    # SIGINT back to its default in the child: a test run started in the background by a shell without job
+    # control inherits SIGINT ignored, and a Python started so never installs its Ctrl-C handler
     proc = subprocess.Popen([sys.executable, "-m", "safeopt", "plan", "--sizes", "150", "--out", str(out)],
                             cwd=Path(__file__).resolve().parents[1], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            text=True)
+                            text=True, preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     try:
         # wait for the staging folder: the run has passed its checks and is working inside main()'s try
         # (and run_folder's), where the signal must land. Never signal before it is seen: a signal during
