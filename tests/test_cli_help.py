@@ -39,6 +39,14 @@ def test_every_option_states_its_default_one_way(command):
         assert "default " not in text.replace("(default: ", ""), (command, action.option_strings, text)
 
 
+@pytest.mark.parametrize("command", sorted(_subparsers()))
+def test_every_description_keeps_its_paragraphs(command):
+    """One layout for every description: the module docstring's lines as written, markup removed."""
+    sub = _subparsers()[command]
+    assert sub.formatter_class is argparse.RawDescriptionHelpFormatter
+    assert sub.description.startswith(f"safeopt {command}")
+
+
 def test_the_top_level_help_lists_every_command(capsys):
     with pytest.raises(SystemExit):
         main(["--help"])

@@ -11,6 +11,7 @@ was.
 
 from __future__ import annotations
 
+import argparse
 import sys
 import time
 import traceback
@@ -77,7 +78,7 @@ def register(sub) -> None:
     p = sub.add_parser(
         "reproduce",
         help="run every experiment (gridworld planning, imitation, safety, merging) and write results",
-        description=plain(__doc__),
+        description=plain(__doc__), formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     p.add_argument("--out", type=Path, default=Path("results"), help="output folder (default: results)")
     p.add_argument("--force", action="store_true",
