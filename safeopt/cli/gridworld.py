@@ -51,9 +51,8 @@ def config(args):
 
 
 def run(args) -> int:
-    from safeopt.cli.output import run_experiment, say
+    from safeopt.cli.output import run_command, say
     from safeopt.experiments import gridworld_safety
 
     cfg = config(args)
-    return run_experiment(lambda folder: gridworld_safety.run(cfg, log=say), out=args.out, force=args.force,
-                          command="gridworld", args=args, argv=getattr(args, "argv", None))
+    return run_command(args, "gridworld", lambda folder: gridworld_safety.run(cfg, log=say))

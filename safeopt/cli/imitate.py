@@ -60,10 +60,9 @@ def config(args):
 
 
 def run(args) -> int:
-    from safeopt.cli.output import run_experiment, say
+    from safeopt.cli.output import run_command, say
     from safeopt.experiments import imitation
 
     cfg = config(args)
     data = imitation.load_user_data(cfg)  # read and checked before the output folder is touched
-    return run_experiment(lambda folder: imitation.run(cfg, data=data, log=say), out=args.out, force=args.force,
-                          command="imitate", args=args, argv=getattr(args, "argv", None))
+    return run_command(args, "imitate", lambda folder: imitation.run(cfg, data=data, log=say))

@@ -107,9 +107,8 @@ def config(args):
 
 
 def run(args) -> int:
-    from safeopt.cli.output import run_experiment, say
+    from safeopt.cli.output import run_command, say
     from safeopt.experiments import merge
 
     cfg = config(args)
-    return run_experiment(lambda folder: merge.run(cfg, previous=folder.previous, log=say), out=args.out,
-                          force=args.force, command="merge", args=args, argv=getattr(args, "argv", None))
+    return run_command(args, "merge", lambda folder: merge.run(cfg, previous=folder.previous, log=say))

@@ -37,7 +37,7 @@ from pathlib import Path
 
 from safeopt.errors import ModelError
 
-__all__ = ["MANIFEST", "RunFolder", "check_out", "run_folder", "git_commit", "run_experiment", "say"]
+__all__ = ["MANIFEST", "RunFolder", "check_out", "run_folder", "git_commit", "run_experiment", "run_command", "say"]
 
 MANIFEST = "run.json"
 
@@ -169,17 +169,18 @@ def run_folder(out: str | os.PathLike, *, force: bool, command: str, args, argv=
     """
     final = check_out(out, force=force)
     started = time.time()
-    try:
-        final.parent.mkdir(parents=True, exist_ok=True)
-        staging = Path(tempfile.mkdtemp(dir=final.parent, prefix=f".{final.name}.partial-"))
-    except OSError as exc:
-        raise ModelError(f"--out {final}: cannot write there ({exc.strerror or exc}); choose a writable "
-                         "folder") from exc
-    # a SIGTERM (`timeout`, a job scheduler) unwinds like Ctrl-C, so the staging folder is removed too
+    # a SIGTERM (`timeout`, a job scheduler) unwinds like Ctrl-C, so the staging folder is removed too;
+    # the handler is in place before the folder exists, so that no SIGTERM can leave it behind
     main_thread = threading.current_thread() is threading.main_thread()
-    handler = None
+    handler = signal.signal(signal.SIGTERM, _terminate) if main_thread else None
+    staging = None
     try:  # from the staging folder's creation on: a Ctrl-C or SIGTERM at any point removes it
-        handler = signal.signal(signal.SIGTERM, _terminate) if main_thread else None
+        try:
+            final.parent.mkdir(parents=True, exist_ok=True)
+            staging = Path(tempfile.mkdtemp(dir=final.parent, prefix=f".{final.name}.partial-"))
+        except OSError as exc:
+            raise ModelError(f"--out {final}: cannot write there ({exc.strerror or exc}); choose a writable "
+                             "folder") from exc
         try:
             umask = os.umask(0)
             os.umask(umask)
@@ -196,7 +197,7 @@ def run_folder(out: str | os.PathLike, *, force: bool, command: str, args, argv=
         write_text_atomic(staging / MANIFEST, json.dumps(manifest, indent=2) + "\n")
         _swap(staging, final)
     finally:
-        if staging.exists():
+        if staging is not None and staging.exists():
             shutil.rmtree(staging, ignore_errors=True)
         if main_thread and handler is not None:  # None: a handler not set from Python, left alone
             signal.signal(signal.SIGTERM, handler)
@@ -229,6 +230,12 @@ def run_experiment(experiment: Callable[[RunFolder], object], *, out, force: boo
     names = [*report.texts, *report.tables][:4]
     print(f"results in {shown or folder.final}/ ({', '.join([*names, MANIFEST])})")
     return 0
+
+
+def run_command(args, command: str, experiment: Callable[[RunFolder], object]) -> int:
+    """:func:`run_experiment` for a command's parsed ``args`` (its ``--out``, ``--force`` and command line)."""
+    return run_experiment(experiment, out=args.out, force=args.force, command=command, args=args,
+                          argv=getattr(args, "argv", None))
 
 
 def say(line: str) -> None:

@@ -39,9 +39,8 @@ def config(args):
 
 
 def run(args) -> int:
-    from safeopt.cli.output import run_experiment, say
+    from safeopt.cli.output import run_command, say
     from safeopt.experiments import planning
 
     cfg = config(args)
-    return run_experiment(lambda folder: planning.run(cfg, log=say), out=args.out, force=args.force, command="plan",
-                          args=args, argv=getattr(args, "argv", None))
+    return run_command(args, "plan", lambda folder: planning.run(cfg, log=say))
