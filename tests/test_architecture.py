@@ -19,6 +19,12 @@ LAYERS = {
     "envs": 6, "persistence": 6, "experiments": 7, "sweep": 8, "cli": 9, "__main__": 10,
 }
 
+#: (module, package) imports that break the layering on purpose, with the reason. Keep it short.
+EXCEPTIONS = {
+    ("errors.py", "solvers"): "SolverError normalises its status with safeopt.solvers.status.Status, a leaf "
+                              "module that imports nothing of safeopt (imported inside the constructor)",
+}
+
 
 def _package(parts: tuple[str, ...]) -> str:
     return parts[0].removesuffix(".py")
@@ -41,6 +47,11 @@ def _imports(path: Path):
 MODULES = sorted(p for p in PACKAGE.rglob("*.py") if p.parent != PACKAGE or p.name != "__init__.py")
 
 
+def test_the_exceptions_are_leaves():
+    """An excepted import reaches only a module that imports nothing of safeopt, so no cycle can form."""
+    assert list(_imports(PACKAGE / "solvers" / "status.py")) == []
+
+
 def test_every_package_has_a_layer():
     assert {_package(p.relative_to(PACKAGE).parts) for p in MODULES} <= set(LAYERS)
 
@@ -50,6 +61,8 @@ def test_no_module_imports_a_higher_layer(path):
     own = _package(path.relative_to(PACKAGE).parts)
     for line, other in _imports(path):
         if other == own or LAYERS[other] == LAYERS[own] == 0:
+            continue
+        if (str(path.relative_to(PACKAGE)), other) in EXCEPTIONS:
             continue
         assert LAYERS[other] < LAYERS[own], (f"{path.relative_to(PACKAGE)}:{line} ({own}, layer {LAYERS[own]}) "
                                              f"imports safeopt.{other} (layer {LAYERS[other]})")
