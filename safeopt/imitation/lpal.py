@@ -114,22 +114,7 @@ def lpal(
             z, sol2 = solve_on_face(lp1, first.objective, fixed, x_fixed, c2, **kw, **options)
             x = z[:n]
         else:  # closest: mu = mu_hat + u - v, 0 <= v <= mu_hat on its support
-            supp = np.flatnonzero(mh > 0)
-            ns = supp.size
-            A2_eq = sp.hstack([fl.A_eq, -fl.A_eq[:, supp], sp.csr_matrix((m, 1))], format="csr")
-            A2_ub = sp.hstack([-PhiT, PhiT[:, supp], ones], format="csr")
-            ub = np.concatenate([np.full(n, np.inf), mh[supp], [np.inf]])
-            lb2 = np.concatenate([np.zeros(n + ns), [-np.inf]])
-            lp2 = LinearProgram(np.concatenate([np.zeros(n + ns), [-1.0]]), A_eq=A2_eq,
-                                b_eq=fl.b_eq - fl.A_eq @ mh, A_ub=A2_ub, b_ub=np.zeros(k), lb=lb2, ub=ub)
-            mu_zero = fixed[:n]
-            fixed2 = np.concatenate([mu_zero, mu_zero[supp], [False]])
-            x_fixed2 = np.zeros(n + ns + 1)
-            x_fixed2[n : n + ns][mu_zero[supp]] = mh[supp][mu_zero[supp]]
-            c2 = np.concatenate([np.ones(n + ns), [0.0]])
-            z, sol2 = solve_on_face(lp2, first.objective, fixed2, x_fixed2, c2, **kw, **options)
-            x = mh + z[:n]
-            x[supp] -= z[n : n + ns]
+            x, sol2 = _closest_on_face(lp1, first, fl, PhiT, mh, fixed, kw, options)
         sols.append(sol2)
     mu = fl.to_full(x)
     pi, ev, extraction_error = extract_policy(mdp, mu)
@@ -155,3 +140,30 @@ def lpal(
         certificates=tuple(s.certificate for s in sols),
         scale=float(fl.scale),
     )
+
+
+def _closest_on_face(lp1, first, fl, PhiT, mh, fixed, kw, options):
+    """LPAL's "closest" tie-break: on the optimal face, the occupancy nearest (l1) to ``mu_hat``.
+
+    Writes mu = mu_hat + u - v with u >= 0 and 0 <= v <= mu_hat on mu_hat's support, keeps the margin
+    columns of ``lp1`` (so the face is the first LP's), and minimises sum(u) + sum(v) on it. Returns
+    the scaled occupancy ``(n,)`` over the flow's pairs and the face LP's solution."""
+    n, k, m = fl.n, PhiT.shape[0], fl.A_eq.shape[0]
+    ones = sp.csr_matrix(np.ones((k, 1)))
+    supp = np.flatnonzero(mh > 0)
+    ns = supp.size
+    A2_eq = sp.hstack([fl.A_eq, -fl.A_eq[:, supp], sp.csr_matrix((m, 1))], format="csr")
+    A2_ub = sp.hstack([-PhiT, PhiT[:, supp], ones], format="csr")
+    ub = np.concatenate([np.full(n, np.inf), mh[supp], [np.inf]])
+    lb2 = np.concatenate([np.zeros(n + ns), [-np.inf]])
+    lp2 = LinearProgram(np.concatenate([np.zeros(n + ns), [-1.0]]), A_eq=A2_eq,
+                        b_eq=fl.b_eq - fl.A_eq @ mh, A_ub=A2_ub, b_ub=np.zeros(k), lb=lb2, ub=ub)
+    mu_zero = fixed[:n]
+    fixed2 = np.concatenate([mu_zero, mu_zero[supp], [False]])
+    x_fixed2 = np.zeros(n + ns + 1)
+    x_fixed2[n : n + ns][mu_zero[supp]] = mh[supp][mu_zero[supp]]
+    c2 = np.concatenate([np.ones(n + ns), [0.0]])
+    z, sol2 = solve_on_face(lp2, first.objective, fixed2, x_fixed2, c2, **kw, **options)
+    x = mh + z[:n]
+    x[supp] -= z[n : n + ns]
+    return x, sol2

@@ -230,7 +230,6 @@ def maxent_irl(
     """
     t0 = time.perf_counter()
     Phi = feature_matrix(mdp, phi)
-    S, A = mdp.n_states, mdp.n_actions
     k = Phi.shape[1]
     if horizon is not None:
         horizon = int(horizon)
@@ -241,33 +240,14 @@ def maxent_irl(
     mu_hat, dem = _target(mdp, demos, horizon)
     v_hat = np.asarray(Phi.T @ mu_hat.ravel()).ravel()
     c = 1.0 if (horizon is not None or mdp.is_episodic) else 1.0 - mdp.gamma
-    s_dem, a_dem, t_dem, n_traj = dem
 
     cache: dict = {}
 
     def solve(w: np.ndarray):
         key = w.tobytes()
-        if key in cache:
-            return cache[key]
-        R = np.asarray(Phi @ w).reshape(S, A)
-        if mdp.is_episodic:
-            R[mdp.terminal] = 0.0
-        if horizon is None:
-            pi, V, log_pi = _soft_policy_iteration(mdp, R, tol=1e-10, max_iter=200)
-            from safeopt.mdp.occupancy import occupancy
-
-            mu = occupancy(mdp, pi)
-            steps = float(mu.sum()) if mdp.is_episodic else 1.0 / (1.0 - mdp.gamma)
-            loglik = float(log_pi[s_dem, a_dem].sum() / n_traj) if n_traj else float("nan")
-        else:
-            pi, V = finite_horizon_soft_policy(mdp, R, horizon)
-            mu, steps = _forward_counts(mdp, pi)
-            with np.errstate(divide="ignore"):
-                loglik = float(np.log(pi[t_dem, s_dem, a_dem]).sum() / n_traj) if n_traj else float("nan")
-        dual = float(w @ v_hat - c * mdp.d0 @ V - 0.5 * l2 * w @ w)
-        grad = v_hat - np.asarray(Phi.T @ mu.ravel()).ravel() - l2 * w
-        cache.clear()
-        cache[key] = (dual, grad, pi, mu, steps, loglik)
+        if key not in cache:
+            cache.clear()
+            cache[key] = _dual_and_gradient(mdp, Phi, w, v_hat, c, l2, horizon, dem)
         return cache[key]
 
     duals: list[float] = []
@@ -306,3 +286,31 @@ def maxent_irl(
         converged=converged,
         iterations=int(iterations),
     )
+
+
+def _dual_and_gradient(mdp: MDP, Phi, w: np.ndarray, v_hat: np.ndarray, c: float, l2: float,
+                       horizon: int | None, dem) -> tuple:
+    """The dual g(w) of eq. 3.40 with the ridge term, its gradient ``(k,)``, and what the soft policy
+    of the reward ``Phi w`` gives: ``(dual, grad, pi, mu, steps, loglik)``. ``pi`` is ``(S, A)``
+    (stationary) or ``(T, S, A)`` (horizon ``T``); ``mu`` is ``(S, A)``; ``loglik`` is the mean
+    log-likelihood of the demonstrations ``dem`` per trajectory (nan without trajectories)."""
+    S, A = mdp.n_states, mdp.n_actions
+    s_dem, a_dem, t_dem, n_traj = dem
+    R = np.asarray(Phi @ w).reshape(S, A)
+    if mdp.is_episodic:
+        R[mdp.terminal] = 0.0
+    if horizon is None:
+        pi, V, log_pi = _soft_policy_iteration(mdp, R, tol=1e-10, max_iter=200)
+        from safeopt.mdp.occupancy import occupancy
+
+        mu = occupancy(mdp, pi)
+        steps = float(mu.sum()) if mdp.is_episodic else 1.0 / (1.0 - mdp.gamma)
+        loglik = float(log_pi[s_dem, a_dem].sum() / n_traj) if n_traj else float("nan")
+    else:
+        pi, V = finite_horizon_soft_policy(mdp, R, horizon)
+        mu, steps = _forward_counts(mdp, pi)
+        with np.errstate(divide="ignore"):
+            loglik = float(np.log(pi[t_dem, s_dem, a_dem]).sum() / n_traj) if n_traj else float("nan")
+    dual = float(w @ v_hat - c * mdp.d0 @ V - 0.5 * l2 * w @ w)
+    grad = v_hat - np.asarray(Phi.T @ mu.ravel()).ravel() - l2 * w
+    return dual, grad, pi, mu, steps, loglik

@@ -90,114 +90,13 @@ class MDP:
     terminal: np.ndarray = field(default=None)  # type: ignore[assignment]
 
     def __post_init__(self) -> None:
-        R = _as_float_array(self.R, "R")
-        if R.ndim != 2:
-            raise ModelError(f"R must have shape (S, A); got an array of shape {R.shape}.")
+        R = _checked_rewards(self.R)
         S, A = R.shape
-        if S == 0 or A == 0:
-            raise ModelError(f"R must have at least one state and one action; got shape {R.shape}.")
-        if not np.all(np.isfinite(R)):
-            s, a = np.argwhere(~np.isfinite(R))[0]
-            raise ModelError(f"R has a non-finite entry R[{s}, {a}] = {R[s, a]}; rewards must be finite.")
-
-        if sp.issparse(self.P):
-            P = sp.csr_matrix(self.P, dtype=float, copy=True)
-        else:
-            dense = _as_float_array(self.P, "P")
-            if dense.ndim != 2:
-                raise ModelError(
-                    f"P must be a 2-D (S*A, S) matrix; got shape {dense.shape}. "
-                    "Use MDP.from_dense for an (S, A, S) array."
-                )
-            P = sp.csr_matrix(dense)
-        if P.shape != (S * A, S):
-            raise ModelError(
-                f"P must have shape (S*A, S) = ({S * A}, {S}) to match R of shape {R.shape}; "
-                f"got {P.shape}. Row s*A + a holds P(.|s, a)."
-            )
-        P.sum_duplicates()
-        if not np.all(np.isfinite(P.data)):
-            k = int(np.flatnonzero(~np.isfinite(P.data))[0])
-            row = int(np.searchsorted(P.indptr, k, side="right") - 1)
-            raise ModelError(
-                f"P has a non-finite entry in row (s={row // A}, a={row % A}), "
-                f"next state {P.indices[k]}: {P.data[k]}."
-            )
-        if np.any(P.data < 0):
-            k = int(np.flatnonzero(P.data < 0)[0])
-            row = int(np.searchsorted(P.indptr, k, side="right") - 1)
-            raise ModelError(
-                f"P has a negative probability P({P.indices[k]} | s={row // A}, a={row % A}) "
-                f"= {P.data[k]:.6g}; probabilities must be >= 0."
-            )
-        P.eliminate_zeros()
-        row_sums = np.asarray(P.sum(axis=1)).ravel()
-        bad = np.flatnonzero(np.abs(row_sums - 1.0) > ROW_SUM_TOL)
-        if bad.size:
-            row = int(bad[0])
-            raise ModelError(
-                f"P(.|s={row // A}, a={row % A}) sums to {row_sums[row]:.12g}, not 1 "
-                f"({bad.size} row(s) off by more than {ROW_SUM_TOL:g}); each row s*A + a of P must be "
-                "a probability distribution over next states."
-            )
-
-        d0 = _as_float_array(self.d0, "d0")
-        if d0.shape != (S,):
-            raise ModelError(f"d0 must have shape (S,) = ({S},); got {d0.shape}.")
-        if not np.all(np.isfinite(d0)):
-            raise ModelError("d0 has a non-finite entry; it must be a probability distribution.")
-        if np.any(d0 < 0):
-            s = int(np.flatnonzero(d0 < 0)[0])
-            raise ModelError(f"d0[{s}] = {d0[s]:.6g} is negative; d0 must be a probability distribution.")
-        if abs(d0.sum() - 1.0) > ROW_SUM_TOL:
-            raise ModelError(f"d0 sums to {d0.sum():.12g}, not 1; normalise it (d0 / d0.sum()).")
-
-        try:
-            gamma = float(self.gamma)
-        except (TypeError, ValueError) as exc:
-            raise ModelError(f"gamma must be a number in (0, 1]; got {self.gamma!r}.") from exc
-        if not (0.0 < gamma <= 1.0):
-            raise ModelError(f"gamma must lie in (0, 1]; got {gamma}.")
-
-        if self.terminal is None:
-            terminal = np.zeros(S, dtype=bool)
-        else:
-            terminal = np.asarray(self.terminal)
-            if terminal.shape != (S,):
-                raise ModelError(f"terminal must be a boolean mask of shape ({S},); got {terminal.shape}.")
-            if terminal.dtype != bool:
-                if not np.all(np.isin(terminal, (0, 1))):
-                    raise ModelError("terminal must be a boolean mask (True for terminal states).")
-                terminal = terminal.astype(bool)
-        if gamma == 1.0 and not terminal.any():
-            raise ModelError(
-                "gamma == 1 (episodic / SSP) needs at least one terminal state: pass terminal=mask, "
-                "or use gamma < 1 for a discounted MDP."
-            )
-        term_idx = np.flatnonzero(terminal)
-        if term_idx.size:
-            rows = (term_idx[:, None] * A + np.arange(A)[None, :]).ravel()
-            self_prob = np.asarray(P[rows, np.repeat(term_idx, A)]).ravel()
-            bad = np.flatnonzero(np.abs(self_prob - 1.0) > ROW_SUM_TOL)
-            if bad.size:
-                r = int(rows[bad[0]])
-                raise ModelError(
-                    f"terminal state {r // A} is not absorbing: P({r // A} | {r // A}, a={r % A}) = "
-                    f"{self_prob[bad[0]]:.6g}; terminal states must have P(s|s, a) = 1 for every a "
-                    "(thesis eq. 4.2)."
-                )
-            Rt = R[term_idx]
-            if np.any(Rt != 0):
-                i, a = np.argwhere(Rt != 0)[0]
-                raise ModelError(
-                    f"terminal state {term_idx[i]} has reward R[{term_idx[i]}, {a}] = {Rt[i, a]:.6g}; "
-                    "terminal states must be reward-free (thesis eq. 4.2)."
-                )
-            if d0[~terminal].sum() <= 0:
-                raise ModelError(
-                    "d0 puts all its mass on terminal states; give some mass to a non-terminal state."
-                )
-
+        P = _checked_transitions(self.P, S, A, R.shape)
+        d0 = _checked_initial(self.d0, S)
+        gamma = _checked_gamma(self.gamma)
+        terminal = _checked_terminal(self.terminal, S, gamma)
+        _check_terminal_states(P, R, d0, terminal)
         for arr in (R, d0, terminal, P.data, P.indices, P.indptr):
             arr.setflags(write=False)
         object.__setattr__(self, "P", P)
@@ -359,3 +258,134 @@ class MDP:
             f"MDP(S={self.n_states}, A={self.n_actions}, {kind}, terminal={int(self.terminal.sum())}, "
             f"nnz(P)={self.P.nnz})"
         )
+
+
+def _checked_rewards(R_in) -> np.ndarray:
+    """R as a finite float (S, A) array with S, A >= 1, or a ModelError naming the entry."""
+    R = _as_float_array(R_in, "R")
+    if R.ndim != 2:
+        raise ModelError(f"R must have shape (S, A); got an array of shape {R.shape}.")
+    if R.shape[0] == 0 or R.shape[1] == 0:
+        raise ModelError(f"R must have at least one state and one action; got shape {R.shape}.")
+    if not np.all(np.isfinite(R)):
+        s, a = np.argwhere(~np.isfinite(R))[0]
+        raise ModelError(f"R has a non-finite entry R[{s}, {a}] = {R[s, a]}; rewards must be finite.")
+    return R
+
+
+def _checked_transitions(P_in, S: int, A: int, r_shape: tuple) -> sp.csr_matrix:
+    """P as a CSR (S*A, S) matrix of finite, non-negative, row-stochastic entries (a copy)."""
+    if sp.issparse(P_in):
+        P = sp.csr_matrix(P_in, dtype=float, copy=True)
+    else:
+        dense = _as_float_array(P_in, "P")
+        if dense.ndim != 2:
+            raise ModelError(
+                f"P must be a 2-D (S*A, S) matrix; got shape {dense.shape}. "
+                "Use MDP.from_dense for an (S, A, S) array."
+            )
+        P = sp.csr_matrix(dense)
+    if P.shape != (S * A, S):
+        raise ModelError(
+            f"P must have shape (S*A, S) = ({S * A}, {S}) to match R of shape {r_shape}; "
+            f"got {P.shape}. Row s*A + a holds P(.|s, a)."
+        )
+    P.sum_duplicates()
+    if not np.all(np.isfinite(P.data)):
+        k = int(np.flatnonzero(~np.isfinite(P.data))[0])
+        row = int(np.searchsorted(P.indptr, k, side="right") - 1)
+        raise ModelError(
+            f"P has a non-finite entry in row (s={row // A}, a={row % A}), "
+            f"next state {P.indices[k]}: {P.data[k]}."
+        )
+    if np.any(P.data < 0):
+        k = int(np.flatnonzero(P.data < 0)[0])
+        row = int(np.searchsorted(P.indptr, k, side="right") - 1)
+        raise ModelError(
+            f"P has a negative probability P({P.indices[k]} | s={row // A}, a={row % A}) "
+            f"= {P.data[k]:.6g}; probabilities must be >= 0."
+        )
+    P.eliminate_zeros()
+    row_sums = np.asarray(P.sum(axis=1)).ravel()
+    bad = np.flatnonzero(np.abs(row_sums - 1.0) > ROW_SUM_TOL)
+    if bad.size:
+        row = int(bad[0])
+        raise ModelError(
+            f"P(.|s={row // A}, a={row % A}) sums to {row_sums[row]:.12g}, not 1 "
+            f"({bad.size} row(s) off by more than {ROW_SUM_TOL:g}); each row s*A + a of P must be "
+            "a probability distribution over next states."
+        )
+    return P
+
+
+def _checked_initial(d0_in, S: int) -> np.ndarray:
+    """d0 as a float (S,) probability vector, or a ModelError saying how it is not one."""
+    d0 = _as_float_array(d0_in, "d0")
+    if d0.shape != (S,):
+        raise ModelError(f"d0 must have shape (S,) = ({S},); got {d0.shape}.")
+    if not np.all(np.isfinite(d0)):
+        raise ModelError("d0 has a non-finite entry; it must be a probability distribution.")
+    if np.any(d0 < 0):
+        s = int(np.flatnonzero(d0 < 0)[0])
+        raise ModelError(f"d0[{s}] = {d0[s]:.6g} is negative; d0 must be a probability distribution.")
+    if abs(d0.sum() - 1.0) > ROW_SUM_TOL:
+        raise ModelError(f"d0 sums to {d0.sum():.12g}, not 1; normalise it (d0 / d0.sum()).")
+    return d0
+
+
+def _checked_gamma(gamma_in) -> float:
+    """gamma as a float in (0, 1]."""
+    try:
+        gamma = float(gamma_in)
+    except (TypeError, ValueError) as exc:
+        raise ModelError(f"gamma must be a number in (0, 1]; got {gamma_in!r}.") from exc
+    if not (0.0 < gamma <= 1.0):
+        raise ModelError(f"gamma must lie in (0, 1]; got {gamma}.")
+    return gamma
+
+
+def _checked_terminal(terminal_in, S: int, gamma: float) -> np.ndarray:
+    """The terminal mask as a bool (S,) array (None: no terminal state); gamma = 1 needs one."""
+    if terminal_in is None:
+        terminal = np.zeros(S, dtype=bool)
+    else:
+        terminal = np.asarray(terminal_in)
+        if terminal.shape != (S,):
+            raise ModelError(f"terminal must be a boolean mask of shape ({S},); got {terminal.shape}.")
+        if terminal.dtype != bool:
+            if not np.all(np.isin(terminal, (0, 1))):
+                raise ModelError("terminal must be a boolean mask (True for terminal states).")
+            terminal = terminal.astype(bool)
+    if gamma == 1.0 and not terminal.any():
+        raise ModelError(
+            "gamma == 1 (episodic / SSP) needs at least one terminal state: pass terminal=mask, "
+            "or use gamma < 1 for a discounted MDP."
+        )
+    return terminal
+
+
+def _check_terminal_states(P: sp.csr_matrix, R: np.ndarray, d0: np.ndarray, terminal: np.ndarray) -> None:
+    """Terminal states are absorbing and reward-free (thesis eq. 4.2), and d0 is not all on them."""
+    term_idx = np.flatnonzero(terminal)
+    if not term_idx.size:
+        return
+    A = R.shape[1]
+    rows = (term_idx[:, None] * A + np.arange(A)[None, :]).ravel()
+    self_prob = np.asarray(P[rows, np.repeat(term_idx, A)]).ravel()
+    bad = np.flatnonzero(np.abs(self_prob - 1.0) > ROW_SUM_TOL)
+    if bad.size:
+        r = int(rows[bad[0]])
+        raise ModelError(
+            f"terminal state {r // A} is not absorbing: P({r // A} | {r // A}, a={r % A}) = "
+            f"{self_prob[bad[0]]:.6g}; terminal states must have P(s|s, a) = 1 for every a "
+            "(thesis eq. 4.2)."
+        )
+    Rt = R[term_idx]
+    if np.any(Rt != 0):
+        i, a = np.argwhere(Rt != 0)[0]
+        raise ModelError(
+            f"terminal state {term_idx[i]} has reward R[{term_idx[i]}, {a}] = {Rt[i, a]:.6g}; "
+            "terminal states must be reward-free (thesis eq. 4.2)."
+        )
+    if d0[~terminal].sum() <= 0:
+        raise ModelError("d0 puts all its mass on terminal states; give some mass to a non-terminal state.")

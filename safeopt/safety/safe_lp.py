@@ -170,17 +170,7 @@ def safe_imitation_lp(
         exceeds ``delta`` (which the construction rules out up to solver tolerance).
     """
     t0 = time.perf_counter()
-    if not mdp.is_episodic:
-        raise ModelError(
-            "safe_imitation_lp needs an episodic MDP (gamma == 1, terminal states): its safety row counts "
-            "expected entries into the forbidden set before termination."
-        )
-    F = state_mask(mdp, forbidden)
-    delta = check_delta(delta, name="delta")
-    if tie_break not in ("shortest", "none"):
-        raise ModelError(f"tie_break must be 'shortest' or 'none'; got {tie_break!r}.")
-    if not (0.0 <= float(margin) < 1.0):
-        raise ModelError(f"margin must lie in [0, 1); got {margin}.")
+    F, delta = _checked_arguments(mdp, forbidden, delta, tie_break, margin)
     mu_hat = check_occupancy(mdp, mu_hat)
     S, A = mdp.n_states, mdp.n_actions
     Phi = sp.identity(S * A, format="csr") if phi is None else feature_matrix(mdp, phi)
@@ -193,18 +183,8 @@ def safe_imitation_lp(
     rhs = delta - float(margin) * max(delta, 1e-3) - c0
 
     # 1. the smallest achievable value of the safety quantity (an SSP with cost c_row, as an LP)
-    lp_min = LinearProgram(c_row, A_eq=flow.A_eq, b_eq=b_eq)
-    sol_min = _solve(lp_min, backend=backend, tol=tol, what="minimum of the safety row", mdp=mdp, **options)
-    min_value = c0 + max(sol_min.objective, 0.0) / scale
-    if min_value > rhs + c0:
-        raise InfeasibleError(
-            f"no occupancy measure meets delta = {delta:g}: the smallest achievable expected number of "
-            f"{count} into the forbidden set from d0 is {min_value:.6g} (the LP keeps a margin of "
-            f"{float(margin) * max(delta, 1e-3):.2g}). Raise delta above {min_value:.6g}, or use "
-            "count='entries' (tighter than 'visits') if you have not.",
-            solver=sol_min.solver,
-            status=Status.INFEASIBLE,
-        )
+    sol_min, min_value = _minimum_safety_value(mdp, flow, b_eq, c_row, c0, rhs, scale, delta, count, margin,
+                                               backend=backend, tol=tol, **options)
 
     # 2. the l1 imitation LP with the safety row; variables (x, p, q), Phi^T x - p + q = Phi^T mu_hat
     k = Phi.shape[1]
@@ -248,3 +228,40 @@ def safe_imitation_lp(
         arr.setflags(write=False)
     return SafeImitationResult(mu, policy, objective, safety_value, min_value, delta, count, cert,
                                tuple(sols), time.perf_counter() - t0)
+
+
+def _minimum_safety_value(mdp: MDP, flow, b_eq, c_row, c0: float, rhs: float, scale: float, delta: float,
+                          count: str, margin: float, *, backend: str, tol: float, **options):
+    """Step 1 of :func:`safe_imitation_lp`: the smallest achievable expected count (``c0 + c_row . mu``)
+    over the flow polytope, solved as an LP in the scaled variables ``mu * scale``. Returns the
+    solution and the value; raises InfeasibleError (naming the value) when it exceeds ``rhs + c0``."""
+    lp_min = LinearProgram(c_row, A_eq=flow.A_eq, b_eq=b_eq)
+    sol_min = _solve(lp_min, backend=backend, tol=tol, what="minimum of the safety row", mdp=mdp, **options)
+    min_value = c0 + max(sol_min.objective, 0.0) / scale
+    if min_value > rhs + c0:
+        raise InfeasibleError(
+            f"no occupancy measure meets delta = {delta:g}: the smallest achievable expected number of "
+            f"{count} into the forbidden set from d0 is {min_value:.6g} (the LP keeps a margin of "
+            f"{float(margin) * max(delta, 1e-3):.2g}). Raise delta above {min_value:.6g}, or use "
+            "count='entries' (tighter than 'visits') if you have not.",
+            solver=sol_min.solver,
+            status=Status.INFEASIBLE,
+        )
+    return sol_min, min_value
+
+
+def _checked_arguments(mdp: MDP, forbidden, delta, tie_break: str, margin: float):
+    """The forbidden mask ``(S,)`` and delta of :func:`safe_imitation_lp`, checked with its other
+    arguments (an episodic MDP, a known tie-break, margin in [0, 1)); ModelError otherwise."""
+    if not mdp.is_episodic:
+        raise ModelError(
+            "safe_imitation_lp needs an episodic MDP (gamma == 1, terminal states): its safety row counts "
+            "expected entries into the forbidden set before termination."
+        )
+    F = state_mask(mdp, forbidden)
+    delta = check_delta(delta, name="delta")
+    if tie_break not in ("shortest", "none"):
+        raise ModelError(f"tie_break must be 'shortest' or 'none'; got {tie_break!r}.")
+    if not (0.0 <= float(margin) < 1.0):
+        raise ModelError(f"margin must lie in [0, 1); got {margin}.")
+    return F, delta
