@@ -54,6 +54,7 @@ validation:
 nav:
   - Home: index.md
   - Guide:
+      - Architecture: architecture.md
       - MDP core: mdp.md
       - Imitation: imitation.md
       - Safety: safety.md
@@ -75,3 +76,4 @@ nav:
       - safeopt.merge.world: api/safeopt.merge.world.md
       - safeopt.persistence: api/safeopt.persistence.md
       - safeopt.sweep: api/safeopt.sweep.md
+      - safeopt.experiments: api/safeopt.experiments.md

@@ -290,7 +290,7 @@ def test_the_example_configs_trials_run():
 
 
 def test_a_trial_on_the_shared_worlds_equals_the_comparisons_filtered_rows():
-    from safeopt.merge.experiment import run_comparison
+    from safeopt.experiments.merge import run_comparison
     from safeopt.sweep.space import build
     from safeopt.sweep.trial import run_trial
 

@@ -22,18 +22,22 @@ import argparse
 from pathlib import Path
 
 from safeopt.cli.args import nonnegative_int, positive_int
+from safeopt.cli.text import plain
 
 
 def register(sub) -> None:
     p = sub.add_parser("sweep", help="choose filter parameters on training merges, report on held-out ones",
-                       description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+                       description=plain(__doc__), formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("config", type=Path, help="the sweep's TOML file")
     p.add_argument("--out", type=Path, default=None, help="results store (default: results/sweep/<config name>)")
-    p.add_argument("--data", type=Path, default=None, help="folder with df1.csv, df2.csv, df3.csv")
+    p.add_argument("--data", type=Path, default=None,
+                   help="folder with df1.csv, df2.csv, df3.csv (default: the lookup of safeopt data where)")
     p.add_argument("--executor", choices=("serial", "process", "ray"), default="serial",
-                   help="serial (default), a local process pool, or Ray tasks")
-    p.add_argument("--workers", type=positive_int, default=None, help="workers of process / local Ray (default: CPUs)")
-    p.add_argument("--address", default=None, help="with --executor ray: an existing cluster's address")
+                   help="serial, a local process pool, or Ray tasks (default: serial)")
+    p.add_argument("--workers", type=positive_int, default=None,
+                   help="workers of process / local Ray (default: the CPUs)")
+    p.add_argument("--address", default=None,
+                   help="with --executor ray: an existing cluster's address (default: a local Ray)")
     p.add_argument("--bc-seeds", type=nonnegative_int, nargs="+", default=None, metavar="SEED",
                    help="BC training seeds of the held-out report, at least 3 for a spread "
                         "(default: the config's seed and the next two)")
@@ -43,16 +47,15 @@ def register(sub) -> None:
 
 def run(args) -> int:
     import json
+    import time
 
     import matplotlib
 
     matplotlib.use("Agg")
-    import time
-
-    import matplotlib.pyplot as plt
 
     from safeopt.cli.output import MANIFEST, RunFolder, _manifest
-    from safeopt.files import atomic_path, write_text_atomic
+    from safeopt.experiments.report import Figure, Report, write_report
+    from safeopt.files import write_text_atomic
     from safeopt.merge.bc import split_by_merge
     from safeopt.merge.data import data_checksums, load_merges, locate_data
     from safeopt.sweep import heldout, report, select
@@ -87,17 +90,12 @@ def run(args) -> int:
     overrides = json.loads(frame.set_index("trial").loc[chosen, "config"])
     policies = heldout.bc_policies(merges, store.path, config, seeds, checksums=checksums)
     test = heldout.held_out(context, chosen, overrides, policies, log=lambda line: print(line, flush=True))
-    with atomic_path(out / "test.csv") as tmp:
-        test.to_csv(tmp, index=False)
-    write_text_atomic(out / "selected.json", json.dumps({"trial": chosen, "config": overrides}, indent=2) + "\n")
-    with atomic_path(out / "front.csv") as tmp:
-        front.to_csv(tmp, index=False)
-    fig = report.front_figure(front, chosen)
-    with atomic_path(out / "front.png") as tmp:
-        fig.savefig(tmp, dpi=110)
-    plt.close(fig)
-    write_text_atomic(out / "report.md", report.report_markdown(config, frame, chosen, test, context, kfold=folds,
-                                                                front=front))
+    results = Report(
+        tables={"test.csv": test, "front.csv": front},
+        texts={"selected.json": json.dumps({"trial": chosen, "config": overrides}, indent=2) + "\n",
+               "report.md": report.report_markdown(config, frame, chosen, test, context, kfold=folds, front=front)},
+        figures={"front.png": Figure(lambda: report.front_figure(front, chosen), dpi=110, tight=False)})
+    write_report(results, out)
     record = RunFolder(path=out, final=out, previous=None, record={"data": {"folder": str(folder),
                                                                             "checksums": checksums}})
     manifest = _manifest(record, command="sweep", args=args, argv=getattr(args, "argv", None), started=started)
