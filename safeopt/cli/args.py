@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import math
+from pathlib import Path
 
 __all__ = ["positive_int", "nonnegative_int", "probability", "open_probability", "positive_float",
            "finite_float", "int_in_range"]
@@ -87,3 +88,10 @@ def positive_float(text: str) -> float:
 def finite_float(text: str) -> float:
     """Any finite number."""
     return _float(text)
+
+
+def add_output_options(p: argparse.ArgumentParser, default_out: str) -> None:
+    """``--out`` (the output folder, default ``default_out``) and ``--force`` (replace what it holds), the
+    same for every command that writes a results folder."""
+    p.add_argument("--out", type=Path, default=Path(default_out), help=f"output folder (default: {default_out})")
+    p.add_argument("--force", action="store_true", help="replace what --out holds with this run's results")

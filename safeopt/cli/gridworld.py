@@ -15,9 +15,16 @@ with --force).
 from __future__ import annotations
 
 import argparse
-from pathlib import Path
 
-from safeopt.cli.args import finite_float, nonnegative_int, open_probability, positive_float, positive_int, probability
+from safeopt.cli.args import (
+    add_output_options,
+    finite_float,
+    nonnegative_int,
+    open_probability,
+    positive_float,
+    positive_int,
+    probability,
+)
 from safeopt.cli.text import plain
 
 
@@ -36,9 +43,7 @@ def register(sub) -> None:
     p.add_argument("--features", choices=["identity", "coordinates"], default="identity",
                    help="features of the l1 imitation LP (default: identity, i.e. distribution matching)")
     p.add_argument("--n-demos", type=positive_int, default=None, help="demonstrations per grid (default: 2 N^2)")
-    p.add_argument("--out", type=Path, default=Path("results/gridworld"),
-                   help="output folder (default: results/gridworld)")
-    p.add_argument("--force", action="store_true", help="replace what --out holds with this run's results")
+    add_output_options(p, "results/gridworld")
     p.set_defaults(func=run)
 
 

@@ -22,7 +22,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from safeopt.cli.args import nonnegative_int, positive_int
+from safeopt.cli.args import add_output_options, nonnegative_int, positive_int
 from safeopt.cli.text import plain
 
 
@@ -44,9 +44,7 @@ def register(sub) -> None:
     p.add_argument("--demos", type=Path, default=None, metavar="FILE",
                    help="your own demonstrations (.npz from safeopt.persistence.save); needs --mdp "
                    "(default: the expert's)")
-    p.add_argument("--out", type=Path, default=Path("results/imitate"),
-                   help="output folder (default: results/imitate)")
-    p.add_argument("--force", action="store_true", help="replace what --out holds with this run's results")
+    add_output_options(p, "results/imitate")
     p.set_defaults(func=run)
 
 

@@ -9,9 +9,8 @@ manifest run.json into --out (a folder that holds files is replaced only with --
 from __future__ import annotations
 
 import argparse
-from pathlib import Path
 
-from safeopt.cli.args import nonnegative_int, positive_int, probability
+from safeopt.cli.args import add_output_options, nonnegative_int, positive_int, probability
 from safeopt.cli.text import plain
 
 
@@ -25,8 +24,7 @@ def register(sub) -> None:
     p.add_argument("--slip", type=probability, default=0.3, help="slip probability (default: 0.3)")
     p.add_argument("--backends", nargs="+", default=None,
                    help="LP backends (default: structured and every installed one)")
-    p.add_argument("--out", type=Path, default=Path("results/plan"), help="output folder (default: results/plan)")
-    p.add_argument("--force", action="store_true", help="replace what --out holds with this run's results")
+    add_output_options(p, "results/plan")
     p.set_defaults(func=run)
 
 

@@ -12,7 +12,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from safeopt.errors import ModelError
-from safeopt.mdp.model import MDP, check_count, require_mdp
+from safeopt.mdp.model import MDP, check_count, first_nonfinite, require_mdp
 
 __all__ = [
     "feature_matrix",
@@ -61,12 +61,11 @@ def feature_matrix(mdp: MDP, phi) -> sp.csr_matrix:
         )
     if Phi.shape[1] == 0:
         raise ModelError("phi has no features (k = 0); pass at least one feature column.")
-    if not np.all(np.isfinite(Phi.data)):
-        k = int(np.flatnonzero(~np.isfinite(Phi.data))[0])
-        r = int(np.searchsorted(Phi.indptr, k, side="right") - 1)
+    bad_entry = first_nonfinite(Phi, A)
+    if bad_entry is not None:
+        s, a, col, val = bad_entry
         raise ModelError(
-            f"phi has a non-finite entry at (s={r // A}, a={r % A}), feature {Phi.indices[k]}: "
-            f"{Phi.data[k]}; features must be finite numbers."
+            f"phi has a non-finite entry at (s={s}, a={a}), feature {col}: {val}; features must be finite numbers."
         )
     Phi.sum_duplicates()
     return Phi

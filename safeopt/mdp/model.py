@@ -22,7 +22,7 @@ import scipy.sparse as sp
 
 from safeopt.errors import ModelError
 
-__all__ = ["MDP", "ROW_SUM_TOL", "check_count", "require_mdp"]
+__all__ = ["MDP", "ROW_SUM_TOL", "check_count", "check_unit_interval", "first_nonfinite", "require_mdp"]
 
 #: Largest allowed deviation of a transition row sum from 1.
 ROW_SUM_TOL = 1e-9
@@ -44,6 +44,29 @@ def check_count(value, name: str, *, minimum: int = 1) -> int:
     if not ok or int(value) < minimum:
         raise ModelError(f"{name} must be an integer >= {minimum}; got {value!r}.")
     return int(value)
+
+
+def check_unit_interval(value, name: str, *, noun: str = "a number") -> float:
+    """``value`` as a float in ``(0, 1]`` (a discount factor, a probability threshold), or a
+    :class:`ModelError` naming ``name``; ``noun`` says what it is ("a number", "a probability")."""
+    try:
+        out = float(value)
+    except (TypeError, ValueError) as exc:
+        raise ModelError(f"{name} must be {noun} in (0, 1]; got {value!r}.") from exc
+    if not (0.0 < out <= 1.0):
+        raise ModelError(f"{name} must lie in (0, 1]; got {out}.")
+    return out
+
+
+def first_nonfinite(M: sp.csr_matrix, n_actions: int) -> tuple[int, int, int, float] | None:
+    """The first stored non-finite entry of a CSR matrix whose row ``s*A + a`` belongs to (s, a):
+    ``(s, a, column, value)``, or None when every stored entry is finite."""
+    bad = np.flatnonzero(~np.isfinite(M.data))
+    if not bad.size:
+        return None
+    k = int(bad[0])
+    row = int(np.searchsorted(M.indptr, k, side="right") - 1)
+    return row // n_actions, row % n_actions, int(M.indices[k]), float(M.data[k])
 
 
 def _as_float_array(x, name: str) -> np.ndarray:
@@ -291,13 +314,10 @@ def _checked_transitions(P_in, S: int, A: int, r_shape: tuple) -> sp.csr_matrix:
             f"got {P.shape}. Row s*A + a holds P(.|s, a)."
         )
     P.sum_duplicates()
-    if not np.all(np.isfinite(P.data)):
-        k = int(np.flatnonzero(~np.isfinite(P.data))[0])
-        row = int(np.searchsorted(P.indptr, k, side="right") - 1)
-        raise ModelError(
-            f"P has a non-finite entry in row (s={row // A}, a={row % A}), "
-            f"next state {P.indices[k]}: {P.data[k]}."
-        )
+    bad_entry = first_nonfinite(P, A)
+    if bad_entry is not None:
+        s, a, col, val = bad_entry
+        raise ModelError(f"P has a non-finite entry in row (s={s}, a={a}), next state {col}: {val}.")
     if np.any(P.data < 0):
         k = int(np.flatnonzero(P.data < 0)[0])
         row = int(np.searchsorted(P.indptr, k, side="right") - 1)
@@ -335,13 +355,7 @@ def _checked_initial(d0_in, S: int) -> np.ndarray:
 
 def _checked_gamma(gamma_in) -> float:
     """gamma as a float in (0, 1]."""
-    try:
-        gamma = float(gamma_in)
-    except (TypeError, ValueError) as exc:
-        raise ModelError(f"gamma must be a number in (0, 1]; got {gamma_in!r}.") from exc
-    if not (0.0 < gamma <= 1.0):
-        raise ModelError(f"gamma must lie in (0, 1]; got {gamma}.")
-    return gamma
+    return check_unit_interval(gamma_in, "gamma")
 
 
 def _checked_terminal(terminal_in, S: int, gamma: float) -> np.ndarray:

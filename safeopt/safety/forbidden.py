@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from safeopt.errors import ModelError
-from safeopt.mdp.model import MDP, require_mdp
+from safeopt.mdp.model import MDP, check_unit_interval, require_mdp
 from safeopt.mdp.properness import _list
 
 __all__ = ["state_mask", "check_delta"]
@@ -50,10 +50,4 @@ def state_mask(mdp: MDP, states, *, name: str = "forbidden") -> np.ndarray:
 
 def check_delta(delta, *, name: str = "delta") -> float:
     """``delta`` as a float in ``(0, 1]`` (a probability threshold), or :class:`ModelError`."""
-    try:
-        value = float(delta)
-    except (TypeError, ValueError) as exc:
-        raise ModelError(f"{name} must be a probability in (0, 1]; got {delta!r}.") from exc
-    if not (0.0 < value <= 1.0):
-        raise ModelError(f"{name} must lie in (0, 1]; got {value}.")
-    return value
+    return check_unit_interval(delta, name, noun="a probability")
