@@ -15,12 +15,15 @@ OUTSIDE_THE_PACKAGE = {"proofs": ROOT / "proofs"}
 NOT_MIRRORS = {"support"}
 #: top-level test modules: they test the repository as a whole, or a top-level module of ``safeopt``
 CROSS_CUTTING = {
+    "test_architecture.py": "the layers of docs/architecture.md, across every package",
     "test_docs_site.py": "the documentation site lists every page and public module",
     "test_examples.py": "the examples run",
     "test_layout.py": "this file",
     "test_progress.py": "safeopt/progress.py, a module, not a package",
     "test_reference_problems.py": "the answers stated in tests/support/problems.py",
+    "test_tables.py": "safeopt/tables.py, a module, not a package",
     "test_tabular_inputs.py": "bad input across safeopt.mdp, safeopt.solvers and safeopt.imitation",
+    "test_tools_sizes.py": "tools/sizes.py, the repository's size check",
 }
 
 
@@ -39,7 +42,7 @@ def _mirror(folder: Path) -> Path:
 def test_the_layout_has_the_expected_folders():
     names = {p.relative_to(TESTS).as_posix() for p in _test_folders()}
     assert {"solvers", "mdp", "imitation", "safety", "merge", "merge/world", "merge/filters", "envs", "sweep",
-            "cli", "persistence", "proofs"} <= names
+            "cli", "persistence", "proofs", "experiments"} <= names
 
 
 def _is_package(test_folder: Path) -> bool:

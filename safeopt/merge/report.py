@@ -1,4 +1,5 @@
-"""Tables and summary figures of the chapter-5 comparison (built here, written by :mod:`safeopt.cli.merge`).
+"""Tables and summary figures of the chapter-5 comparison (built here; :mod:`safeopt.experiments.merge`
+assembles them into its report).
 
 Figures of single episodes are in :mod:`safeopt.merge.scene_figures`, the goals in
 :mod:`safeopt.merge.goals`.
@@ -9,11 +10,12 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
-from safeopt.merge.experiment import THESIS_REFERENCE
 from safeopt.merge.rollout import Rollout
 from safeopt.merge.world.fill import REGION_FT, is_synthetic
+from safeopt.tables import markdown_table
 
 __all__ = [
+    "THESIS_REFERENCE",
     "SUMMARY_COLUMNS",
     "MAIN_COLUMNS",
     "DEFINITIONS",
@@ -30,6 +32,15 @@ __all__ = [
     "paired_filter_figure",
 ]
 
+#: What the thesis reports over the 280 merges (section 5.2.5), for the side-by-side table.
+THESIS_REFERENCE = {
+    "filter activations": "35 of 280 (12.5%)",
+    "BC + filter: crashes": "0",
+    "BC + filter: unsafe merges": "0",
+    "BC + filter: failed merges": "3",
+    "human drivers: unsafe maneuvers": "6 (not defined numerically in the thesis)",
+}
+
 #: The long table's columns (summary.csv holds them and more; summary.md shows :data:`MAIN_COLUMNS`).
 SUMMARY_COLUMNS = (
     "policy", "traffic", "episodes", "merged", "failed", "unresolved", "collided", "collided_from_behind",
@@ -45,16 +56,9 @@ AUDIT_COLUMNS = (
 
 
 def md_table(df: pd.DataFrame) -> str:
-    """A markdown table of ``df`` (numbers to 3 significant digits)."""
-    def fmt(v):
-        if isinstance(v, (float, np.floating)):
-            return "-" if np.isnan(v) else "inf" if np.isinf(v) else f"{v:.3g}" if abs(v) < 1 else f"{v:.2f}"
-        return str(v)
-
-    head = "| " + " | ".join(df.columns) + " |"
-    rule = "|" + "|".join("---" for _ in df.columns) + "|"
-    body = ["| " + " | ".join(fmt(v) for v in row) + " |" for row in df.itertuples(index=False)]
-    return "\n".join([head, rule, *body])
+    """A markdown table of ``df`` (numbers to 3 significant digits: :func:`safeopt.tables.markdown_table`,
+    style ``short``)."""
+    return markdown_table(df, style="short")
 
 
 def _thesis_side_by_side(summary: pd.DataFrame) -> list[str]:

@@ -4,8 +4,8 @@ their misses, the trajectories table and the figures, on a small synthetic world
 import matplotlib
 import numpy as np
 
+from safeopt.experiments.merge import run_comparison
 from safeopt.merge import goals, report, scene_figures
-from safeopt.merge.experiment import run_comparison
 from safeopt.merge.filters.rule import RuleBasedFilter
 from tests.support.merge_worlds import constant, recorded_car
 

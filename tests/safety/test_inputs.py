@@ -117,7 +117,7 @@ def test_gridworld_experiment_refuses_a_grid_without_a_start_cell_before_any_war
     """n = 1 (the one cell is the terminal corner) is refused by name, before d0 = 0 / 0 warns."""
     import warnings
 
-    from safeopt.safety.experiment import run_gridworld_experiment
+    from safeopt.experiments.gridworld_safety import run_gridworld_experiment
 
     for n in (1, 0, 2.5):
         with warnings.catch_warnings():

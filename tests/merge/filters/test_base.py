@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from safeopt.errors import ModelError
-from safeopt.merge.experiment import run_comparison
+from safeopt.experiments.merge import run_comparison
 from safeopt.merge.filters.base import (
     Decision,
     FilterBase,
