@@ -350,6 +350,9 @@ def _run(args, run_dir) -> int:
         from matplotlib.animation import PillowWriter
 
         print(f"figure: scene_{tag}.gif", flush=True)
+        # the writer renders each frame itself (savefig); skip the second full draw matplotlib's save
+        # loop requests per frame (draw_idle), which drew every frame twice (the same pixels)
+        fig.canvas.draw_idle = lambda *a, **k: None
         _atomic(out / f"scene_{tag}.gif", lambda tmp: anim.save(tmp, writer=PillowWriter(fps=5),
                                                                 progress_callback=_frames(f"scene_{tag}.gif")))
         plt.close(fig)

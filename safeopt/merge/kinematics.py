@@ -9,6 +9,8 @@ car becomes the closest one); a jump in position starts a new segment and no der
 
 from __future__ import annotations
 
+from functools import lru_cache
+
 import numpy as np
 from scipy.signal import savgol_coeffs, savgol_filter
 
@@ -28,6 +30,15 @@ SMOOTH_ORDER = 2
 #: Savitzky-Golay window of :func:`smoothed_track`, frames (2.1 s; the default of
 #: :func:`smoothed_derivative`).
 TRACK_WINDOW = 21
+
+
+@lru_cache(maxsize=256)
+def _savgol_dot(window: int, order: int, deriv: int) -> np.ndarray:
+    """scipy's Savitzky-Golay coefficients (``use="dot"``), computed once per (window, order, deriv):
+    the metrics ask for the same few windows for every track (a read-only array)."""
+    c = savgol_coeffs(window, order, deriv=deriv, use="dot")
+    c.setflags(write=False)
+    return c
 
 
 def segment_starts(x: np.ndarray, y: np.ndarray, present: np.ndarray, speed_ft_s: np.ndarray | None = None,
@@ -75,7 +86,7 @@ def smoothed_velocity(pos: np.ndarray, starts: np.ndarray | None = None, *, wind
     for h in range(1, window // 2 + 1):
         at = np.flatnonzero(half == h)
         if at.size:
-            c = savgol_coeffs(2 * h + 1, min(order, 2 * h), deriv=1, use="dot")
+            c = _savgol_dot(2 * h + 1, min(order, 2 * h), 1)
             out[at] = pos[at[:, None] + np.arange(-h, h + 1)[None, :]] @ c
     head = (half == 0) & (idx == first) & (last > idx)
     tail = (half == 0) & (idx == last) & (first < idx)
@@ -106,7 +117,7 @@ def smoothed_derivative(pos: np.ndarray, deriv: int, *, window: int = 21, order:
             continue
         at = np.flatnonzero(half == h)
         if at.size:
-            c = savgol_coeffs(2 * h + 1, order, deriv=deriv, use="dot")
+            c = _savgol_dot(2 * h + 1, int(order), int(deriv))
             out[at] = pos[at[:, None] + np.arange(-h, h + 1)[None, :]] @ c
     return out
 

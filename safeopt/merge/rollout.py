@@ -14,7 +14,7 @@ from safeopt.merge.data import GORE_Y_FT, MERGE_X_FT
 from safeopt.merge.geometry import box_distance, time_to_collision
 from safeopt.merge.scene import Scene, VehicleBatch
 
-__all__ = ["Rollout", "RolloutRecorder", "NEAR_FIELDS", "ROLES", "GHOST_TOLERANCE_FT"]
+__all__ = ["Rollout", "RolloutRecorder", "NEAR_FIELDS", "ROLES", "GHOST_TOLERANCE_FT", "pairs_of"]
 
 #: Per-state fields of the nearby vehicles a rollout keeps, each (n, k, H + 1).
 NEAR_FIELDS: tuple[str, ...] = ("track", "x", "y", "vx", "vy", "length", "width", "present")
@@ -23,6 +23,13 @@ ROLES: tuple[str, ...] = ("front", "back", "leader", "follower")
 #: A world vehicle within this distance (x and y) of the human's recorded car at a recorded frame
 #: would be that car itself (a "ghost"), ft.
 GHOST_TOLERANCE_FT = 1.0
+
+
+def pairs_of(veh: VehicleBatch, i: np.ndarray, j: np.ndarray) -> VehicleBatch:
+    """The (m,) batch of vehicles ``veh[i[q], j[q]]`` of an (n, K) batch (the few pairs a step
+    needs, instead of all n x K)."""
+    return VehicleBatch(x=veh.x[i, j], y=veh.y[i, j], vx=veh.vx[i, j], vy=veh.vy[i, j], length=veh.length[i, j],
+                        width=veh.width[i, j], present=veh.present[i, j])
 
 
 @dataclass(frozen=True, eq=False)
@@ -135,27 +142,28 @@ class RolloutRecorder:
         self.start_conflict = np.zeros(n, bool)
 
     def record_entries(self, t: int, ego: VehicleBatch, veh: VehicleBatch) -> None:
-        """First presence of every world vehicle, and the ego's distance to it then."""
+        """First presence of every world vehicle, and the ego's distance to it then (computed for
+        the new pairs only: a few of the n x K)."""
         new = veh.present & (self.entry_state < 0) & ego.present[:, None]
         if new.any():
-            d = box_distance(ego.as_column(), veh)
+            i, j = np.nonzero(new)
+            a, b = ego.take(i), pairs_of(veh, i, j)
+            self.entry_distance[i, j] = box_distance(a, b)
             with np.errstate(over="ignore"):
-                ttc = time_to_collision(ego.as_column(), veh)
-            self.entry_distance[new] = d[new]
-            self.entry_ttc[new] = ttc[new]
-            self.entry_state[new] = t
+                self.entry_ttc[i, j] = time_to_collision(a, b)
+            self.entry_state[i, j] = t
 
-    def check_ghosts(self, t: int, veh: VehicleBatch) -> None:
+    def check_ghosts(self, t: int, veh: VehicleBatch, plan: dict | None = None) -> None:
         """Count recorded frames at which a world vehicle's track sits on the human's own car. The
         question is one of identity, so in closed traffic the vehicles' planned (recorded) states are
         checked: an IDM-driven car may pass where the human was recorded, the simulated ego being
-        elsewhere."""
+        elsewhere (``plan``: ``world.planned(t)`` if the caller has it already)."""
         w = self.world
         if t >= int(w.n_frames.max()):
             return
         hx, hy = w.human_x[:, t:t + 1], w.human_y[:, t:t + 1]
         if w.config.closed:
-            plan = w.planned(t)
+            plan = w.planned(t) if plan is None else plan
             veh = VehicleBatch(x=plan["x"], y=plan["y"], vx=plan["vx"], vy=plan["vy"], length=w.length,
                                width=w.width, present=plan["present"])
         with np.errstate(invalid="ignore"):

@@ -33,7 +33,7 @@ from safeopt.errors import ModelError
 from safeopt.merge.checks import check_filter_output, check_policy_actions, validate_filter, validate_policy
 from safeopt.merge.features import ACC_LIMIT, ACC_WINDOW, feature_matrix
 from safeopt.merge.geometry import FRAME_S, boxes_overlap, swept_overlap
-from safeopt.merge.rollout import Rollout, RolloutRecorder
+from safeopt.merge.rollout import Rollout, RolloutRecorder, pairs_of
 from safeopt.merge.scene import STATUS_PASSED, SafetyFilter, Scene, VehicleBatch
 from safeopt.merge.world.idm import IDMParams
 from safeopt.merge.world.limits import VehicleLimits, admissible_step
@@ -100,6 +100,20 @@ def _scene(world: EpisodeWorld, ego: VehicleBatch, veh: VehicleBatch, active, t:
     return scene, roles, cols, dist
 
 
+def _hits(ego0: VehicleBatch, ego1: VehicleBatch, veh0: VehicleBatch, veh1: VehicleBatch, now: np.ndarray,
+          ignore: np.ndarray) -> np.ndarray:
+    """(n, K) the ego met vehicle j during the frame from veh0/ego0 to veh1/ego1: the swept check
+    (:func:`~safeopt.merge.geometry.swept_overlap`) where j was present at both ends, the overlap
+    ``now`` where it just appeared; never where ``ignore`` (a start conflict) or j is gone. The swept
+    check runs on those pairs only (a few of the n x K)."""
+    was = veh0.present
+    hit = now & ~was
+    i, j = np.nonzero(was & veh1.present & ~ignore & ego0.present[:, None])
+    if i.size:
+        hit[i, j] = swept_overlap(ego0.take(i), ego1.take(i), pairs_of(veh0, i, j), pairs_of(veh1, i, j))
+    return hit & ~ignore & veh1.present
+
+
 def _without_ended(scene: Scene, active: np.ndarray) -> Scene:
     """``scene`` with no nearby vehicle (and no role) in the episodes that are not ``active``."""
     nb = scene.nearby
@@ -139,7 +153,8 @@ class ClosedLoop:
         n, H = world.n, world.horizon
         self.world, self.config, self.idm, self.human = world, config, idm, human
         self.rec = RolloutRecorder(world, config.scene_size)
-        self.state = initial_state(world)
+        self.plan = world.planned(0)  # the vehicles' planned states at t (advance and the ghost check share it)
+        self.state = initial_state(world, self.plan)
         self.ex, self.ey = world.ego_x0.copy(), world.ego_y0.copy()
         self.prev = np.stack([np.nan_to_num(world.human_x[:, 1] - world.human_x[:, 0]), world.ego_speed0 * FRAME_S],
                              axis=1)
@@ -166,12 +181,10 @@ class ClosedLoop:
             rec.start_conflict[:] = now.any(axis=1)
             hit = np.zeros_like(now)
         else:
-            was = self.last_veh.present
-            hit = np.where(was, swept_overlap(self.last_ego.as_column(), ego.as_column(), self.last_veh, veh), now)
-            hit &= ~self.ignore & veh.present
+            hit = _hits(self.last_ego, ego, self.last_veh, veh, now, self.ignore)
             self.ignore &= now
         rec.record_entries(t, ego, veh)
-        rec.check_ghosts(t, veh)
+        rec.check_ghosts(t, veh, self.plan)
         active = self.active = rec.outcomes(t, ex, ey, hit, veh.y < ey[:, None], active, human=self.human)
         self.done = not active.any()
         # the scene at t is recorded for every episode running at t (its last state included); the
@@ -198,7 +211,8 @@ class ClosedLoop:
             return
         self.last_ego, self.last_veh = ego, veh
         self.prev_vy = self.state["vy"]
-        self.state = advance(self.world, t, self.state, ego, self.idm)
+        self.plan = self.world.planned(t + 1)
+        self.state = advance(self.world, t, self.state, ego, self.idm, self.plan)
         self.ex = np.where(active, self.ex + a[:, 0], self.ex)
         self.ey = np.where(active, self.ey + a[:, 1], self.ey)
         self.prev = np.where(active[:, None], a, self.prev)

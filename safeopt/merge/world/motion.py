@@ -29,23 +29,28 @@ __all__ = ["initial_state", "advance"]
 _DT = 0.1
 
 
-def initial_state(world: EpisodeWorld) -> dict[str, np.ndarray]:
-    """The vehicles at state 0, with ``driven`` (n, K) all False and ``v0`` (n, K) desired speeds."""
-    p = world.planned(0)
+def initial_state(world: EpisodeWorld, plan: dict | None = None) -> dict[str, np.ndarray]:
+    """The vehicles at state 0, with ``driven`` (n, K) all False and ``v0`` (n, K) desired speeds;
+    ``plan``: ``world.planned(0)`` if the caller has it already (it is not modified)."""
+    p = world.planned(0) if plan is None else plan
     state = {k: p[k] for k in ("x", "y", "vx", "vy", "present")}
     state["driven"] = np.zeros(p["x"].shape, bool)
     state["v0"] = np.zeros(p["x"].shape)
     return state
 
 
-def advance(world: EpisodeWorld, t: int, state: dict, ego: VehicleBatch, idm: IDMParams) -> dict:
+def advance(world: EpisodeWorld, t: int, state: dict, ego: VehicleBatch, idm: IDMParams,
+            plan: dict | None = None) -> dict:
     """The vehicles at state t + 1 from those at t (``state``) and the ego at t (see the module
-    docstring). Episodes whose ego has ended (``ego.present`` False) only follow their plan."""
-    plan = world.planned(t + 1)
-    nxt = {k: plan[k] for k in ("x", "y", "vx", "vy", "present")}
-    nxt["driven"], nxt["v0"] = state["driven"].copy(), state["v0"].copy()
+    docstring). Episodes whose ego has ended (``ego.present`` False) only follow their plan.
+    ``plan``: ``world.planned(t + 1)`` if the caller has it already (it is not modified)."""
+    plan = world.planned(t + 1) if plan is None else plan
     live = np.flatnonzero(ego.present)
-    if not world.config.closed or live.size == 0:
+    closed = world.config.closed and live.size > 0
+    # closed traffic overwrites the driven vehicles' states: copy the plan's arrays first
+    nxt = {k: plan[k].copy() if closed else plan[k] for k in ("x", "y", "vx", "vy", "present")}
+    nxt["driven"], nxt["v0"] = state["driven"].copy(), state["v0"].copy()
+    if not closed:
         return nxt
     sub = _closed_step(world, t, {k: v[live] for k, v in state.items()}, {k: v[live] for k, v in plan.items()},
                        ego.take(live), idm, live)

@@ -65,11 +65,24 @@ def select_nearby(ego: VehicleBatch, veh: VehicleBatch, roles: dict[str, np.ndar
     for j in roles.values():
         has = j >= 0
         score[rows[has], j[has]] = -1.0
-    order = np.argsort(score, axis=1, kind="stable")[:, :k]
-    chosen = np.where(np.isfinite(np.take_along_axis(score, order, axis=1)), order, -1)
-    if chosen.shape[1] < k:
-        chosen = np.concatenate([chosen, np.full((n, k - chosen.shape[1]), -1)], axis=1)
-    return chosen, d
+    return _first_k(score, k), d
+
+
+def _first_k(score: np.ndarray, k: int) -> np.ndarray:
+    """(n, k) per row, the columns of the k smallest finite scores in ascending order, ties by column
+    (a stable argsort's first k), -1 padding. Sorts the finite entries only (a few per row of K)."""
+    n = score.shape[0]
+    chosen = np.full((n, k), -1)
+    i, j = np.nonzero(np.isfinite(score))
+    if i.size == 0:
+        return chosen
+    by = np.lexsort((j, score[i, j], i))  # row, then score, then column
+    i, j = i[by], j[by]
+    start = np.searchsorted(i, np.arange(n))
+    rank = np.arange(i.size) - start[i]
+    keep = rank < k
+    chosen[i[keep], rank[keep]] = j[keep]
+    return chosen
 
 
 def leaders(x, y, length, width, present) -> tuple[np.ndarray, np.ndarray]:
