@@ -14,7 +14,7 @@ from safeopt.merge.data import GORE_Y_FT, MERGE_X_FT
 from safeopt.merge.geometry import box_distance, time_to_collision
 from safeopt.merge.scene import Scene, VehicleBatch
 
-__all__ = ["Rollout", "RolloutRecorder", "NEAR_FIELDS", "ROLES", "GHOST_TOLERANCE_FT", "pairs_of"]
+__all__ = ["Rollout", "RolloutRecorder", "NEAR_FIELDS", "ROLES", "GHOST_TOLERANCE_FT"]
 
 #: Per-state fields of the nearby vehicles a rollout keeps, each (n, k, H + 1).
 NEAR_FIELDS: tuple[str, ...] = ("track", "x", "y", "vx", "vy", "length", "width", "present")
@@ -23,13 +23,6 @@ ROLES: tuple[str, ...] = ("front", "back", "leader", "follower")
 #: A world vehicle within this distance (x and y) of the human's recorded car at a recorded frame
 #: would be that car itself (a "ghost"), ft.
 GHOST_TOLERANCE_FT = 1.0
-
-
-def pairs_of(veh: VehicleBatch, i: np.ndarray, j: np.ndarray) -> VehicleBatch:
-    """The (m,) batch of vehicles ``veh[i[q], j[q]]`` of an (n, K) batch (the few pairs a step
-    needs, instead of all n x K)."""
-    return VehicleBatch(x=veh.x[i, j], y=veh.y[i, j], vx=veh.vx[i, j], vy=veh.vy[i, j], length=veh.length[i, j],
-                        width=veh.width[i, j], present=veh.present[i, j])
 
 
 @dataclass(frozen=True, eq=False)
@@ -126,8 +119,10 @@ class RolloutRecorder:
         self.modified = np.zeros((n, H), bool)
         self.saturated = np.zeros((n, H), bool)
         self.correction = np.zeros((n, H))
-        self.near = {f: (np.full((n, k, H + 1), -1) if f == "track" else np.zeros((n, k, H + 1), bool)
-                         if f == "present" else np.zeros((n, k, H + 1))) for f in NEAR_FIELDS}
+        # time-major (H + 1, n, k) while recording (each state's write is contiguous); the
+        # rollout's (n, k, H + 1) arrays are made once at the end
+        self.near = {f: (np.full((H + 1, n, k), -1) if f == "track" else np.zeros((H + 1, n, k), bool)
+                         if f == "present" else np.zeros((H + 1, n, k))) for f in NEAR_FIELDS}
         self.role_track = {r: np.full((n, H + 1), -1) for r in ROLES}
         self.collided_track = np.full(n, -1)
         self.collided_step = np.full(n, -1)
@@ -147,7 +142,7 @@ class RolloutRecorder:
         new = veh.present & (self.entry_state < 0) & ego.present[:, None]
         if new.any():
             i, j = np.nonzero(new)
-            a, b = ego.take(i), pairs_of(veh, i, j)
+            a, b = ego.take(i), veh.at(i, j)
             self.entry_distance[i, j] = box_distance(a, b)
             with np.errstate(over="ignore"):
                 self.entry_ttc[i, j] = time_to_collision(a, b)
@@ -211,9 +206,9 @@ class RolloutRecorder:
     def record_scene(self, t: int, scene: Scene, roles) -> None:
         """The filter's scene and the ego's roles at state t (every episode running at t)."""
         nb = scene.nearby
-        self.near["track"][:, :, t] = scene.track
+        self.near["track"][t] = scene.track
         for f in ("x", "y", "vx", "vy", "length", "width", "present"):
-            self.near[f][:, :, t] = getattr(nb, f)
+            self.near[f][t] = getattr(nb, f)
         rows = np.arange(scene.n)
         shown = scene.ego.present
         for r in ROLES:
@@ -236,7 +231,7 @@ class RolloutRecorder:
             **{k: v[:, : max(H1 - 1, 1)] for k, v in self.actions.items()},
             status=self.status[:, : max(H1 - 1, 1)], modified=self.modified[:, : max(H1 - 1, 1)],
             saturated=self.saturated[:, : max(H1 - 1, 1)], correction=self.correction[:, : max(H1 - 1, 1)],
-            near={f: a[:, :, :H1] for f, a in self.near.items()},
+            near={f: np.ascontiguousarray(a[:H1].transpose(1, 2, 0)) for f, a in self.near.items()},
             role_track={r: a[:, :H1] for r, a in self.role_track.items()},
             collided_track=self.collided_track, collided_step=self.collided_step,
             collided_from_behind=self.collided_from_behind,

@@ -114,6 +114,11 @@ class VehicleBatch:
         out["present"] = out["present"] & (index >= 0)
         return VehicleBatch(**out)
 
+    def at(self, i: np.ndarray, j: np.ndarray) -> VehicleBatch:
+        """The (m,) batch of the vehicles ``(i[q], j[q])`` of an (n, k) batch (merge i, column j): the
+        few pairs a simulator step needs, instead of all n x k."""
+        return VehicleBatch(**{f.name: getattr(self, f.name)[i, j] for f in fields(self)})
+
     def as_column(self) -> VehicleBatch:
         """An (n,) batch as (n, 1), to broadcast against an (n, k) one."""
         return VehicleBatch(**{f.name: getattr(self, f.name)[:, None] for f in fields(self)})

@@ -33,7 +33,7 @@ from safeopt.errors import ModelError
 from safeopt.merge.checks import check_filter_output, check_policy_actions, validate_filter, validate_policy
 from safeopt.merge.features import ACC_LIMIT, ACC_WINDOW, feature_matrix
 from safeopt.merge.geometry import FRAME_S, boxes_overlap, swept_overlap
-from safeopt.merge.rollout import Rollout, RolloutRecorder, pairs_of
+from safeopt.merge.rollout import Rollout, RolloutRecorder
 from safeopt.merge.scene import STATUS_PASSED, SafetyFilter, Scene, VehicleBatch
 from safeopt.merge.world.idm import IDMParams
 from safeopt.merge.world.limits import VehicleLimits, admissible_step
@@ -110,7 +110,7 @@ def _hits(ego0: VehicleBatch, ego1: VehicleBatch, veh0: VehicleBatch, veh1: Vehi
     hit = now & ~was
     i, j = np.nonzero(was & veh1.present & ~ignore & ego0.present[:, None])
     if i.size:
-        hit[i, j] = swept_overlap(ego0.take(i), ego1.take(i), pairs_of(veh0, i, j), pairs_of(veh1, i, j))
+        hit[i, j] = swept_overlap(ego0.take(i), ego1.take(i), veh0.at(i, j), veh1.at(i, j))
     return hit & ~ignore & veh1.present
 
 
@@ -175,7 +175,9 @@ class ClosedLoop:
         ego = VehicleBatch(x=ex, y=ey, vx=self.prev[:, 0], vy=self.prev[:, 1], length=world.ego_length,
                            width=world.ego_width, present=active.copy())
         veh = _vehicles(world, self.state)
-        now = boxes_overlap(ego.as_column(), veh)
+        now = np.zeros(veh.x.shape, bool)
+        i, j = np.nonzero(veh.present & ego.present[:, None])
+        now[i, j] = boxes_overlap(ego.take(i), veh.at(i, j))
         if t == 0:
             self.ignore = now.copy()
             rec.start_conflict[:] = now.any(axis=1)

@@ -24,11 +24,21 @@ def _lateral_overlap(ax, aw, bx, bw) -> np.ndarray:
     return np.abs(ax - bx) < 0.5 * (aw + bw)
 
 
-def _argbest(score: np.ndarray, mask: np.ndarray, *, largest: bool) -> np.ndarray:
-    """(n,) column of the smallest (largest) score where mask, -1 where none."""
-    s = np.where(mask, score if not largest else -score, np.inf)
-    j = np.argmin(s, axis=1) if s.shape[1] else np.zeros(s.shape[0], int)
-    return np.where(np.isfinite(s.min(axis=1, initial=np.inf)), j, -1)
+def _best_per_row(n: int, i: np.ndarray, j: np.ndarray, score: np.ndarray) -> np.ndarray:
+    """(n,) for pairs (row i, column j, score): the column of each row's smallest score (ties: the
+    smallest column), -1 for a row without pairs."""
+    out = np.full(n, -1)
+    if i.size:
+        by = np.lexsort((j, score, i))
+        i, j = i[by], j[by]
+        first = np.r_[True, i[1:] != i[:-1]]
+        out[i[first]] = j[first]
+    return out
+
+
+def _present_pairs(veh: VehicleBatch) -> tuple[np.ndarray, np.ndarray]:
+    """(row, column) of every present vehicle of an (n, K) batch: the few the step works on."""
+    return np.nonzero(veh.present)
 
 
 def ego_roles(ego: VehicleBatch, veh: VehicleBatch) -> dict[str, np.ndarray]:
@@ -37,17 +47,22 @@ def ego_roles(ego: VehicleBatch, veh: VehicleBatch) -> dict[str, np.ndarray]:
     ``front``/``back``: the target-lane car (x in :data:`TARGET_LANE_X_FT`) with the smallest front
     position at or ahead of the ego's front / the largest one behind it (as the data defines the front
     and yielding cars); ``leader``/``follower``: the nearest vehicle ahead / behind whose box overlaps
-    the ego's laterally (the ego's own lane).
+    the ego's laterally (the ego's own lane). Equal positions: the first column.
     """
-    p = veh.present
-    ey = ego.y[:, None]
-    band = p & (veh.x > TARGET_LANE_X_FT[0]) & (veh.x < TARGET_LANE_X_FT[1])
-    lane = p & _lateral_overlap(ego.x[:, None], ego.width[:, None], veh.x, veh.width)
+    n = veh.n
+    i, j = _present_pairs(veh)
+    x, y, w, ey = veh.x[i, j], veh.y[i, j], veh.width[i, j], ego.y[i]
+    band = (x > TARGET_LANE_X_FT[0]) & (x < TARGET_LANE_X_FT[1])
+    lane = _lateral_overlap(ego.x[i], ego.width[i], x, w)
+
+    def best(mask, score):
+        return _best_per_row(n, i[mask], j[mask], score[mask])
+
     return {
-        "front": _argbest(veh.y, band & (veh.y >= ey), largest=False),
-        "back": _argbest(veh.y, band & (veh.y < ey), largest=True),
-        "leader": _argbest(veh.y, lane & (veh.y > ey), largest=False),
-        "follower": _argbest(veh.y, lane & (veh.y <= ey), largest=True),
+        "front": best(band & (y >= ey), y),
+        "back": best(band & (y < ey), -y),
+        "leader": best(lane & (y > ey), y),
+        "follower": best(lane & (y <= ey), -y),
     }
 
 
@@ -59,7 +74,9 @@ def select_nearby(ego: VehicleBatch, veh: VehicleBatch, roles: dict[str, np.ndar
     the ego's, closest first, at most k in all. Returns ``(columns (n, k), distance (n, K))``.
     """
     n, K = veh.x.shape
-    d = box_distance(ego.as_column(), veh)
+    d = np.full((n, K), np.inf)
+    i, j = _present_pairs(veh)
+    d[i, j] = box_distance(ego.take(i), veh.at(i, j))
     score = np.where(d <= radius_ft, d, np.inf)
     rows = np.arange(n)
     for j in roles.values():
@@ -87,35 +104,31 @@ def _first_k(score: np.ndarray, k: int) -> np.ndarray:
 
 def leaders(x, y, length, width, present) -> tuple[np.ndarray, np.ndarray]:
     """Each vehicle's leader among (n, M) vehicles: the nearest one ahead (larger front position) whose
-    box overlaps its own laterally, among the next :data:`LEADER_LOOKAHEAD` in order of Local_Y.
+    box overlaps its own laterally, among the next :data:`LEADER_LOOKAHEAD` in order of Local_Y
+    (equal positions in column order).
 
     Returns ``(leader (n, M) column, -1 where none; gap (n, M) = leader's rear - own front, ft, inf
-    where none)``.
+    where none)``. Only the present vehicles are sorted and compared (a few of the n x M).
     """
     n, M = x.shape
     lead = np.full((n, M), -1)
     gap = np.full((n, M), np.inf)
-    key = np.where(present, y, np.inf)
-    order = np.argsort(key, axis=1, kind="stable")
-    m = int(present.sum(axis=1).max()) if n else 0  # absent vehicles sort last: only the first m matter
-    L = min(LEADER_LOOKAHEAD, m - 1)
-    if L <= 0:
+    i, j = np.nonzero(present)
+    if i.size < 2:
         return lead, gap
-    order = order[:, :m]
-    rows = np.arange(n)[:, None]
-    sx, sy, sl, sw, sp = (a[rows, order] for a in (x, y, length, width, present))
-    pos = np.arange(m)[None, :, None] + np.arange(1, L + 1)[None, None, :]
-    ok_pos = pos < m
-    pc = np.minimum(pos, m - 1)
-    r3 = rows[:, :, None]
-    cx, cy, cw, cp, cl = sx[r3, pc], sy[r3, pc], sw[r3, pc], sp[r3, pc], sl[r3, pc]
-    hit = (ok_pos & cp & sp[:, :, None] & (cy > sy[:, :, None])
-           & (np.abs(sx[:, :, None] - cx) < 0.5 * (sw[:, :, None] + cw)))
-    first = np.argmax(hit, axis=2)
-    found = hit.any(axis=2)
-    pick = np.take_along_axis(np.broadcast_to(pc, hit.shape), first[:, :, None], axis=2)[:, :, 0]
-    lead_sorted = np.where(found, order[rows, pick], -1)
-    gap_sorted = np.where(found, np.take_along_axis(cy - cl, first[:, :, None], axis=2)[:, :, 0] - sy, np.inf)
-    lead[rows, order] = lead_sorted
-    gap[rows, order] = gap_sorted
+    by = np.lexsort((j, y[i, j], i))  # row, then Local_Y, then column: each row's vehicles in order
+    i, j = i[by], j[by]
+    sx, sy, sl, sw = x[i, j], y[i, j], length[i, j], width[i, j]
+    found = np.zeros(i.size, bool)
+    pick = np.zeros(i.size, int)
+    for step in range(1, LEADER_LOOKAHEAD + 1):  # the L next vehicles of the same row, nearest first
+        q = np.arange(i.size - step)
+        c = q + step
+        hit = ((i[c] == i[q]) & ~found[q] & (sy[c] > sy[q])
+               & (np.abs(sx[q] - sx[c]) < 0.5 * (sw[q] + sw[c])))
+        pick[q[hit]] = c[hit]
+        found[q[hit]] = True
+    f = np.flatnonzero(found)
+    lead[i[f], j[f]] = j[pick[f]]
+    gap[i[f], j[f]] = sy[pick[f]] - sl[pick[f]] - sy[f]
     return lead, gap
