@@ -42,3 +42,25 @@ def test_bc_training_stops_early_and_keeps_the_best_epoch():
             np.testing.assert_array_equal(w1, w2)
     with pytest.raises(ModelError, match="patience must be None or an integer >= 1"):
         BCConfig(patience=0)
+
+
+def test_heartbeat_reports_a_long_step_and_stays_quiet_for_a_short_one():
+    import time
+
+    from safeopt.progress import heartbeat
+
+    out = io.StringIO()
+    with heartbeat("building", every_s=0.05, stream=out):
+        time.sleep(0.3)
+    lines = out.getvalue().splitlines()
+    assert len(lines) >= 2 and all(line.startswith("building: still working (") for line in lines)
+    assert "\r" not in out.getvalue()
+    quiet = io.StringIO()
+    with heartbeat("quick", every_s=60.0, stream=quiet):
+        pass
+    with heartbeat("off", every_s=0.01, stream=quiet, enabled=False):
+        time.sleep(0.05)
+    assert quiet.getvalue() == ""
+    with pytest.raises(ValueError, match="inside"):  # an error in the block propagates, and the thread ends
+        with heartbeat("failing", every_s=60.0, stream=quiet):
+            raise ValueError("inside")

@@ -131,20 +131,6 @@ def _train_or_load(merges, folder: Path, config, *, retrain: bool, checksums: di
     return result
 
 
-def _frames(name: str):
-    """An animation's ``progress_callback``: a plain line every 1.5 s while its frames are written."""
-    import time
-
-    last = [time.perf_counter()]
-
-    def report(i: int, n: int) -> None:
-        if time.perf_counter() - last[0] >= 1.5:
-            print(f"figure: {name} frame {i + 1}/{n}", flush=True)
-            last[0] = time.perf_counter()
-
-    return report
-
-
 def _filters(specs) -> dict:
     """name -> a fresh filter for each spec (registered name or 'module:Factory'), in order, once each."""
     from safeopt.errors import ModelError
@@ -211,13 +197,26 @@ def run(args) -> int:
         return _run(args, run_dir)
 
 
+def _preload() -> None:
+    """Import what the run needs (matplotlib, pandas, the merge pipeline: seconds on a busy machine)."""
+    import importlib
+
+    for name in ("matplotlib.pyplot", "pandas", "safeopt.merge.report", "safeopt.merge.scene_figures",
+                 "safeopt.merge.experiment", "safeopt.merge.filters.registry"):
+        importlib.import_module(name)
+
+
 def _run(args, run_dir) -> int:
     print("safeopt merge: loading", flush=True)
-    import dataclasses
-
     import matplotlib
 
+    from safeopt.progress import heartbeat
+
     matplotlib.use("Agg")
+    with heartbeat("safeopt merge: loading", enabled=not args.no_progress):
+        _preload()
+    import dataclasses
+
     import matplotlib.pyplot as plt
 
     from safeopt.errors import DataError
@@ -234,8 +233,9 @@ def _run(args, run_dir) -> int:
     progress = not args.no_progress
     folder = locate_data(args.data)
     print(f"data: reading and checking {folder}", flush=True)
-    merges = load_merges(folder)
-    checksums = data_checksums(folder)
+    with heartbeat("data: reading and checking", enabled=progress):
+        merges = load_merges(folder)
+        checksums = data_checksums(folder)
     run_dir.record["data"] = {"folder": str(folder), "checksums": checksums}
     print(f"data: {len(merges)} merges from {folder}")
     sim_merges = merges[::2] if args.quick else merges
@@ -253,6 +253,8 @@ def _run(args, run_dir) -> int:
         print(f"policy: {pname} ({args.policy}); no BC training")
     else:
         print("BC network: looking for a saved one that matches", flush=True)
+        with heartbeat("BC network: loading torch", enabled=progress):
+            import torch  # noqa: F401  (the slow import, before the training's own progress lines)
         bc = _train_or_load(merges, out, BCConfig(epochs=epochs, seed=args.seed), retrain=args.retrain,
                             checksums=checksums, progress=progress, previous=run_dir.previous)
         for side in ("train", "validation", "test"):
@@ -353,8 +355,8 @@ def _run(args, run_dir) -> int:
         # the writer renders each frame itself (savefig); skip the second full draw matplotlib's save
         # loop requests per frame (draw_idle), which drew every frame twice (the same pixels)
         fig.canvas.draw_idle = lambda *a, **k: None
-        _atomic(out / f"scene_{tag}.gif", lambda tmp: anim.save(tmp, writer=PillowWriter(fps=5),
-                                                                progress_callback=_frames(f"scene_{tag}.gif")))
+        with heartbeat(f"figure: scene_{tag}.gif", enabled=progress):  # the frames, then the encoding
+            _atomic(out / f"scene_{tag}.gif", lambda tmp: anim.save(tmp, writer=PillowWriter(fps=5)))
         plt.close(fig)
     cols = ["subset", "policy", "traffic", "merged", "failed", "unresolved", "collided", "unsafe_distance",
             "unsafe_ttc", "saturated_steps", "mean_correction"]

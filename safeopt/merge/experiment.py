@@ -18,6 +18,7 @@ from safeopt.merge.rollout import Rollout
 from safeopt.merge.sim import SimConfig, human_rollout, simulate
 from safeopt.merge.world.tracks import Tracks, build_tracks
 from safeopt.merge.world.traffic import WorldConfig, episode_world, overlapping_pairs
+from safeopt.progress import heartbeat
 
 __all__ = ["ComparisonResult", "run_comparison", "fill_comparison", "THESIS_REFERENCE"]
 
@@ -79,18 +80,27 @@ def run_comparison(
     sim = sim or SimConfig()
     if progress:
         print(f"world: building the tracks of {len(merges)} merges", flush=True)
-    tracks = build_tracks(merges)
     ids = [m.merge_id for m in merges]
     chosen = ids if simulate_ids is None else [i for i in ids if i in set(simulate_ids)]
     index = [ids.index(i) for i in chosen]
-    replay = episode_world(tracks, merges, replace(world, traffic="replay"), merge_index=index)
-    rollouts: dict[tuple[str, str], Rollout] = {("human", "recorded"): human_rollout(replay, config=sim)}
+    with heartbeat("world: building the tracks and the replayed world", enabled=progress):
+        tracks = build_tracks(merges)
+        replay = episode_world(tracks, merges, replace(world, traffic="replay"), merge_index=index)
+    if progress:
+        print(f"human: replaying {len(index)} recorded merges", flush=True)
+    with heartbeat("human: replaying", enabled=progress):
+        rollouts: dict[tuple[str, str], Rollout] = {("human", "recorded"): human_rollout(replay, config=sim)}
     seconds = {}
     stats = {}
     overlaps = {}
     for traffic in traffics:
-        w = replay if traffic == "replay" else episode_world(tracks, merges, replace(world, traffic=traffic),
-                                                             merge_index=index)
+        if traffic == "replay":
+            w = replay
+        else:
+            if progress:
+                print(f"world: {traffic} traffic (every vehicle's lead-in from the upstream edge)", flush=True)
+            with heartbeat(f"world: {traffic} traffic", enabled=progress):
+                w = episode_world(tracks, merges, replace(world, traffic=traffic), merge_index=index)
         overlaps[traffic] = overlapping_pairs(w, 0)
         runs = [(policy_name, None)] + [(f"{policy_name}+{k}", with_statistics(f)) for k, f in filters.items()]
         for name, flt in runs:
@@ -103,7 +113,8 @@ def run_comparison(
                 stats[(name, traffic)] = flt.statistics()
     if progress:
         print(f"metrics: {len(rollouts)} runs", flush=True)
-    episodes = pd.concat([episode_metrics(r) for r in rollouts.values()], ignore_index=True)
+    with heartbeat("metrics", enabled=progress):
+        episodes = pd.concat([episode_metrics(r) for r in rollouts.values()], ignore_index=True)
     test = set(test_ids)
     episodes["test_merge"] = episodes.merge_id.isin(test)
     summary = summarize(episodes, subsets={"all": chosen, "test": [i for i in chosen if i in test]})

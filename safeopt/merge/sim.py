@@ -236,6 +236,7 @@ def _run(world: EpisodeWorld, act: Callable, *, config: SimConfig, idm: IDMParam
     if progress:
         from safeopt.progress import progress as report
 
+        print(f"{label}: {world.n} episodes, at most {world.horizon} steps", flush=True)
         states = report(states, desc=label, unit="step")
     for t in states:
         scene, feats, active = loop.observe()
