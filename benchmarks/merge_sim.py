@@ -5,9 +5,11 @@ The slot simulator is the one of an earlier commit (default: the last commit bef
 tracks), exported with ``git archive`` into a temporary folder and run in a subprocess, so no copy of
 the old code lives in the repository. Both sides run the same policy (a smooth numpy function of the
 BC features, so that no network training is timed), alone and through the rule-based filter, on
-the same merges, each with one BLAS thread, best of ``--repeat`` runs. The figure is episode steps
-per second (the sum over episodes of the actions taken, divided by the wall time of the run,
-building the traffic included); the ratio is new / old.
+the same merges, each with one BLAS thread. The figure is episode steps per second (the sum over
+episodes of the actions taken, divided by the time of the run, building the traffic included), in
+process CPU time (the figure to compare on a shared machine) and in wall time, each the best of
+``--repeat`` rounds; the rounds alternate old and new, so a change of the machine's load hits both
+sides alike. The ratios are new / old.
 
     python benchmarks/merge_sim.py [--data DIR] [--old-commit REV] [--repeat 3]
 """
@@ -43,15 +45,12 @@ merges = load_merges(sys.argv[1])
 out = {}
 for traffic in ("replay", "reactive"):
     for flt in (None, "rule"):
-        best = None
-        for _ in range(int(sys.argv[2])):
-            t = time.perf_counter()
-            rec = recorded_traffic(merges)
-            ro = simulate(rec, policy, safety_filter=RuleBasedFilter() if flt else None,
-                          config=SimConfig(traffic=traffic, neighbours="pool"))
-            dt = time.perf_counter() - t
-            best = dt if best is None else min(best, dt)
-        out[f"{traffic}{'+rule' if flt else ''}"] = {"seconds": best, "steps": int(ro.steps.sum())}
+        t, c = time.perf_counter(), time.process_time()
+        rec = recorded_traffic(merges)
+        ro = simulate(rec, policy, safety_filter=RuleBasedFilter() if flt else None,
+                      config=SimConfig(traffic=traffic, neighbours="pool"))
+        out[f"{traffic}{'+rule' if flt else ''}"] = {"seconds": time.perf_counter() - t,
+                                                     "cpu": time.process_time() - c, "steps": int(ro.steps.sum())}
 print(json.dumps(out))
 """
 
@@ -66,25 +65,29 @@ merges = load_merges(sys.argv[1])
 out = {}
 for traffic in ("replay", "closed"):
     for flt in (None, "rule"):
-        best = None
-        for _ in range(int(sys.argv[2])):
-            t = time.perf_counter()
-            world = episode_world(build_tracks(merges), merges, WorldConfig(traffic=traffic))
-            ro = simulate(world, policy, safety_filter=RuleBasedFilter() if flt else None)
-            dt = time.perf_counter() - t
-            best = dt if best is None else min(best, dt)
-        out[f"{traffic}{'+rule' if flt else ''}"] = {"seconds": best, "steps": int(ro.steps.sum())}
+        t, c = time.perf_counter(), time.process_time()
+        world = episode_world(build_tracks(merges), merges, WorldConfig(traffic=traffic))
+        ro = simulate(world, policy, safety_filter=RuleBasedFilter() if flt else None)
+        out[f"{traffic}{'+rule' if flt else ''}"] = {"seconds": time.perf_counter() - t,
+                                                     "cpu": time.process_time() - c, "steps": int(ro.steps.sum())}
 print(json.dumps(out))
 """
 
 
-def _run(code: str, path: Path, data: str, repeat: int) -> dict:
+def _run(code: str, path: Path, data: str) -> dict:
+    """One round of ``code`` in a subprocess on the package in ``path``: {case: seconds, cpu, steps}."""
     env = dict(os.environ, PYTHONPATH=str(path), OPENBLAS_NUM_THREADS="1", OMP_NUM_THREADS="1", MKL_NUM_THREADS="1")
-    res = subprocess.run([sys.executable, "-c", code, data, str(repeat)], cwd=path, env=env, capture_output=True,
+    res = subprocess.run([sys.executable, "-c", code, data], cwd=path, env=env, capture_output=True,
                          text=True, check=False)
     if res.returncode != 0:
         raise SystemExit(f"benchmark subprocess failed in {path}:\n{res.stderr[-2000:]}")
     return json.loads(res.stdout.strip().splitlines()[-1])
+
+
+def _best(rounds: list[dict]) -> dict:
+    """Per case, the fewest wall and CPU seconds over the rounds (the steps are the same in each)."""
+    return {k: {"steps": rounds[0][k]["steps"], "seconds": min(r[k]["seconds"] for r in rounds),
+                "cpu": min(r[k]["cpu"] for r in rounds)} for k in rounds[0]}
 
 
 def _export(commit: str, dest: Path) -> Path:
@@ -100,22 +103,28 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--data", default=str(ROOT.parent / "shared/ngsim/us101-merges"), help="merge data folder")
     ap.add_argument("--old-commit", default=OLD_COMMIT, help=f"commit of the slot simulator (default {OLD_COMMIT})")
-    ap.add_argument("--repeat", type=int, default=3, help="runs per case, the best is kept (default 3)")
+    ap.add_argument("--repeat", type=int, default=3, help="alternating rounds, the best is kept (default 3)")
     args = ap.parse_args()
     t0 = time.perf_counter()
+    olds, news = [], []
     with tempfile.TemporaryDirectory() as tmp:
         old_root = _export(args.old_commit, Path(tmp))
-        old = _run(OLD_SCRIPT, old_root, args.data, args.repeat)
-    new = _run(NEW_SCRIPT, ROOT, args.data, args.repeat)
-    print(f"episode steps per second, best of {args.repeat} (one BLAS thread each; building the traffic included)")
-    print(f"{'run':<28}{'steps':>8}{'seconds':>10}{'steps/s':>10}")
+        for _ in range(args.repeat):  # alternate, so that a change of load hits both sides
+            olds.append(_run(OLD_SCRIPT, old_root, args.data))
+            news.append(_run(NEW_SCRIPT, ROOT, args.data))
+    old, new = _best(olds), _best(news)
+    print(f"episode steps per second, best of {args.repeat} alternating rounds (one BLAS thread each; building "
+          "the traffic included)")
+    print(f"{'run':<28}{'steps':>8}{'CPU s':>8}{'wall s':>8}{'steps/CPU s':>13}{'steps/wall s':>14}")
     rows = [(f"slots {k}", v) for k, v in old.items()] + [(f"world {k}", v) for k, v in new.items()]
     for name, v in rows:
-        print(f"{name:<28}{v['steps']:>8}{v['seconds']:>10.2f}{v['steps'] / v['seconds']:>10.0f}")
+        print(f"{name:<28}{v['steps']:>8}{v['cpu']:>8.2f}{v['seconds']:>8.2f}{v['steps'] / v['cpu']:>13.0f}"
+              f"{v['steps'] / v['seconds']:>14.0f}")
     for a, b in (("closed", "reactive"), ("closed+rule", "reactive+rule"), ("replay", "replay"),
                  ("replay+rule", "replay+rule")):
-        ratio = (new[a]["steps"] / new[a]["seconds"]) / (old[b]["steps"] / old[b]["seconds"])
-        print(f"ratio world {a} / slots {b}: {ratio:.2f}")
+        cpu = (new[a]["steps"] / new[a]["cpu"]) / (old[b]["steps"] / old[b]["cpu"])
+        wall = (new[a]["steps"] / new[a]["seconds"]) / (old[b]["steps"] / old[b]["seconds"])
+        print(f"ratio world {a} / slots {b}: {cpu:.2f} in CPU time, {wall:.2f} in wall time")
     print(f"(total {time.perf_counter() - t0:.0f} s)")
 
 
