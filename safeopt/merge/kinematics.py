@@ -21,6 +21,8 @@ __all__ = [
     "segment_starts",
     "smoothed_velocity",
     "smoothed_derivative",
+    "smoothed_velocity_rows",
+    "smoothed_derivative_rows",
     "smoothed_track",
 ]
 
@@ -119,6 +121,56 @@ def smoothed_derivative(pos: np.ndarray, deriv: int, *, window: int = 21, order:
         if at.size:
             c = _savgol_dot(2 * h + 1, int(order), int(deriv))
             out[at] = pos[at[:, None] + np.arange(-h, h + 1)[None, :]] @ c
+    return out
+
+
+def _windows(pos: np.ndarray, r: np.ndarray, c: np.ndarray, h: int) -> np.ndarray:
+    """(m, 2h + 1) the centred windows of rows ``r`` at frames ``c`` of an (n, T) array."""
+    return pos[r[:, None], c[:, None] + np.arange(-h, h + 1)[None, :]]
+
+
+def smoothed_velocity_rows(pos: np.ndarray, lengths: np.ndarray, *, window: int = SMOOTH_WINDOW,
+                           order: int = SMOOTH_ORDER) -> np.ndarray:
+    """(n, T) :func:`smoothed_velocity` (one segment) of each row's first ``lengths[i]`` frames of an
+    (n, T) position array, all rows at once (ft/frame); 0 past a row's length. Row i equals
+    ``smoothed_velocity(pos[i, :lengths[i]])`` (up to the rounding of the dot products)."""
+    pos = np.asarray(pos, float)
+    n, W = pos.shape
+    k = np.asarray(lengths, int)[:, None]
+    idx = np.arange(W)[None, :]
+    half = np.minimum(np.minimum(idx, k - 1 - idx), window // 2)
+    out = np.zeros((n, W))
+    for h in range(1, window // 2 + 1):
+        r, c = np.nonzero(half == h)
+        if r.size:
+            out[r, c] = _windows(pos, r, c, h) @ _savgol_dot(2 * h + 1, min(order, 2 * h), 1)
+    r, c = np.nonzero((half == 0) & (idx == 0) & (k > 1))
+    out[r, c] = pos[r, c + 1] - pos[r, c]
+    r, c = np.nonzero((half == 0) & (idx == k - 1) & (idx > 0))
+    out[r, c] = pos[r, c] - pos[r, c - 1]
+    out[:, 0] = np.where(k[:, 0] == 1, np.nan, out[:, 0])
+    return out
+
+
+def smoothed_derivative_rows(pos: np.ndarray, lengths: np.ndarray, deriv: int, *, window: int = 21,
+                             order: int | None = None) -> np.ndarray:
+    """(n, T) :func:`smoothed_derivative` of each row's first ``lengths[i]`` frames of an (n, T)
+    position array, all rows at once; NaN past a row's length (and where no window fits). Row i
+    equals ``smoothed_derivative(pos[i, :lengths[i]], deriv)`` (up to the rounding of the dot products)."""
+    pos = np.asarray(pos, float)
+    order = max(2, deriv) if order is None else order
+    n, W = pos.shape
+    idx = np.arange(W)[None, :]
+    valid = np.isfinite(pos) & (idx < np.asarray(lengths, int)[:, None])
+    T = np.where(valid.all(axis=1), W, np.argmin(valid, axis=1))[:, None]  # NaN positions end a track
+    half = np.minimum(np.minimum(idx, T - 1 - idx), window // 2)
+    out = np.full((n, W), np.nan)
+    for h in range(1, window // 2 + 1):
+        if 2 * h + 1 <= order:
+            continue
+        r, c = np.nonzero(half == h)
+        if r.size:
+            out[r, c] = _windows(pos, r, c, h) @ _savgol_dot(2 * h + 1, int(order), int(deriv))
     return out
 
 

@@ -46,7 +46,7 @@ import numpy as np
 import pandas as pd
 
 from safeopt.merge.geometry import FRAME_S, box_distance, drac, time_to_collision
-from safeopt.merge.kinematics import smoothed_derivative, smoothed_velocity
+from safeopt.merge.kinematics import smoothed_derivative_rows, smoothed_velocity_rows
 from safeopt.merge.rollout import ROLES, Rollout
 from safeopt.merge.scene import STATUS_FALLBACK, VehicleBatch
 
@@ -74,17 +74,11 @@ COMFORT_LIMITS = {
 
 def _ego_motion(r: Rollout) -> dict[str, np.ndarray]:
     """(n, H + 1) smoothed ego velocities (ft/frame) and accelerations / jerks (ft/s^2, ft/s^3)."""
-    n, H1 = r.ego_x.shape
-    out = {k: np.full((n, H1), np.nan) for k in ("lon_acc", "lat_acc", "lon_jerk", "lat_jerk")}
-    out["vx"], out["vy"] = np.zeros((n, H1)), np.zeros((n, H1))
-    for i in range(n):  # one smoothing per episode (different lengths)
-        k = int(r.steps[i]) + 1
-        out["vx"][i, :k] = smoothed_velocity(r.ego_x[i, :k])
-        out["vy"][i, :k] = smoothed_velocity(r.ego_y[i, :k])
-        out["lon_acc"][i, :k] = smoothed_derivative(r.ego_y[i, :k], 2) / FRAME_S**2
-        out["lat_acc"][i, :k] = smoothed_derivative(r.ego_x[i, :k], 2) / FRAME_S**2
-        out["lon_jerk"][i, :k] = smoothed_derivative(r.ego_y[i, :k], 3) / FRAME_S**3
-        out["lat_jerk"][i, :k] = smoothed_derivative(r.ego_x[i, :k], 3) / FRAME_S**3
+    k = r.steps + 1  # every episode at once (rows of different lengths)
+    out = {"vx": smoothed_velocity_rows(r.ego_x, k), "vy": smoothed_velocity_rows(r.ego_y, k)}
+    for name, pos in (("lon", r.ego_y), ("lat", r.ego_x)):
+        out[f"{name}_acc"] = smoothed_derivative_rows(pos, k, 2) / FRAME_S**2
+        out[f"{name}_jerk"] = smoothed_derivative_rows(pos, k, 3) / FRAME_S**3
     return out
 
 
