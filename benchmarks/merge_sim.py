@@ -47,10 +47,12 @@ for traffic in ("replay", "reactive"):
     for flt in (None, "rule"):
         t, c = time.perf_counter(), time.process_time()
         rec = recorded_traffic(merges)
+        build = time.process_time() - c
         ro = simulate(rec, policy, safety_filter=RuleBasedFilter() if flt else None,
                       config=SimConfig(traffic=traffic, neighbours="pool"))
         out[f"{traffic}{'+rule' if flt else ''}"] = {"seconds": time.perf_counter() - t,
-                                                     "cpu": time.process_time() - c, "steps": int(ro.steps.sum())}
+                                                     "cpu": time.process_time() - c, "build_cpu": build,
+                                                     "steps": int(ro.steps.sum())}
 print(json.dumps(out))
 """
 
@@ -67,9 +69,11 @@ for traffic in ("replay", "closed"):
     for flt in (None, "rule"):
         t, c = time.perf_counter(), time.process_time()
         world = episode_world(build_tracks(merges), merges, WorldConfig(traffic=traffic))
+        build = time.process_time() - c
         ro = simulate(world, policy, safety_filter=RuleBasedFilter() if flt else None)
         out[f"{traffic}{'+rule' if flt else ''}"] = {"seconds": time.perf_counter() - t,
-                                                     "cpu": time.process_time() - c, "steps": int(ro.steps.sum())}
+                                                     "cpu": time.process_time() - c, "build_cpu": build,
+                                                     "steps": int(ro.steps.sum())}
 print(json.dumps(out))
 """
 
@@ -86,8 +90,9 @@ def _run(code: str, path: Path, data: str) -> dict:
 
 def _best(rounds: list[dict]) -> dict:
     """Per case, the fewest wall and CPU seconds over the rounds (the steps are the same in each)."""
-    return {k: {"steps": rounds[0][k]["steps"], "seconds": min(r[k]["seconds"] for r in rounds),
-                "cpu": min(r[k]["cpu"] for r in rounds)} for k in rounds[0]}
+    return {k: {"steps": rounds[0][k]["steps"], **{f: min(r[k][f] for r in rounds) for f in ("seconds", "cpu",
+                                                                                           "build_cpu")}}
+            for k in rounds[0]}
 
 
 def _export(commit: str, dest: Path) -> Path:
@@ -115,11 +120,14 @@ def main() -> None:
     old, new = _best(olds), _best(news)
     print(f"episode steps per second, best of {args.repeat} alternating rounds (one BLAS thread each; building "
           "the traffic included)")
-    print(f"{'run':<28}{'steps':>8}{'CPU s':>8}{'wall s':>8}{'steps/CPU s':>13}{'steps/wall s':>14}")
+    print(f"{'run':<24}{'steps':>7}{'CPU s':>7}{'build':>7}{'wall s':>8}{'steps/CPU s':>12}{'steps/wall s':>13}"
+          f"{'sim only':>10}")
     rows = [(f"slots {k}", v) for k, v in old.items()] + [(f"world {k}", v) for k, v in new.items()]
     for name, v in rows:
-        print(f"{name:<28}{v['steps']:>8}{v['cpu']:>8.2f}{v['seconds']:>8.2f}{v['steps'] / v['cpu']:>13.0f}"
-              f"{v['steps'] / v['seconds']:>14.0f}")
+        sim = v["steps"] / max(v["cpu"] - v["build_cpu"], 1e-9)
+        print(f"{name:<24}{v['steps']:>7}{v['cpu']:>7.2f}{v['build_cpu']:>7.2f}{v['seconds']:>8.2f}"
+              f"{v['steps'] / v['cpu']:>12.0f}{v['steps'] / v['seconds']:>13.0f}{sim:>10.0f}")
+    print("(build: CPU s of building the traffic; sim only: steps per CPU s of the simulation alone)")
     for a, b in (("closed", "reactive"), ("closed+rule", "reactive+rule"), ("replay", "replay"),
                  ("replay+rule", "replay+rule")):
         cpu = (new[a]["steps"] / new[a]["cpu"]) / (old[b]["steps"] / old[b]["cpu"])

@@ -80,28 +80,33 @@ def _experiment(args, out: Path) -> list[Path]:
     """Run every grid of ``args.sizes`` and write the table and figures into ``out``."""
     import csv
     import io
+    import sys
 
     import numpy as np
 
     from safeopt.files import write_text_atomic
     from safeopt.plots.grid import save_figure
+    from safeopt.progress import heartbeat
     from safeopt.safety.artificial import DEFAULT_ALPHA
     from safeopt.safety.experiment import TABLE_COLUMNS, run_gridworld_experiment
     from safeopt.safety.plots import failure_figure, policy_figure, reward_figure, value_figure
 
     rows, paths = [], []
     for n in args.sizes:
-        exp = run_gridworld_experiment(
-            n, slip=args.slip, delta=args.delta, n_demos=args.n_demos, features=args.features,
-            alpha=DEFAULT_ALPHA if args.alpha is None else args.alpha, z=args.z,
-            rng=np.random.default_rng(args.seed),
-        )
+        print(f"{n}x{n}: imitation, unsafe sets and safe policies", flush=True)
+        with heartbeat(f"{n}x{n}", stream=sys.stdout):
+            exp = run_gridworld_experiment(
+                n, slip=args.slip, delta=args.delta, n_demos=args.n_demos, features=args.features,
+                alpha=DEFAULT_ALPHA if args.alpha is None else args.alpha, z=args.z,
+                rng=np.random.default_rng(args.seed),
+            )
         rows += [r.as_dict() for r in exp.rows]
         sets = ", ".join(f"{k}: {int(u.mask.sum())}" for k, u in exp.unsafe.items())
         print(f"{n}x{n}: forbidden {exp.grid.forbidden_mask.sum()} cell(s); unsafe cells ({sets})")
-        for name, fig in (("rewards", reward_figure(exp)), ("policies", policy_figure(exp)),
-                          ("values", value_figure(exp)), ("failure", failure_figure(exp))):
-            paths.append(save_figure(fig, out / f"gridworld_{n}x{n}_{name}.png"))
+        with heartbeat(f"{n}x{n}: figures", stream=sys.stdout):
+            for name, fig in (("rewards", reward_figure(exp)), ("policies", policy_figure(exp)),
+                              ("values", value_figure(exp)), ("failure", failure_figure(exp))):
+                paths.append(save_figure(fig, out / f"gridworld_{n}x{n}_{name}.png"))
     table = format_table(rows)
     print(table)
     buf = io.StringIO()

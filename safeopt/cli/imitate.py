@@ -144,24 +144,33 @@ def _user_data(args):
 
 
 def run(args) -> int:
+    import sys
+
     from safeopt.cli.output import run_folder
     from safeopt.imitation.experiment import COLUMNS, METHODS, imitation_on_data, imitation_table
+    from safeopt.progress import heartbeat
 
     data = _user_data(args)  # read and checked before the output folder is touched
     with run_folder(args.out, force=args.force, command="imitate", args=args,
                     argv=getattr(args, "argv", None)) as run:
         if data is None:
-            rows, context = imitation_table(args.n_demos, size=args.size, seed=args.seed, backend=args.backend,
-                                            methods=args.methods or METHODS)
+            with heartbeat("imitate", stream=sys.stdout):  # a method can take seconds
+                rows, context = imitation_table(args.n_demos, size=args.size, seed=args.seed, backend=args.backend,
+                                                methods=args.methods or METHODS,
+                                                progress=lambda line: print(f"imitate: {line}", flush=True))
         else:
             mdp, demos, name = data
-            rows, context = imitation_on_data(mdp, demos, seed=args.seed, backend=args.backend,
-                                              methods=args.methods or METHODS)
+            print(f"imitate: {name}, every method", flush=True)
+            with heartbeat("imitate", stream=sys.stdout):
+                rows, context = imitation_on_data(mdp, demos, seed=args.seed, backend=args.backend,
+                                                  methods=args.methods or METHODS)
             context["label"] = f"MDP {name} ({mdp.n_states} states, {len(demos)} demonstrations)"
         who = "expert value" if data is None else "demonstrations' empirical value"
         print(f"{who} J = {context['J_expert']:.6f}")
         print(format_table(rows, COLUMNS))
-        paths = write_outputs(rows, context, run.path)
+        print("imitate: writing the tables and the figure", flush=True)
+        with heartbeat("imitate: writing", stream=sys.stdout):
+            paths = write_outputs(rows, context, run.path)
     for p in paths:
         print(f"wrote {run.final / p.name}")
     return 0

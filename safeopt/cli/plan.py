@@ -128,12 +128,19 @@ def write_outputs(rows, out: Path, *, seed: int, slip: float) -> list[Path]:
 
 
 def run(args) -> int:
-    from safeopt.cli.output import run_folder
+    import sys
 
+    from safeopt.cli.output import run_folder
+    from safeopt.progress import heartbeat
+
+    print(f"plan: {', '.join(f'{n}x{n}' for n in args.sizes)} by every method and backend", flush=True)
     with run_folder(args.out, force=args.force, command="plan", args=args, argv=getattr(args, "argv", None)) as run:
-        rows = planning_table(args.sizes, seed=args.seed, slip=args.slip, backends=args.backends)
+        with heartbeat("plan", stream=sys.stdout):
+            rows = planning_table(args.sizes, seed=args.seed, slip=args.slip, backends=args.backends)
         print(format_table(rows))
-        paths = write_outputs(rows, run.path, seed=args.seed, slip=args.slip)
+        print("plan: writing the tables and the figure", flush=True)
+        with heartbeat("plan: writing", stream=sys.stdout):
+            paths = write_outputs(rows, run.path, seed=args.seed, slip=args.slip)
     for p in paths:
         print(f"wrote {run.final / p.name}")
     return 0
