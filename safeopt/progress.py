@@ -70,9 +70,10 @@ def heartbeat(desc: str, *, every_s: float = PLAIN_EVERY_S, stream=None, enabled
             print(f"{desc}: still working ({time.perf_counter() - t0:.0f} s)", file=out, flush=True)
 
     thread = threading.Thread(target=beat, name=f"heartbeat {desc}", daemon=True)
-    thread.start()
-    try:
+    try:  # a Ctrl-C at any point (the thread's start included) stops the thread, and never waits for long
+        thread.start()
         yield
     finally:
         done.set()
-        thread.join()
+        if thread.is_alive():
+            thread.join(timeout=every_s + 1.0)
