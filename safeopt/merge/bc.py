@@ -24,6 +24,7 @@ import hashlib
 import json
 import os
 import pickle  # only for its exception type: torch.load(weights_only=True) raises it
+import sys
 import time
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
@@ -34,6 +35,7 @@ import numpy as np
 from safeopt.errors import DataError, ModelError
 from safeopt.merge.data import Merge
 from safeopt.merge.features import FEATURE_NAMES, TARGET_NAMES, training_rows
+from safeopt.progress import heartbeat
 from safeopt.progress import progress as report
 
 __all__ = [
@@ -299,7 +301,8 @@ def train_bc(merges: Sequence[Merge], config: BCConfig = BCConfig(), *, progress
         torch.manual_seed(config.seed)
         rng = np.random.default_rng(config.seed)
         module = _build_module(config, X.shape[1], Y.shape[1]).double()
-        opt = torch.optim.Adam(module.parameters(), lr=config.lr)
+        with heartbeat("training BC: preparing", enabled=progress):  # Adam's first use imports torch._dynamo
+            opt = torch.optim.Adam(module.parameters(), lr=config.lr)
         xt = torch.from_numpy((X[train] - x_mean) / x_std)
         yt = torch.from_numpy((Y[train] - y_mean) / y_std)
         val = row_side == 1
@@ -309,6 +312,9 @@ def train_bc(merges: Sequence[Merge], config: BCConfig = BCConfig(), *, progress
         best, best_epoch, best_state = np.inf, 0, None
         epochs = report(range(config.epochs), desc="training BC", unit="epoch") if progress else range(config.epochs)
         n = xt.shape[0]
+        if progress:
+            print(f"training BC: {n} rows of {int(train.size)} ({len(split.train)} training merges), batches of "
+                  f"{config.batch_size}", file=sys.stderr, flush=True)
         for epoch in epochs:
             module.train()
             order = torch.from_numpy(rng.permutation(n))
