@@ -29,15 +29,15 @@ import sys
 import tempfile
 import threading
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field, is_dataclass
 from datetime import datetime, timezone
 from pathlib import Path
 
 from safeopt.errors import ModelError
 
-__all__ = ["MANIFEST", "RunFolder", "check_out", "run_folder", "git_commit"]
+__all__ = ["MANIFEST", "RunFolder", "check_out", "run_folder", "git_commit", "run_experiment", "run_command", "say"]
 
 MANIFEST = "run.json"
 
@@ -118,7 +118,8 @@ def _jsonable(value):
 def _manifest(run: RunFolder, *, command: str, args, argv, started: float) -> dict:
     from safeopt import __version__
 
-    arguments = {k: v for k, v in vars(args).items() if k not in ("func", "argv")}
+    fields = asdict(args) if is_dataclass(args) else vars(args)  # a config or the parsed arguments
+    arguments = {k: v for k, v in fields.items() if k not in ("func", "argv")}
     files = sorted(str(p.relative_to(run.path)) for p in run.path.rglob("*") if p.is_file())
     return _jsonable({
         "format": "safeopt-run-1",
@@ -168,17 +169,18 @@ def run_folder(out: str | os.PathLike, *, force: bool, command: str, args, argv=
     """
     final = check_out(out, force=force)
     started = time.time()
-    try:
-        final.parent.mkdir(parents=True, exist_ok=True)
-        staging = Path(tempfile.mkdtemp(dir=final.parent, prefix=f".{final.name}.partial-"))
-    except OSError as exc:
-        raise ModelError(f"--out {final}: cannot write there ({exc.strerror or exc}); choose a writable "
-                         "folder") from exc
-    # a SIGTERM (`timeout`, a job scheduler) unwinds like Ctrl-C, so the staging folder is removed too
+    # a SIGTERM (`timeout`, a job scheduler) unwinds like Ctrl-C, so the staging folder is removed too;
+    # the handler is in place before the folder exists, so that no SIGTERM can leave it behind
     main_thread = threading.current_thread() is threading.main_thread()
-    handler = None
+    handler = signal.signal(signal.SIGTERM, _terminate) if main_thread else None
+    staging = None
     try:  # from the staging folder's creation on: a Ctrl-C or SIGTERM at any point removes it
-        handler = signal.signal(signal.SIGTERM, _terminate) if main_thread else None
+        try:
+            final.parent.mkdir(parents=True, exist_ok=True)
+            staging = Path(tempfile.mkdtemp(dir=final.parent, prefix=f".{final.name}.partial-"))
+        except OSError as exc:
+            raise ModelError(f"--out {final}: cannot write there ({exc.strerror or exc}); choose a writable "
+                             "folder") from exc
         try:
             umask = os.umask(0)
             os.umask(umask)
@@ -195,7 +197,7 @@ def run_folder(out: str | os.PathLike, *, force: bool, command: str, args, argv=
         write_text_atomic(staging / MANIFEST, json.dumps(manifest, indent=2) + "\n")
         _swap(staging, final)
     finally:
-        if staging.exists():
+        if staging is not None and staging.exists():
             shutil.rmtree(staging, ignore_errors=True)
         if main_thread and handler is not None:  # None: a handler not set from Python, left alone
             signal.signal(signal.SIGTERM, handler)
@@ -203,3 +205,39 @@ def run_folder(out: str | os.PathLike, *, force: bool, command: str, args, argv=
 
 def _terminate(signum, frame):
     raise SystemExit(128 + signum)
+
+
+def run_experiment(experiment: Callable[[RunFolder], object], *, out, force: bool, command: str, args,
+                   argv=None, previous=None, shown: Path | None = None) -> int:
+    """Run one experiment into ``out`` and print its report: the one path from a config to the files.
+
+    ``experiment(folder)`` computes and returns a :class:`~safeopt.experiments.report.Report` (it may
+    read ``folder.previous``, an earlier run's files); the report is written into the staging folder
+    (:func:`~safeopt.experiments.report.write_report`, a line per figure), its ``record`` goes into the
+    manifest, and once the folder has replaced ``out`` its ``printed`` text and where the results are
+    are printed (``shown``: the folder to name instead of ``out``, for a stage of ``reproduce`` whose
+    ``out`` is inside a staging folder). ``args`` (the parsed arguments or the config) is recorded in
+    the manifest. Returns 0.
+    """
+    from safeopt.experiments.report import write_report
+
+    with run_folder(out, force=force, command=command, args=args, argv=argv, previous=previous) as folder:
+        report = experiment(folder)
+        write_report(report, folder.path, log=say)
+        folder.record.update(report.record)
+    if report.printed:
+        print(report.printed)
+    names = [*report.texts, *report.tables][:4]
+    print(f"results in {shown or folder.final}/ ({', '.join([*names, MANIFEST])})")
+    return 0
+
+
+def run_command(args, command: str, experiment: Callable[[RunFolder], object]) -> int:
+    """:func:`run_experiment` for a command's parsed ``args`` (its ``--out``, ``--force`` and command line)."""
+    return run_experiment(experiment, out=args.out, force=args.force, command=command, args=args,
+                          argv=getattr(args, "argv", None))
+
+
+def say(line: str) -> None:
+    """A progress line of a command, printed at once (the experiments' ``log``)."""
+    print(line, flush=True)

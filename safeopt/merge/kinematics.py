@@ -26,21 +26,22 @@ __all__ = [
     "smoothed_track",
 ]
 
+
+@lru_cache(maxsize=256)
+def _coeffs(window: int, order: int, *, deriv: int, use: str) -> np.ndarray:
+    """:func:`scipy.signal.savgol_coeffs`, computed once per (window, order, deriv, use): the metrics ask for
+    the same few filters once per episode (a least-squares solve each time otherwise). Read-only."""
+    c = savgol_coeffs(window, order, deriv=deriv, use=use)
+    c.setflags(write=False)
+    return c
+
+
 #: Savitzky-Golay window (frames, odd) and polynomial order.
 SMOOTH_WINDOW = 11
 SMOOTH_ORDER = 2
 #: Savitzky-Golay window of :func:`smoothed_track`, frames (2.1 s; the default of
 #: :func:`smoothed_derivative`).
 TRACK_WINDOW = 21
-
-
-@lru_cache(maxsize=256)
-def _savgol_dot(window: int, order: int, deriv: int) -> np.ndarray:
-    """scipy's Savitzky-Golay coefficients (``use="dot"``), computed once per (window, order, deriv):
-    the metrics ask for the same few windows for every track (a read-only array)."""
-    c = savgol_coeffs(window, order, deriv=deriv, use="dot")
-    c.setflags(write=False)
-    return c
 
 
 def segment_starts(x: np.ndarray, y: np.ndarray, present: np.ndarray, speed_ft_s: np.ndarray | None = None,
@@ -88,7 +89,7 @@ def smoothed_velocity(pos: np.ndarray, starts: np.ndarray | None = None, *, wind
     for h in range(1, window // 2 + 1):
         at = np.flatnonzero(half == h)
         if at.size:
-            c = _savgol_dot(2 * h + 1, min(order, 2 * h), 1)
+            c = _coeffs(2 * h + 1, min(order, 2 * h), deriv=1, use="dot")
             out[at] = pos[at[:, None] + np.arange(-h, h + 1)[None, :]] @ c
     head = (half == 0) & (idx == first) & (last > idx)
     tail = (half == 0) & (idx == last) & (first < idx)
@@ -119,7 +120,7 @@ def smoothed_derivative(pos: np.ndarray, deriv: int, *, window: int = 21, order:
             continue
         at = np.flatnonzero(half == h)
         if at.size:
-            c = _savgol_dot(2 * h + 1, int(order), int(deriv))
+            c = _coeffs(2 * h + 1, order, deriv=deriv, use="dot")
             out[at] = pos[at[:, None] + np.arange(-h, h + 1)[None, :]] @ c
     return out
 
@@ -143,7 +144,7 @@ def smoothed_velocity_rows(pos: np.ndarray, lengths: np.ndarray, *, window: int 
     for h in range(1, window // 2 + 1):
         r, c = np.nonzero(half == h)
         if r.size:
-            out[r, c] = _windows(pos, r, c, h) @ _savgol_dot(2 * h + 1, min(order, 2 * h), 1)
+            out[r, c] = _windows(pos, r, c, h) @ _coeffs(2 * h + 1, min(order, 2 * h), deriv=1, use="dot")
     r, c = np.nonzero((half == 0) & (idx == 0) & (k > 1))
     out[r, c] = pos[r, c + 1] - pos[r, c]
     r, c = np.nonzero((half == 0) & (idx == k - 1) & (idx > 0))
@@ -170,7 +171,7 @@ def smoothed_derivative_rows(pos: np.ndarray, lengths: np.ndarray, deriv: int, *
             continue
         r, c = np.nonzero(half == h)
         if r.size:
-            out[r, c] = _windows(pos, r, c, h) @ _savgol_dot(2 * h + 1, int(order), int(deriv))
+            out[r, c] = _windows(pos, r, c, h) @ _coeffs(2 * h + 1, order, deriv=deriv, use="dot")
     return out
 
 
