@@ -114,6 +114,9 @@ def _save_animation(anim: Animation, path: Path, say: Callable[[str], None]) -> 
 
     say(f"figure: {path.name}")
     fig, animation = anim.draw()
+    # the writer renders each frame itself (savefig); skip the second full draw matplotlib's save loop
+    # requests per frame (draw_idle), which drew every frame twice (the same pixels)
+    fig.canvas.draw_idle = lambda *a, **k: None
     try:
         with atomic_path(path) as tmp:
             animation.save(tmp, writer=PillowWriter(fps=anim.fps), progress_callback=_frames(path.name, say))

@@ -276,7 +276,8 @@ def train_bc(merges: Sequence[Merge], config: BCConfig = BCConfig(), *, progress
     Returns the policy of the epoch with the lowest validation loss and its errors on all three
     sides of the split (in ft/frame, every row of the validation and test merges).
     """
-    import torch
+    with heartbeat("training BC: loading torch", enabled=progress):  # seconds on a busy machine
+        import torch
 
     t0 = time.perf_counter()
     ids = [m.merge_id for m in merges]
