@@ -27,7 +27,8 @@ filter's scene at that state: every world vehicle within the scene radius):
   only after state 0: entering at the upstream edge in closed traffic, at their first record in
   replay), ``driven`` (closed: drove by IDM at some point), ``ghost_frames`` (states at which a
   world vehicle sat on the human's own car; 0 when every ghost was recognised), ``saturated_steps``
-  (steps whose motion the vehicle limits changed).
+  (the ego's steps whose motion the vehicle limits changed), ``world_saturated_steps`` (closed: the
+  IDM steps of the world's vehicles that the same limits changed, summed over them).
 - ``end_x_ft``: the ego's lateral position at its last state.
 - filter: ``fallback_steps`` (steps with status FALLBACK), ``filter_steps`` (modified steps),
   ``filter_share`` (of the steps), ``activated`` (at least one), ``mean_correction`` /
@@ -200,6 +201,7 @@ def episode_metrics(rollout: Rollout) -> pd.DataFrame:
         "end_x_ft": r.ego_x[np.arange(n), r.steps], "start_conflict": r.start_conflict,
         **_conflicts(r, pw),
         "vehicles": seen.sum(1), "boundary_entries": r.boundary_entry.sum(1), "driven": r.driven.sum(1),
+        "world_saturated_steps": (np.zeros(n, int) if r.world_saturated is None else r.world_saturated.sum(1)),
         "ghost_frames": r.ghost_frames,
         **_filter_columns(r),
         "min_lon_acc": _rowwise(mo["lon_acc"], np.min), "max_lon_acc": _rowwise(mo["lon_acc"], np.max),
@@ -253,6 +255,7 @@ def summarize(episodes: pd.DataFrame, *, subsets: dict[str, Sequence[str]] | Non
                 "ghost_frames": int(g.ghost_frames.sum()),
                 "saturated_steps": int(g.saturated_steps.sum()),
                 "saturated_episodes": int((g.saturated_steps > 0).sum()),
+                "world_saturated_steps": int(g.world_saturated_steps.sum()),
                 "fallback_steps": int(g.fallback_steps.sum()),
                 "ttc_below_1.5_pct": 100.0 * float((g.min_ttc_s < 1.5).mean()),
                 "ttc_below_3.0_pct": 100.0 * float((g.min_ttc_s < 3.0).mean()),

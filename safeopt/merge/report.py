@@ -12,6 +12,7 @@ import pandas as pd
 from safeopt.merge.experiment import THESIS_REFERENCE
 from safeopt.merge.rollout import Rollout
 from safeopt.merge.world.fill import REGION_FT, is_synthetic
+from safeopt.merge.world.limits import VehicleLimits, limit_violations
 
 __all__ = [
     "SUMMARY_COLUMNS",
@@ -39,8 +40,8 @@ SUMMARY_COLUMNS = (
 #: Columns of the world audit (per traffic mode and policy).
 AUDIT_COLUMNS = (
     "policy", "traffic", "vehicles_per_episode", "boundary_entries", "driven_vehicles", "ghost_frames",
-    "saturated_steps", "saturated_episodes", "collided_created", "collided_appeared", "unsafe_distance_created",
-    "unsafe_distance_appeared", "unsafe_ttc_created", "unsafe_ttc_appeared",
+    "saturated_steps", "saturated_episodes", "world_saturated_steps", "collided_created", "collided_appeared",
+    "unsafe_distance_created", "unsafe_distance_appeared", "unsafe_ttc_created", "unsafe_ttc_appeared",
 )
 
 
@@ -162,9 +163,32 @@ def traffic_fill_markdown(fill_summary: pd.DataFrame, density: pd.DataFrame, *, 
     return "\n".join(lines)
 
 
+def _recorded_motion(r: Rollout, i: int, trk: int, t: int, span: int = 3) -> tuple[str, float]:
+    """The limits of :class:`~safeopt.merge.world.limits.VehicleLimits` that track ``trk``'s recorded motion
+    exceeds within ``span`` states of state t in episode i (its positions as the replayed world shows them,
+    frame to frame), and its largest lateral acceleration there, ft/s^2."""
+    pos = []
+    for s in range(max(0, t - span), min(r.near["x"].shape[2], t + span + 1)):
+        j = np.flatnonzero((r.near["track"][i, :, s] == trk) & r.near["present"][i, :, s])
+        pos.append((r.near["x"][i, j[0], s], r.near["y"][i, j[0], s]) if j.size else (np.nan, np.nan))
+    steps = np.diff(np.asarray(pos, float), axis=0)
+    ok = np.isfinite(steps).all(axis=1)
+    pairs = np.flatnonzero(ok[:-1] & ok[1:])
+    if pairs.size == 0:
+        return "", float("nan")
+    prev, nxt = steps[pairs], steps[pairs + 1]
+    bad = limit_violations(prev, nxt, VehicleLimits())
+    names = ", ".join(k for k, v in bad.items() if v.any())
+    return names, round(float(np.max(np.abs(nxt[:, 0] - prev[:, 0])) / 0.01), 1)
+
+
 def human_collisions(rollout: Rollout, tracks) -> pd.DataFrame:
     """The recorded human row's overlaps, one row per episode: the track, its kind, the step, and by
-    how much the boxes overlap laterally and longitudinally there (ft)."""
+    how much the boxes overlap laterally and longitudinally there (ft); where the other's width comes
+    from (measured: a merging car's own rows; default: the 6 ft of every target-lane car); and which
+    vehicle limits the other's recorded motion exceeds within 3 frames of it, with its largest lateral
+    acceleration there (ft/s^2; :func:`_recorded_motion`): a recorded track beyond the limits is video
+    tracking, not a motion a car can make."""
     r = rollout
     rows = []
     for i in np.flatnonzero(r.human_collided):
@@ -178,10 +202,13 @@ def human_collisions(rollout: Rollout, tracks) -> pd.DataFrame:
         lat = 0.5 * (W + r.ego_width[i]) - abs(x - r.ego_x[i, t])
         lon = min(y, r.ego_y[i, t]) - max(y - L, r.ego_y[i, t] - r.ego_length[i])
         kind = "merging car" if tracks.kind[trk] == 0 else "target-lane car"
+        beyond, lat_acc = _recorded_motion(r, i, trk, t)
         rows.append((r.merge_ids[i], t, trk, kind, round(float(lat), 3), round(float(lon), 2),
-                     round(float(r.ego_x[i, t]), 2), round(float(x), 2), float(r.ego_width[i]), float(W)))
+                     round(float(r.ego_x[i, t]), 2), round(float(x), 2), float(r.ego_width[i]), float(W),
+                     "measured" if tracks.kind[trk] == 0 else "default", beyond or "none", lat_acc))
     return pd.DataFrame(rows, columns=["merge_id", "step", "track", "kind", "lateral_overlap_ft",
-                                       "longitudinal_overlap_ft", "human_x", "other_x", "human_width", "other_width"])
+                                       "longitudinal_overlap_ft", "human_x", "other_x", "human_width", "other_width",
+                                       "other_width_source", "other_beyond_limits", "other_max_lat_acc_ft_s2"])
 
 
 def human_collisions_markdown(table: pd.DataFrame) -> str:
@@ -193,6 +220,10 @@ def human_collisions_markdown(table: pd.DataFrame) -> str:
         "Each is the recording as it is: side by side, the two boxes overlap laterally by a fraction of a foot "
         "while the human drives on or next to the lane line, so the recorded positions and the widths (the "
         "merging cars' from NGSIM, the target-lane cars' the 6 ft default) decide it; no car ran into another.",
+        "`other_width_source`: measured (a merging car's own rows) or the 6 ft default of a target-lane car, "
+        "which no record measures; `other_beyond_limits`: the vehicle limits that the other's recorded motion "
+        "exceeds within 3 frames of the overlap (docs/merging.md, \"Vehicle limits\"; a lateral acceleration of "
+        "several g is video tracking, not a motion a car makes), with its largest lateral acceleration there.",
         "", md_table(table), "",
     ]
     return "\n".join(lines)

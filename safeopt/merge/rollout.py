@@ -44,8 +44,9 @@ class Rollout:
     ``world_track``, ``world_kind``, ``entry_state`` (-1 never present before the end), ``entry_distance``
     (ft) and ``entry_ttc`` (s): the ego's distance and TTC when it first was present (its velocity
     then the ego's last displacement), ``boundary_entry``, ``driven`` (closed: drove
-    by IDM at some point). ``ghost_frames`` (n,): recorded frames at which a world vehicle's track sat
-    on the human's own car (0 when every ghost was recognised; closed traffic: its planned state).
+    by IDM at some point), ``world_saturated`` (closed: its IDM steps that the vehicle limits changed,
+    :func:`~safeopt.merge.world.idm.idm_step`). ``ghost_frames`` (n,): recorded frames at which a world
+    vehicle's track sat on the human's own car (0 when every ghost was recognised; closed traffic: its planned state).
     ``start_conflict`` (n,): a box overlapped at state 0. ``human_x``, ``human_y`` (n, H + 1).
     """
 
@@ -85,6 +86,7 @@ class Rollout:
     human_x: np.ndarray
     human_y: np.ndarray
     wall_seconds: float = 0.0
+    world_saturated: np.ndarray | None = None
 
     @property
     def n(self) -> int:
@@ -131,6 +133,7 @@ class RolloutRecorder:
         self.entry_distance = np.full((n, K), np.inf)
         self.entry_ttc = np.full((n, K), np.inf)
         self.driven = np.zeros((n, K), bool)
+        self.world_saturated = np.zeros((n, K), int)
         self.ghost_frames = np.zeros(n, int)
         self.start_conflict = np.zeros(n, bool)
 
@@ -239,4 +242,5 @@ class RolloutRecorder:
             boundary_entry=seen & (self.entry_state > 0), driven=self.driven & seen,
             ghost_frames=self.ghost_frames, start_conflict=self.start_conflict,
             human_x=w.human_x[:, :H1], human_y=w.human_y[:, :H1], wall_seconds=wall_seconds,
+            world_saturated=np.where(seen, self.world_saturated, 0),
         )

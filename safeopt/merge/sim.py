@@ -208,6 +208,7 @@ class ClosedLoop:
     def finish(self) -> RolloutRecorder:
         """The recorder, with the world's IDM bookkeeping copied in (call once the loop is done)."""
         self.rec.driven[:] = self.state["driven"]
+        self.rec.world_saturated[:] = self.state["saturated"]
         return self.rec
 
 

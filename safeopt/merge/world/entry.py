@@ -74,8 +74,9 @@ def _solve_frame(cand, y_next, act, rec, X, Y_f, Y_next, L, W, s_star, s0):
     ref = np.where(np.isnan(Y_next), Y_f, Y_next)
     ahead = lat & (ref[None, :] > y_next[:, None])
     behind = lat & (ref[None, :] < y_next[:, None]) & rec[None, :]
-    gap_next = np.where(np.isnan(Y_next)[None, :], np.inf,
-                        Y_next[None, :] - L[None, :] - y_next[:, None])
+    # a vehicle ahead with no state at f + 1 (its records end at f) is measured at f, like its order:
+    # an infinite gap there made the blend jump to the full s* behind it (a lead-in teleport)
+    gap_next = ref[None, :] - L[None, :] - y_next[:, None]
     gap_next = np.maximum(gap_next, 0.0)
     soft = np.minimum(s_star[act][:, None], gap_next + LEAD_IN_CLOSING_FT)
     hard = np.minimum(s0, gap_next)
@@ -117,6 +118,7 @@ def _file_lead_ins(tracks: Tracks, ids: np.ndarray, idm: IDMParams, entry_y: flo
     xF = tracks.x[starts]
     L, W = tracks.length[ids], tracks.width[ids]
     s_star = idm.desired_gap(10.0 * vF, np.zeros_like(vF))
+    v_max = np.inf if idm.limits is None else idm.limits.max_speed * idm.limits.frame_s  # ft/frame
     alive = np.zeros(ids.size, bool)
     for f in range(f_hi - 1, f_lo - 1, -1):
         r = f - f_lo
@@ -131,6 +133,7 @@ def _file_lead_ins(tracks: Tracks, ids: np.ndarray, idm: IDMParams, entry_y: flo
         y = _solve_frame(y_next - vF[act], y_next, loc, rec[r, cols], X[r, cols], Y[r, cols], Y[r + 1, cols],
                          L[cols], W[cols], s_star[cols], idm.min_gap_ft)
         y = np.minimum(y, y_next)  # never backwards
+        y = np.maximum(y, y_next - v_max)  # never faster than the vehicle limits' top speed: no jump
         keep = y >= entry_y
         Y[r, act[keep]] = y[keep]
         alive[act[~keep]] = False

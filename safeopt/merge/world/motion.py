@@ -20,7 +20,7 @@ from __future__ import annotations
 import numpy as np
 
 from safeopt.merge.scene import VehicleBatch
-from safeopt.merge.world.idm import IDMParams, idm_acceleration
+from safeopt.merge.world.idm import IDMParams, idm_step
 from safeopt.merge.world.nearby import leaders
 from safeopt.merge.world.traffic import EXIT_Y_FT, LANE_KEEP_STEP_FT, EpisodeWorld, lane_centre
 
@@ -35,6 +35,7 @@ def initial_state(world: EpisodeWorld) -> dict[str, np.ndarray]:
     state = {k: p[k] for k in ("x", "y", "vx", "vy", "present")}
     state["driven"] = np.zeros(p["x"].shape, bool)
     state["v0"] = np.zeros(p["x"].shape)
+    state["saturated"] = np.zeros(p["x"].shape, int)
     return state
 
 
@@ -44,6 +45,7 @@ def advance(world: EpisodeWorld, t: int, state: dict, ego: VehicleBatch, idm: ID
     plan = world.planned(t + 1)
     nxt = {k: plan[k] for k in ("x", "y", "vx", "vy", "present")}
     nxt["driven"], nxt["v0"] = state["driven"].copy(), state["v0"].copy()
+    nxt["saturated"] = state["saturated"].copy()
     live = np.flatnonzero(ego.present)
     if not world.config.closed or live.size == 0:
         return nxt
@@ -79,16 +81,24 @@ def _closed_step(world: EpisodeWorld, t: int, state: dict, plan: dict, ego: Vehi
     newly = cur & ~state["driven"] & (react | ~plan["in_plan"])
     v0 = np.where(newly, np.maximum(v, 1.0) if idm.desired_speed_ft_s is None else idm.desired_speed_ft_s,
                   state["v0"])
+    if idm.limits is not None:
+        v0 = np.minimum(v0, idm.limits.max_speed)
     driven = state["driven"] | newly
-    acc = idm_acceleration(idm, v, v0, np.where(has, gap, np.inf), v_lead)
-    v_new = np.maximum(v + acc * _DT, 0.0)
-    y_new = state["y"] + 0.5 * (v + v_new) * _DT
-    to_centre = np.clip(lane_centre(state["x"]) - state["x"], -LANE_KEEP_STEP_FT, LANE_KEEP_STEP_FT)
-    nxt["x"] = np.where(driven, state["x"] + to_centre, nxt["x"])
-    nxt["y"] = np.where(driven, y_new, nxt["y"])
-    nxt["vx"] = np.where(driven, to_centre, nxt["vx"])
-    nxt["vy"] = np.where(driven, v_new * _DT, nxt["vy"])
-    leave = y_new - length >= EXIT_Y_FT
+    # IDM with lane keeping, held to the vehicle limits (idm_step), for the driven vehicles present
+    d = np.flatnonzero((driven & cur).ravel())
+    saturated = np.zeros(driven.shape, bool)
+    if d.size:
+        x, y = state["x"].ravel()[d], state["y"].ravel()[d]
+        to_centre = np.clip(lane_centre(x) - x, -LANE_KEEP_STEP_FT, LANE_KEEP_STEP_FT)
+        prev = np.stack([state["vx"].ravel()[d], state["vy"].ravel()[d]], axis=1)
+        step, sat = idm_step(idm, prev, to_centre, v0.ravel()[d], np.where(has, gap, np.inf).ravel()[d],
+                             v_lead.ravel()[d])
+        np.put(saturated, d, sat)
+        for k, base, s in (("x", x, step[:, 0]), ("y", y, step[:, 1]), ("vx", 0.0, step[:, 0]),
+                           ("vy", 0.0, step[:, 1])):
+            np.put(nxt[k], d, base + s)
+    leave = nxt["y"] - length >= EXIT_Y_FT
     nxt["present"] = np.where(driven, cur & ~leave & (t + 1 <= last[:, None]), nxt["present"])
     nxt["driven"], nxt["v0"] = driven, v0
+    nxt["saturated"] = state["saturated"] + saturated
     return nxt
