@@ -179,3 +179,38 @@ def test_the_distance_rows_hold_when_the_others_brake_or_accelerate_at_their_lim
 def test_robust_others_must_be_a_bool():
     with pytest.raises(ModelError, match="robust_others"):
         QPFilterConfig(robust_others="yes")
+
+
+@pytest.mark.parametrize("rate, moved", [((0.0, 1.0), False), (0.0, False), (1.0, True)])
+def test_the_robust_rate_sets_how_far_beside_a_car_the_ego_is_held(rate, moved):
+    # a target-lane car beside the ego at its speed, 5 ft of lateral clearance, BC keeping both: the worst
+    # case (the car accelerating laterally at its limit) keeps more than d_safe = 4 ft, so the default
+    # (no lateral robust rate) leaves a_bc alone; a robust rate on the lateral axis as well holds the ego
+    # d_safe + margin / gamma = 7.2 ft away and pushes it right
+    ego = vb([63.0], [500.0], vy=4.0)
+    beside = vb([63.0 - 6.0 - 5.0], [505.0], vy=4.0)
+    scene = scene_of(ego, beside, lane=6)
+    a_bc = np.array([[0.0, 4.0]])
+    cfg = QPFilterConfig(robust_rate=rate)
+    out = QPSafetyFilter(cfg)(scene, a_bc)
+    assert bool(out.modified[0]) == moved
+    if moved:
+        assert out.action[0, 0] > 0.0  # away from the car
+    dt2 = LIMITS.frame_s ** 2
+    worst = vb([63.0 - 6.0 - 5.0 + LIMITS.lateral_accel * dt2], [509.0])
+    assert box_distance(vb([63.0 + out.action[0, 0]], [500.0 + out.action[0, 1]]), worst)[0] >= cfg.d_safe
+
+
+def test_the_default_robust_rate_keeps_the_whole_rate_behind_a_braking_car():
+    cons = build_constraints(scene_of(vb([56.0], [500.0], vy=4.0), vb([56.0], [500.0 + 9.0 + 15.0], vy=4.0), lane=5),
+                             np.array([[0.0, 4.0]]), QPFilterConfig())
+    # ego behind the car: the longitudinal face's row asks the worst case (the car braking at 0.249 ft/frame^2)
+    # for the constant-velocity barrier's whole requirement
+    assert cons.required[0, 0] == pytest.approx(4.0 + 0.95 * (9.0 - 4.0))
+    assert cons.offset[0, 0] == pytest.approx(9.0 + 4.0 - LIMITS.brake * 0.01)  # for a = 0: the ego stays
+
+
+@pytest.mark.parametrize("bad", ["yes", True, -0.1, 1.5, (0.0,), (0.0, 2.0), (0.0, 0.5, 1.0)])
+def test_robust_rate_must_be_in_the_unit_interval(bad):
+    with pytest.raises(ModelError, match="robust_rate"):
+        QPFilterConfig(robust_rate=bad)

@@ -49,6 +49,20 @@ class QPFilterConfig:
         subtracting from the row's offset the most it can close on the row's half-plane in one frame
         (docs/qp_filter.md, "Vehicle limits"). False: the others at constant velocity. No effect
         with ``limits=None``.
+    robust_rate:
+        With ``robust_others``, the share in [0, 1] of the barrier's rate that the worst case over the
+        others' admissible motions keeps, per axis of the robust margin: a number (both axes) or the
+        pair (lateral, longitudinal). A row asks its worst-case offset for
+        ``max(d_safe, required - (1 - rho_lat) m_lat - (1 - rho_lon) m_lon)``, ``required`` the
+        constant-velocity barrier's ``d_safe + (1 - gamma) h_now`` and ``m_lat``, ``m_lon`` the lateral
+        and longitudinal parts of the robust margin. 0: the worst case keeps ``d_safe`` (the one-step
+        guarantee) and the prediction keeps the rate; 1: the worst case keeps the whole rate too, which
+        holds the ego ``d_safe + m / gamma`` away from a car moving at its own speed (7.2 ft beside it,
+        9.0 ft behind it with the default limits and gamma). Default (0, 1): behind a car that may
+        brake at the limit the whole rate (the ego keeps the spare distance to brake with it), beside
+        one only the one-step guarantee (a lateral rate as well keeps the ego 7.2 ft right of every
+        target-lane car it passes, and it fails to merge). Chosen on the training merges
+        (docs/qp_filter.md, "Vehicle limits"). No effect without ``robust_others``.
     weight:
         (w_x, w_y): the diagonal of W.
     soft_penalty:
@@ -117,6 +131,7 @@ class QPFilterConfig:
     rate_limit: tuple[float, float] | None = None
     limits: VehicleLimits | None = VehicleLimits()
     robust_others: bool = True
+    robust_rate: float | tuple[float, float] = (0.0, 1.0)
     weight: tuple[float, float] = (1.0, 1.0)
     soft_penalty: float = 1e6
     emergency_brake: float = 0.25
@@ -164,7 +179,18 @@ class QPFilterConfig:
             positive("weight", v)
         if not isinstance(self.robust_others, (bool, np.bool_)):
             raise ModelError(f"QPFilterConfig.robust_others must be True or False, got {self.robust_others!r}")
+        rates = self.robust_rate if isinstance(self.robust_rate, (tuple, list)) else (self.robust_rate,) * 2
+        if len(rates) != 2 or any(isinstance(r, (bool, np.bool_)) or not isinstance(r, (int, float, np.integer,
+                                  np.floating)) or not (0.0 <= r <= 1.0) for r in rates):
+            raise ModelError("QPFilterConfig.robust_rate must be a number in [0, 1] or a pair of them (lateral, "
+                             f"longitudinal), got {self.robust_rate!r}")
         if self.limits is not None and not isinstance(self.limits, VehicleLimits):
             raise ModelError("QPFilterConfig.limits must be a VehicleLimits or None (no vehicle limits), got "
                              f"{type(self.limits).__name__}")
+
+    @property
+    def robust_rates(self) -> tuple[float, float]:
+        """``robust_rate`` as the pair (lateral, longitudinal)."""
+        r = self.robust_rate
+        return (float(r[0]), float(r[1])) if isinstance(r, (tuple, list)) else (float(r), float(r))
 

@@ -139,7 +139,12 @@ def _distance_rows(scene: Scene, a_bc: np.ndarray, config: QPFilterConfig):
             corner = outside & (np.abs(tx) > 1e-12) & (np.abs(ty) > 1e-12)
             axis_side = np.select([tx < -0.5, tx > 0.5, ty < -0.5], [0, 1, 2], 3)
             kind = np.where(corner, 4, np.where(outside, axis_side, kind))
-        off = off - _robust_margin(nx, ny, config)
+        m_lat, m_lon = _robust_margin(nx, ny, config)
+        off = off - m_lat - m_lon  # the worst case over the others' admissible motions (0: constant velocity)
+        # the worst case keeps d_safe and, per axis, the share robust_rate of the barrier's rate (1: the
+        # whole rate, which holds the ego d_safe + margin / gamma away from a car at its speed)
+        rho_lat, rho_lon = config.robust_rates
+        required = np.maximum(d, required - (1.0 - rho_lat) * m_lat - (1.0 - rho_lon) * m_lon)
         normal[:, r] = np.where(p[:, None], np.stack([nx, ny], axis=1), 0.0)
         offset[:, r] = np.where(p, off, np.inf)
         side[:, r] = np.where(p, kind, -1)
@@ -152,17 +157,18 @@ def _distance_rows(scene: Scene, a_bc: np.ndarray, config: QPFilterConfig):
     return G, h, normal, offset, side, dist_now, req, present
 
 
-def _robust_margin(nx: np.ndarray, ny: np.ndarray, config: QPFilterConfig) -> np.ndarray | float:
+def _robust_margin(nx: np.ndarray, ny: np.ndarray, config: QPFilterConfig):
     """The most a vehicle can close on the row's half-plane (unit normal (nx, ny), outward from the
     vehicle's box towards the ego) in one frame beyond its constant-velocity prediction, when it
-    changes its displacement within the vehicle limits: longitudinally by -brake dt^2 to +accel dt^2,
-    laterally by +-lateral_accel dt^2 (ft). 0 with ``robust_others`` off or without limits."""
+    changes its displacement within the vehicle limits: laterally by +-lateral_accel dt^2, longitudinally
+    by -brake dt^2 to +accel dt^2: ``(lateral part, longitudinal part)``, ft, each (n,) (their sum is the
+    margin). (0, 0) with ``robust_others`` off or without limits."""
     lim = config.limits
     if not config.robust_others or lim is None:
-        return 0.0
+        return 0.0, 0.0
     dt2 = lim.frame_s ** 2
     lat = lim.lateral_accel * dt2
-    return np.abs(nx) * lat + np.maximum(ny * lim.accel * dt2, -ny * lim.brake * dt2)
+    return np.abs(nx) * lat, np.maximum(ny * lim.accel * dt2, -ny * lim.brake * dt2)
 
 
 def _gap_active(scene: Scene, config: QPFilterConfig) -> np.ndarray:
