@@ -13,6 +13,8 @@ from safeopt.merge.world.limits import VehicleLimits, admissible_step
 __all__ = ["IDMParams", "idm_acceleration", "idm_step"]
 
 _FT_PER_M = 1.0 / 0.3048
+#: A change of IDM's step below this (ft/frame) is rounding, not a saturation by the limits.
+_ROUNDING_FT = 1e-9
 
 
 @dataclass(frozen=True)
@@ -74,7 +76,8 @@ def idm_step(p: IDMParams, prev_step: np.ndarray, lateral: np.ndarray, v0: np.nd
     ``v0``, ``gap``, ``v_lead`` (m,) as in :func:`idm_acceleration` (ft/s, ft). IDM's displacement is
     ``(lateral, max(v + a dt, 0) dt)``; the result is the nearest admissible one after ``prev_step``
     (:func:`~safeopt.merge.world.limits.admissible_step`; unchanged with ``p.limits`` None):
-    ``(step (m, 2) ft/frame, saturated (m,) bool)``, saturated where the limits changed it.
+    ``(step (m, 2) ft/frame, saturated (m,) bool)``, saturated where the limits changed it by more
+    than 1e-9 ft/frame.
     """
     prev = np.asarray(prev_step, float)
     v = prev[:, 1] / frame_s
@@ -82,4 +85,7 @@ def idm_step(p: IDMParams, prev_step: np.ndarray, lateral: np.ndarray, v0: np.nd
     want = np.stack([np.asarray(lateral, float), np.maximum(v + acc * frame_s, 0.0) * frame_s], axis=1)
     if p.limits is None or want.shape[0] == 0:
         return want, np.zeros(want.shape[0], bool)
-    return admissible_step(prev, want, p.limits)
+    step, _ = admissible_step(prev, want, p.limits)
+    # saturated where the limits moved IDM's step by more than rounding (IDM braking at exactly the
+    # braking limit is admissible: the clip moves it by 1e-16 ft, not a saturation)
+    return step, np.any(np.abs(step - want) > _ROUNDING_FT, axis=1)
