@@ -207,7 +207,7 @@ def test_real_closed_world_lead_ins_never_overlap(real):
             assert pairs.sum() <= 5  # the recording's own overlaps (replay: 5 pairs)
     # a lead-in never moves faster than the vehicle limits' top speed (no jump); where a recorded car that
     # came across into the lane leaves it no room, it passes through that car for a few frames instead of
-    # jumping behind it (23 pair-states of 280 x 651, measured)
+    # jumping behind it (23 pairs over all 280 x 651 states, all at the first state of 18 episodes, measured)
     assert stacked <= 30
 
 
