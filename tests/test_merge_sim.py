@@ -204,11 +204,14 @@ def test_real_closed_world_lead_ins_never_overlap(real):
         pairs, on_lead_in = overlapping_pairs(world, s)
         stacked += int(on_lead_in.sum())
         if s == 0:
-            assert pairs.sum() <= 5  # the recording's own overlaps (replay: 5 pairs)
+            assert (pairs - on_lead_in).sum() <= 5  # the recording's own overlaps (replay: 5 pairs)
     # a lead-in never moves faster than the vehicle limits' top speed (no jump); where a recorded car that
-    # came across into the lane leaves it no room, it passes through that car for a few frames instead of
-    # jumping behind it (23 pairs over all 280 x 651 states, all at the first state of 18 episodes, measured)
-    assert stacked <= 30
+    # came across into the lane leaves it no room, it passes through that car for the frames it needs
+    # instead of jumping behind it: 5,194 overlapping pair-states over all 280 x 651 states (measured;
+    # before the cap 0, with 1,204 lead-in steps above the top speed, up to 93 ft/frame)
+    assert stacked <= 5300
+    li = lead_ins(tracks)
+    assert li.vy[:-1].max() <= VehicleLimits().max_speed * 0.1 + 1e-9
 
 
 def test_a_track_first_recorded_at_the_edge_has_no_lead_in():
