@@ -8,7 +8,7 @@ import pytest
 
 from safeopt.cli import gridworld as cli
 from safeopt.errors import ModelError
-from safeopt.safety.experiment import TABLE_COLUMNS, default_forbidden, run_gridworld_experiment
+from safeopt.experiments.gridworld_safety import TABLE_COLUMNS, default_forbidden, run_gridworld_experiment
 
 
 @pytest.fixture(scope="module")
@@ -21,12 +21,12 @@ def test_experiment_guarantees_hold_on_10x10(exp10):
     F = e.grid.forbidden_mask
     assert F.sum() == len(default_forbidden(10)) >= 4
     assert np.all(e.mdp.d0[F | e.unsafe["reach"].mask] == 0)  # starts are safe
-    x_il = e.certificates["imitation (l1 LP)"].failure_probability
+    x_il = e.reports["imitation (l1 LP)"].failure_probability
     for d in ("one-step", "reach"):
-        x_cert = e.certificates[f"certified switching ({d})"].failure_probability
+        x_cert = e.reports[f"certified switching ({d})"].failure_probability
         assert np.all(x_cert <= x_il + 1e-9)  # Theorem 6a, from every start
-    assert e.certificates["safe_imitation_lp"].failure_from_d0 <= e.delta + 1e-10
-    assert e.certificates["pi_safe"].failure_from_d0 <= min(c.failure_from_d0 for c in e.certificates.values()) + 1e-12
+    assert e.reports["safe_imitation_lp"].failure_from_d0 <= e.delta + 1e-10
+    assert e.reports["pi_safe"].failure_from_d0 <= min(c.failure_from_d0 for c in e.reports.values()) + 1e-12
     rows = {r.policy: r for r in e.rows}
     assert rows["expert"].rel_value_error == 0.0
     assert all(r.proper for r in e.rows)
@@ -60,7 +60,13 @@ def test_cli_help_and_reproduce_stage(tmp_path, capsys):
     assert "thesis section 4.3" in capsys.readouterr().out
     args = parser.parse_args(["gridworld", "--sizes", "5", "--out", str(tmp_path)])
     assert args.func is cli.run and args.delta == 0.05
-    cli.reproduce_stage(tmp_path, quick=True)
+    from safeopt.cli import reproduce
+    from safeopt.cli.output import run_experiment
+
+    config, experiment = dict((f, s) for _, f, s in reproduce.STAGES)["gridworld"](True)
+    assert config.quick and config.grid_sizes == (5,)
+    assert run_experiment(experiment, out=tmp_path / "stage", force=False, command="gridworld", args=config) == 0
+    tmp_path = tmp_path / "stage"
     for name in ("rewards", "policies", "values", "failure"):
         assert (tmp_path / f"gridworld_5x5_{name}.png").stat().st_size > 1000
     with open(tmp_path / "gridworld_safety.csv") as fh:

@@ -20,18 +20,22 @@ import argparse
 from pathlib import Path
 
 from safeopt.cli.args import positive_int
+from safeopt.cli.text import plain
 
 
 def register(sub) -> None:
     p = sub.add_parser("sweep", help="choose filter parameters on training merges, report on held-out ones",
-                       description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+                       description=plain(__doc__), formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("config", type=Path, help="the sweep's TOML file")
     p.add_argument("--out", type=Path, default=None, help="results store (default: results/sweep/<config name>)")
-    p.add_argument("--data", type=Path, default=None, help="folder with df1.csv, df2.csv, df3.csv")
+    p.add_argument("--data", type=Path, default=None,
+                   help="folder with df1.csv, df2.csv, df3.csv (default: the lookup of safeopt data where)")
     p.add_argument("--executor", choices=("serial", "process", "ray"), default="serial",
-                   help="serial (default), a local process pool, or Ray tasks")
-    p.add_argument("--workers", type=positive_int, default=None, help="workers of process / local Ray (default: CPUs)")
-    p.add_argument("--address", default=None, help="with --executor ray: an existing cluster's address")
+                   help="serial, a local process pool, or Ray tasks (default: serial)")
+    p.add_argument("--workers", type=positive_int, default=None,
+                   help="workers of process / local Ray (default: the CPUs)")
+    p.add_argument("--address", default=None,
+                   help="with --executor ray: an existing cluster's address (default: a local Ray)")
     p.add_argument("--no-progress", action="store_true", help="no progress lines")
     p.set_defaults(func=run)
 
@@ -50,16 +54,16 @@ def _bc(merges, store, config, checksums):
 
 def run(args) -> int:
     import json
+    import time
 
     import matplotlib
 
     matplotlib.use("Agg")
-    import time
-
-    import matplotlib.pyplot as plt
+    import pandas as pd
 
     from safeopt.cli.output import MANIFEST, _manifest
-    from safeopt.files import atomic_path, write_text_atomic
+    from safeopt.experiments.report import Figure, Report, write_report
+    from safeopt.files import write_text_atomic
     from safeopt.merge.bc import split_by_merge
     from safeopt.merge.data import data_checksums, load_merges, locate_data
     from safeopt.sweep import report, select
@@ -86,20 +90,14 @@ def run(args) -> int:
     front = select.front(frame, config.traffic)
     overrides = json.loads(frame.set_index("trial").loc[chosen, "config"])
     test = {"selected": evaluate(context, overrides)[0], "default": evaluate(context, {})[0]}
-    with atomic_path(out / "test.csv") as tmp:
-        import pandas as pd
-
-        pd.DataFrame([{"which": k, "trial": chosen if k == "selected" else 0, **v} for k, v in test.items()]
-                     ).to_csv(tmp, index=False)
-    write_text_atomic(out / "selected.json", json.dumps({"trial": chosen, "config": overrides}, indent=2) + "\n")
-    with atomic_path(out / "front.csv") as tmp:
-        front.to_csv(tmp, index=False)
-    fig = report.front_figure(front, chosen)
-    with atomic_path(out / "front.png") as tmp:
-        fig.savefig(tmp, dpi=110)
-    plt.close(fig)
-    write_text_atomic(out / "report.md", report.report_markdown(config, frame, chosen, test, context, kfold=folds,
-                                                                front=front))
+    results = Report(
+        tables={"test.csv": pd.DataFrame([{"which": k, "trial": chosen if k == "selected" else 0, **v}
+                                          for k, v in test.items()]),
+                "front.csv": front},
+        texts={"selected.json": json.dumps({"trial": chosen, "config": overrides}, indent=2) + "\n",
+               "report.md": report.report_markdown(config, frame, chosen, test, context, kfold=folds, front=front)},
+        figures={"front.png": Figure(lambda: report.front_figure(front, chosen), dpi=110, tight=False)})
+    write_report(results, out)
     from safeopt.cli.output import RunFolder
 
     record = RunFolder(path=out, final=out, previous=None, record={"data": {"folder": str(folder),

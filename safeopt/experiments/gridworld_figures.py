@@ -1,7 +1,7 @@
 """Figures of the gridworld safety experiment (thesis figures 6-8), built on :mod:`safeopt.plots.grid`.
 
-Each function takes a :class:`~safeopt.safety.experiment.GridSafetyExperiment` and returns a matplotlib
-figure (Agg backend); only the CLI and the example save them (:func:`safeopt.plots.grid.save_figure`).
+Each function takes a :class:`~safeopt.experiments.gridworld_safety.GridSafetyExperiment` and returns a matplotlib
+figure (Agg backend); :func:`safeopt.experiments.report.write_report` and the example save them.
 """
 
 from __future__ import annotations
@@ -51,7 +51,7 @@ def failure_figure(exp, keys=("imitation (l1 LP)", "switching (reach)", "certifi
     """Beyond the thesis: the exact probability of ever entering a forbidden cell from each start cell."""
     fig, axes = new_figure(len(keys))
     for ax, key in zip(axes, keys):
-        c = exp.certificates[key]
+        c = exp.reports[key]
         draw_values(ax, exp.grid, c.failure_probability, title=f"P(fail) {key}\nfrom d0: {c.failure_from_d0:.4f}",
                     cmap="Reds")
     return fig
