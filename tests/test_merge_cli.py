@@ -68,7 +68,8 @@ def test_merge_command_writes_every_output(tmp_path, capsys):
             "near0_synthetic"} <= set(traj.columns)
     fills = pd.read_csv(out / "traffic_fill.csv")
     assert set(zip(fills.fill, fills.seed)) == {("none", 0), ("measured", 0)}
-    assert "synthetic traffic" in md and (out / "lane5_density.png").stat().st_size > 0
+    assert "density audit" in md and "synthetic lane-5 fill off and on" in md
+    assert (out / "lane5_density.png").stat().st_size > 0
     assert "BC network: trained" in capsys.readouterr().out
     manifest = json.loads((out / "run.json").read_text())
     assert manifest["command"] == "merge" and manifest["seeds"] == {"seed": 0, "fill_seeds": [0]}

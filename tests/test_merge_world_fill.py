@@ -1,4 +1,5 @@
-"""The closed world's synthetic lane-5 traffic: measured inflow, recorded tracks first, seeded."""
+"""The closed world's synthetic lane-5 traffic: measured inflow, placed against the recorded tracks as
+the closed world moves them (lead-ins included), seeded, and as dense as the merge spacing implies."""
 
 from pathlib import Path
 
@@ -8,17 +9,19 @@ from merge_worlds import constant, recorded_car
 
 from safeopt.errors import ModelError
 from safeopt.merge.data import DEFAULT_OTHER_LENGTH_FT, load_merges
-from safeopt.merge.report import trajectories_frame
+from safeopt.merge.report import lane5_density_markdown, trajectories_frame
 from safeopt.merge.sim import simulate
+from safeopt.merge.world.density import density_figure, density_table, episode_density
+from safeopt.merge.world.entry import lead_ins
 from safeopt.merge.world.fill import (
     KIND_SYNTHETIC,
-    density_figure,
-    density_table,
+    cached_fill,
     fill_tracks,
+    fill_world,
     is_synthetic,
-    lane5_density,
     world_tracks,
 )
+from safeopt.merge.world.idm import IDMParams
 from safeopt.merge.world.tracks import build_tracks
 from safeopt.merge.world.traffic import ENTRY_Y_FT, WorldConfig, episode_world
 
@@ -29,7 +32,7 @@ DATA_DIR = Path(__file__).resolve().parents[1].parent / "shared/ngsim/us101-merg
 def real():
     merges = load_merges(DATA_DIR)
     tracks = build_tracks(merges)
-    return merges, tracks, fill_tracks(tracks, merges, "measured", seed=0)
+    return merges, tracks, cached_fill(tracks, merges, "measured", seed=0)
 
 
 def _syn_merges():
@@ -38,36 +41,68 @@ def _syn_merges():
                          back=(54.0, 120.0 + 5 * i, 4.0), front=(54.0, 190.0 + 5 * i, 4.0)) for i in range(3)]
 
 
+def _recorded_plans(tracks, source):
+    """Flat (frame, x, y, length, width) of every recorded track of ``source`` where the closed world
+    plans it: its lead-in (at its first record's x), then its records (linear across holes)."""
+    lead = lead_ins(tracks, IDMParams(), ENTRY_Y_FT)
+    out = []
+    for t in np.flatnonzero((tracks.source == source) & ~is_synthetic(tracks.kind)):
+        s = slice(tracks.offsets[t], tracks.offsets[t + 1])
+        f = tracks.frame[s]
+        grid = np.arange(f[0], f[-1] + 1)
+        o, n = lead.offset[t], lead.length[t]
+        fr = np.concatenate([np.arange(f[0] - n, f[0]), grid])
+        x = np.concatenate([np.full(n, tracks.x[s][0]), np.interp(grid, f, tracks.x[s])])
+        y = np.concatenate([lead.y[o:o + n], np.interp(grid, f, tracks.y[s])])
+        out.append(np.stack([fr, x, y, np.full(fr.size, tracks.length[t]), np.full(fr.size, tracks.width[t])]))
+    return np.concatenate(out, axis=1)
+
+
 def test_fill_adds_synthetic_tracks_after_the_recorded_ones(real):
-    merges, tracks, filled = real
+    merges, tracks, fill = real
+    filled = fill.tracks
     assert filled.n > tracks.n
     assert not is_synthetic(filled.kind[: tracks.n]).any() and is_synthetic(filled.kind[tracks.n:]).all()
     np.testing.assert_array_equal(filled.offsets[: tracks.n + 1], tracks.offsets)
     first = filled.offsets[tracks.n:-1]
     assert np.all(filled.y[first] == ENTRY_Y_FT)  # every synthetic vehicle enters at the upstream edge
-    assert np.all(np.diff(filled.frame[filled.offsets[tracks.n]:]) != 0)
+    rows = slice(filled.offsets[tracks.n], None)
+    same_track = np.diff(filled.track_of_record[rows]) == 0
+    assert np.all(np.diff(filled.frame[rows])[same_track] == 1)  # one record per frame
+    assert np.all(filled.x[rows] == 54.0)
 
 
-def test_no_synthetic_vehicle_overlaps_a_recorded_track(real):
-    merges, tracks, filled = real
-    L = DEFAULT_OTHER_LENGTH_FT
-    syn = np.flatnonzero(is_synthetic(filled.kind))
-    for t in np.flatnonzero((tracks.kind == 1) | (tracks.x[tracks.offsets[:-1]] < 60.0)):
-        s = slice(tracks.offsets[t], tracks.offsets[t + 1])
-        lane = tracks.x[s] < 60.0
-        f, y, rl = tracks.frame[s][lane], tracks.y[s][lane], tracks.length[t]
-        if f.size == 0:
-            continue
-        for u in syn[filled.source[syn] == tracks.source[t]]:
-            su = slice(filled.offsets[u], filled.offsets[u + 1])
-            common, i, j = np.intersect1d(filled.frame[su], f, return_indices=True)
-            if common.size:
-                a, b = filled.y[su][i], y[j]
-                assert not np.any((a - L < b) & (b - rl < a)), (t, u)
+def test_no_synthetic_vehicle_overlaps_a_recorded_track_or_its_lead_in(real):
+    merges, tracks, fill = real
+    filled, L, W = fill.tracks, DEFAULT_OTHER_LENGTH_FT, 6.0
+    checked = 0
+    for source, run in fill.runs.items():
+        assert run.overlaps[run.entered].sum() == 0 and run.overlaps_synthetic[run.entered].sum() == 0
+        plan = _recorded_plans(tracks, source)
+        order = np.argsort(plan[0], kind="stable")
+        pf, px, py, pl, pw = plan[:, order]
+        rows = np.flatnonzero(is_synthetic(filled.kind[filled.track_of_record])
+                              & (filled.source[filled.track_of_record] == source))
+        sf, sy = filled.frame[rows], filled.y[rows]
+        lo, hi = np.searchsorted(pf, sf, "left"), np.searchsorted(pf, sf, "right")
+        width = int((hi - lo).max())
+        j = np.minimum(lo[:, None] + np.arange(width)[None, :], pf.size - 1)
+        valid = np.arange(width)[None, :] < (hi - lo)[:, None]
+        lat = np.abs(54.0 - px[j]) < 0.5 * (W + pw[j])
+        lon = (sy[:, None] - L < py[j]) & (py[j] - pl[j] < sy[:, None])
+        assert not np.any(valid & lat & lon), source
+        # no cut-in: for 3 s after it enters, a recorded vehicle behind it in its lane is at least s0 back
+        trk = filled.track_of_record[rows]
+        age = np.arange(rows.size) - np.searchsorted(trk, trk, "left")
+        young = (age < 30)[:, None] & valid & lat & (py[j] <= sy[:, None])
+        assert np.all(np.where(young, sy[:, None] - L - py[j], np.inf) >= IDMParams().min_gap_ft), source
+        checked += rows.size
+    assert checked > 10_000
 
 
 def test_synthetic_vehicles_never_overlap_each_other(real):
-    merges, tracks, filled = real
+    merges, tracks, fill = real
+    filled = fill.tracks
     syn = is_synthetic(filled.kind[filled.track_of_record])
     src, fr, y = filled.source[filled.track_of_record][syn], filled.frame[syn], filled.y[syn]
     order = np.lexsort((y, fr, src))
@@ -76,23 +111,29 @@ def test_synthetic_vehicles_never_overlap_each_other(real):
     assert same.any() and np.all(gaps[same] > 0.0)
 
 
-def test_density_of_the_filled_lane(real):
-    merges, tracks, filled = real
-    table = density_table(tracks, filled, merges).set_index("file")
-    # the records alone hold a fraction of the implied density; the fill never leaves it below -15 %
-    assert np.all(table.records_median < 0.5 * table.implied)
-    assert np.all(table.filled_median >= 0.85 * table.implied)
-    assert np.all(table.filled_median >= table.recorded_median)
-    # where the recorded tracks as placed leave room, the fill brings the lane within +-15 % of it
-    room = table.recorded_median < table.implied
-    assert room.any() and np.all(np.abs(table.filled_vs_implied[room]) <= 0.15)
+def test_density_in_the_episodes_is_the_implied_one(real):
+    """The goal: the median lane-5 density of the merge region, as the closed episodes realise it, is
+    within +-15 % of the density the merge spacing implies, in each file; off, it is lower."""
+    merges, tracks, fill = real
+    off = cached_fill(tracks, merges, "none")
+    ep_off = episode_density(episode_world(tracks, merges, WorldConfig(traffic="closed")))
+    ep_on = episode_density(episode_world(tracks, merges, WorldConfig(traffic="closed", fill="measured")))
+    table = density_table(off, merges, fill, episodes_off=ep_off, episodes_on=ep_on).set_index("file")
+    assert list(table.index) == ["df1.csv", "df2.csv", "df3.csv"]
+    assert np.all(table.records_median < 0.5 * table.implied)  # the records alone hold a fraction of it
+    assert np.all(np.abs(table.episodes_filled_vs_implied) <= 0.15)
+    assert np.all(table.episodes_filled_median >= table.episodes_recorded_median)
+    assert np.all(table.episodes_filled_mean > table.episodes_recorded_mean)
+    assert (ep_on.synthetic > 0).any() and not (ep_off.synthetic > 0).any()
+    md = lane5_density_markdown(table.reset_index(), figure="lane5_density.png")
+    assert "df3.csv" in md and "implied" in md and "lane5_density.png" in md
 
 
 def test_same_seed_same_world_other_seed_other_world(real):
     merges = [m for m in real[0] if m.source == "df1.csv"]
     tracks = build_tracks(merges)
     filled = fill_tracks(tracks, merges, "measured", seed=5)
-    again = fill_tracks(tracks, merges, "measured", seed=5)
+    again = fill_world(tracks, merges, "measured", seed=5).tracks  # not the cached one
     for name in ("frame", "y", "speed", "offsets", "source"):
         np.testing.assert_array_equal(getattr(again, name), getattr(filled, name))
     other = fill_tracks(tracks, merges, "measured", seed=6)
@@ -106,7 +147,7 @@ def test_fill_off_is_the_recorded_only_world():
     assert world_tracks(tracks, merges, WorldConfig(traffic="replay", fill="measured")) is tracks
     off = episode_world(tracks, merges, WorldConfig(traffic="closed", fill="none"))
     plain = episode_world(tracks, merges, WorldConfig(traffic="closed"))
-    for name in ("track", "kind", "entry", "dx", "dy", "dvy", "length"):
+    for name in ("track", "kind", "entry", "dx", "dy", "dvy", "length", "ly", "lvy", "lead_len"):
         np.testing.assert_array_equal(getattr(off, name), getattr(plain, name))
     on = episode_world(tracks, merges, WorldConfig(traffic="closed", fill="measured", fill_seed=3))
     assert is_synthetic(on.kind).any()
@@ -115,6 +156,13 @@ def test_fill_off_is_the_recorded_only_world():
         np.testing.assert_array_equal(np.sort(rec), np.sort(off.track[i][off.track[i] >= 0]))
         ent_on = dict(zip(on.track[i], on.entry[i]))
         assert all(ent_on[t] == e for t, e in zip(off.track[i], off.entry[i]) if t >= 0)
+    # the recorded tracks' lead-ins do not move for the fill
+    filled = fill_tracks(tracks, merges, "measured", seed=3)
+    a, b = lead_ins(tracks), lead_ins(filled)
+    for t in range(tracks.n):
+        np.testing.assert_array_equal(a.y[a.offset[t]:a.offset[t] + a.length[t]],
+                                      b.y[b.offset[t]:b.offset[t] + b.length[t]])
+    assert np.all(b.length[tracks.n:] == 0)
 
 
 def test_synthetic_vehicles_are_flagged_in_the_trajectories():
@@ -138,14 +186,18 @@ def test_bad_fill_options_are_errors():
         fill_tracks(tracks, merges, "measured", seed=-1)
     with pytest.raises(ModelError, match="WorldConfig.fill"):
         episode_world(tracks, merges, WorldConfig(traffic="closed", fill="more"))
+    with pytest.raises(ModelError, match="recorded tracks"):
+        fill_world(fill_tracks(tracks, merges, "measured", seed=1), merges, "measured")
 
 
 def test_density_per_frame_and_figure(real, tmp_path):
-    merges, tracks, filled = real
-    frames, count, speed = lane5_density(filled, "df1.csv")
-    assert frames.shape == count.shape == speed.shape and np.all(count >= 0)
-    assert np.all(np.isnan(speed) == (count == 0))
-    fig = density_figure(tracks, filled, merges)
+    merges, tracks, fill = real
+    off = cached_fill(tracks, merges, "none")
+    run = fill.runs["df1.csv"]
+    assert run.frames.shape == run.count.shape == run.speed_sum.shape and np.all(run.count >= 0)
+    assert np.all(run.count == run.count_lead_in + run.count_records + run.count_past + run.count_synthetic)
+    assert run.count_synthetic.sum() > 0 and off.runs["df1.csv"].count_synthetic.sum() == 0
+    fig = density_figure(off, merges, fill)
     path = tmp_path / "lane5_density.png"
     fig.savefig(path, dpi=60)
     assert path.stat().st_size > 5000

@@ -30,6 +30,7 @@ shows which).
 from __future__ import annotations
 
 import argparse
+from dataclasses import replace
 from pathlib import Path
 
 from safeopt.cli.args import nonnegative_int, positive_int
@@ -72,14 +73,15 @@ def register(sub) -> None:
     p.add_argument("--closed-frames", type=positive_int, default=400, metavar="K",
                    help="closed: frames an episode may run past the human's recording before it is unresolved "
                    "(default 400 = 40 s; the gore ends nearly every episode before)")
-    p.add_argument("--traffic-fill", choices=("none", "measured"), default="none",
+    p.add_argument("--traffic-fill", choices=("none", "measured"), default="measured",
                    help="closed: synthetic lane-5 vehicles for the traffic the files never recorded, entering "
-                   "upstream with speeds and time gaps measured in the same file, reported beside the closed "
-                   "world without them (default none: the recorded tracks alone; the fill is not yet placed "
-                   "against the closed world's lead-ins, see docs/merging.md)")
-    p.add_argument("--fill-seeds", nargs="+", type=nonnegative_int, default=[0, 1, 2], metavar="S",
-                   help="seeds of the synthetic traffic (default 0 1 2): the first gives the main tables; with "
-                   "closed traffic, summary.md also reports closed traffic with the fill off and with every seed")
+                   "upstream with speeds and time gaps measured in the same file where the recorded tracks (their "
+                   "lead-ins included) leave room at IDM spacing (default measured; none: the recorded tracks "
+                   "alone). summary.md reports closed traffic with the fill off beside it, and a density audit")
+    p.add_argument("--fill-seeds", nargs="+", type=nonnegative_int, default=[0], metavar="S",
+                   help="seeds of the synthetic traffic (default 0): the first gives the main tables; with closed "
+                   "traffic and the fill on, summary.md also reports closed traffic with the fill off and with "
+                   "every seed given (e.g. --fill-seeds 0 1 2: about 20 s of CPU and one closed run per extra seed)")
     p.add_argument("--quick", action="store_true", help=f"{QUICK_EPOCHS} epochs and every 2nd merge (smoke run)")
     p.add_argument("--max-merges", type=positive_int, default=None, metavar="N",
                    help="simulate only N merges spread over the three files (a smoke run; training uses all)")
@@ -299,9 +301,9 @@ def _run(args, run_dir) -> int:
     _atomic(out / "episodes.csv", lambda tmp: res.episodes.to_csv(tmp, index=False))
     _atomic(out / "summary.csv", lambda tmp: res.summary.to_csv(tmp, index=False))
     goals_md, missed, checked = _goals(res.episodes, out, args, pname)
-    fill_md, filled = None, None
-    if "closed" in args.traffic and args.traffic_fill == "measured":
-        fill_md, filled = _traffic_fill(args, out, merges, sim_merges, policy, split, filters, world, res, notes)
+    fill_md, density_fig = None, None
+    if "closed" in args.traffic:
+        fill_md, density_fig = _traffic_fill(args, out, merges, sim_merges, policy, split, filters, world, res, notes)
     human = report.human_collisions(res.rollouts[("human", "recorded")], res.tracks)
     _write_text(out / "summary.md", report.summary_markdown(
         res.summary, bc_errors=bc_errors, sim_seconds=res.sim_seconds, notes=notes, goals=goals_md,
@@ -320,10 +322,8 @@ def _run(args, run_dir) -> int:
             plt.close(fig)
 
         save(report.activation_bars(res.summary), "activation_bars.png")
-        if filled is not None:
-            from safeopt.merge.world.fill import density_figure
-
-            save(density_figure(res.tracks, filled, merges), "lane5_density.png")
+        if density_fig is not None:
+            save(density_fig(), "lane5_density.png")
         if missed is not None:
             ro_q = res.rollouts[(f"{pname}+{checked[0]}", args.traffic[0])]
             save(scene_figures.scene_snapshot(ro_q, ro_q.merge_ids.index(missed)),
@@ -361,24 +361,35 @@ def _run(args, run_dir) -> int:
 
 
 def _traffic_fill(args, out: Path, merges, sim_merges, policy, split, filters, world, res, notes: list[str]):
-    """Closed traffic with the synthetic lane-5 fill off and per fill seed, and the density audit:
-    writes traffic_fill.csv and lane5_density.csv, adds a note; returns (markdown, filled tracks)."""
+    """The closed world's lane-5 density audit (lane5_density.csv) and, with the fill on, closed traffic
+    with the fill off and per fill seed (traffic_fill.csv); returns (markdown, a figure maker)."""
     from safeopt.merge import report
-    from safeopt.merge.experiment import fill_comparison
-    from safeopt.merge.world.fill import density_table, fill_tracks
+    from safeopt.merge.world.density import density_figure, density_table, episode_density
+    from safeopt.merge.world.fill import cached_fill
+    from safeopt.merge.world.traffic import episode_world
 
-    fills = fill_comparison(merges, policy, test_ids=split.test, filters=filters, world=world,
-                            seeds=args.fill_seeds, simulate_ids=[m.merge_id for m in sim_merges], done=res)
-    filled = fill_tracks(res.tracks, merges, "measured", seed=args.fill_seeds[0], idm=world.idm)
-    density = density_table(res.tracks, filled, merges)
-    _atomic(out / "traffic_fill.csv", lambda tmp: fills.to_csv(tmp, index=False))
+    off = cached_fill(res.tracks, merges, "none", idm=world.idm)
+    on = None if args.traffic_fill == "none" else cached_fill(res.tracks, merges, args.traffic_fill,
+                                                              seed=args.fill_seeds[0], idm=world.idm)
+    closed = replace(world, traffic="closed")
+    print("density audit: the closed episodes of every merge, fill off" + ("" if on is None else " and on"),
+          flush=True)
+    ep_off = episode_density(episode_world(res.tracks, merges, replace(closed, fill="none")))
+    ep_on = None if on is None else episode_density(episode_world(res.tracks, merges, closed))
+    density = density_table(off, merges, on, episodes_off=ep_off, episodes_on=ep_on)
     _atomic(out / "lane5_density.csv", lambda tmp: density.to_csv(tmp, index=False))
-    notes.append(f"closed traffic: synthetic lane-5 fill '{args.traffic_fill}' (fill seed {args.fill_seeds[0]} "
-                 "in the main tables; the fill seeds are the synthetic traffic's own, the split and training "
-                 f"keep seed {args.seed}); synthetic vehicles are flagged near*_synthetic in trajectories.csv.")
-    md = report.traffic_fill_markdown(fills, density, density_seed=args.fill_seeds[0],
-                                      figure=None if args.no_figures else "lane5_density.png")
-    return md, filled
+    blocks = [report.lane5_density_markdown(density, figure=None if args.no_figures else "lane5_density.png")]
+    if on is not None:
+        from safeopt.merge.experiment import fill_comparison
+
+        fills = fill_comparison(merges, policy, test_ids=split.test, filters=filters, world=world,
+                                seeds=args.fill_seeds, simulate_ids=[m.merge_id for m in sim_merges], done=res)
+        _atomic(out / "traffic_fill.csv", lambda tmp: fills.to_csv(tmp, index=False))
+        blocks.append(report.traffic_fill_markdown(fills))
+        notes.append(f"closed traffic: synthetic lane-5 fill '{args.traffic_fill}' (fill seed {args.fill_seeds[0]} "
+                     "in the main tables; the fill seeds are the synthetic traffic's own, the split and training "
+                     f"keep seed {args.seed}); synthetic vehicles are flagged near*_synthetic in trajectories.csv.")
+    return "\n\n".join(blocks), (lambda: density_figure(off, merges, on, episodes_off=ep_off, episodes_on=ep_on))
 
 
 def reproduce_stage(out_dir: Path, *, quick: bool, previous: Path | None = None, argv=None) -> None:

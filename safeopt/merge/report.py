@@ -11,7 +11,8 @@ import pandas as pd
 
 from safeopt.merge.experiment import THESIS_REFERENCE
 from safeopt.merge.rollout import Rollout
-from safeopt.merge.world.fill import REGION_FT, is_synthetic
+from safeopt.merge.world.fill import is_synthetic
+from safeopt.merge.world.lane5 import REGION_FT
 
 __all__ = [
     "SUMMARY_COLUMNS",
@@ -125,27 +126,50 @@ def world_audit_markdown(summary: pd.DataFrame, audit, overlaps: dict | None = N
 FILL_COLUMNS = ("merged", "failed", "collided", "unsafe_distance", "mean_correction")
 
 
-def traffic_fill_markdown(fill_summary: pd.DataFrame, density: pd.DataFrame, *, density_seed: int,
-                          figure: str | None = None) -> str:
-    """The closed world with its synthetic lane-5 traffic: ``density`` per file
-    (:func:`~safeopt.merge.world.fill.density_table`, fill seed ``density_seed``) and the closed-world
-    results (``fill_summary``: rows of the "all" subset with columns ``fill``, ``seed``, ``policy``
-    and :data:`FILL_COLUMNS`) with the fill off and on, on mean (min-max) over the fill seeds."""
+#: Columns of the density audit's table (those present), and their headers.
+_DENSITY_COLUMNS = {
+    "records_median": "records alone", "episodes_recorded_median": "episodes, fill off",
+    "episodes_recorded_vs_implied": "off vs implied", "episodes_filled_median": "episodes, fill on",
+    "episodes_filled_vs_implied": "on vs implied", "episodes_filled_speed_ft_s": "speed, fill on (ft/s)",
+    "recorded_median": "file run, off", "filled_median": "file run, on", "lane5_speed_ft_s": "recorded speed (ft/s)",
+    "spacing_ft": "merge spacing (ft)", "implied": "implied"}
+
+
+def lane5_density_markdown(density: pd.DataFrame, *, figure: str | None = None) -> str:
+    """The density audit of the closed world's target lane (``density``:
+    :func:`~safeopt.merge.world.density.density_table`, with or without the fill's and the episodes'
+    columns)."""
     lo, hi = REGION_FT
-    d = density.rename(columns={"records_median": "records", "recorded_median": "recorded tracks as placed",
-                                "filled_median": "with fill", "filled_speed_ft_s": "speed with fill (ft/s)",
-                                "spacing_ft": "merge spacing (ft)", "implied": "implied",
-                                "filled_vs_implied": "with fill vs implied"})
-    lines = [f"## The closed world's target lane: synthetic traffic (fill seed {density_seed})", "",
-             f"Lane-5 vehicles in the merge region (Local_Y {lo:.0f}-{hi:.0f} ft), median per frame over the "
-             "frames of each file's merges: on the records alone, on the recorded tracks as the closed world "
-             "places them (extrapolated back to the entry, carried past their records), and with the synthetic "
-             "vehicles; 'implied' is the region's length over the median spacing around the mergers "
-             "(front gap + front length).", "",
-             md_table(d[["file", "records", "recorded tracks as placed", "with fill", "speed with fill (ft/s)",
-                         "merge spacing (ft)", "implied", "with fill vs implied"]]), ""]
+    d = density.assign(**{c: density[c].map(lambda v: f"{v:+.0%}") for c in density.columns
+                          if c.endswith("_vs_implied")})
+    cols = [c for c in _DENSITY_COLUMNS if c in d.columns]
+    lines = ["## The closed world's target lane: density audit", "",
+             f"Lane-5 vehicles (front left of 60 ft, merged cars included) with Local_Y {lo:.0f}-{hi:.0f} ft, "
+             "median per frame. 'episodes': as the closed episodes realise it, every episode and state of the "
+             "human's recording, the ego driving the human's positions (fill on: the first fill seed); "
+             "'records alone': a car counts only at its recorded frames; 'file run': every vehicle of the file "
+             "as the closed world plans it (lead-ins, records, then the last speed), without an ego (the "
+             "ground the fill is placed on); 'implied': the region's length over the median spacing around "
+             "the mergers (front gap + front length). Goal: the episodes with the fill within +-15 % of the "
+             "implied density.", "",
+             md_table(d[["file"] + cols].rename(columns=_DENSITY_COLUMNS)), "",
+             "Where the file run's recorded vehicles are (mean per frame): "
+             + "; ".join(f"{r.file}: {r.recorded_lead_in_mean:.1f} on lead-ins, {r.recorded_records_mean:.1f} "
+                         f"on records, {r.recorded_past_mean:.1f} past their records (last speed)"
+                         for r in density.itertuples()) + ".", ""]
+    if "synthetic_vehicles" in density.columns:
+        lines += ["Synthetic vehicles: " + "; ".join(
+            f"{r.file}: {r.synthetic_vehicles} entered, {r.synthetic_removed} removed for an overlap, "
+            f"{r.synthetic_mean:.1f} in the region per frame of the file run" for r in density.itertuples()) + ".", ""]
     if figure:
         lines += [f"![lane-5 density over time]({figure})", ""]
+    return "\n".join(lines)
+
+
+def traffic_fill_markdown(fill_summary: pd.DataFrame) -> str:
+    """Closed-world results (``fill_summary``: rows of the "all" subset with columns ``fill``,
+    ``seed``, ``policy`` and :data:`FILL_COLUMNS`) with the fill off and on, mean (min-max) over the
+    fill seeds."""
     on = fill_summary[fill_summary.fill != "none"]
     off = fill_summary[fill_summary.fill == "none"].set_index("policy")
     seeds = sorted(on.seed.unique().tolist())
@@ -156,9 +180,9 @@ def traffic_fill_markdown(fill_summary: pd.DataFrame, density: pd.DataFrame, *, 
             row[f"{c} off"] = off.loc[pol, c] if pol in off.index else float("nan")
             row[f"{c} on"] = f"{g[c].mean():.3g} ({g[c].min():.3g}-{g[c].max():.3g})"
         rows.append(row)
-    lines += [f"Closed traffic, all simulated merges, fill off and on (fill seeds {seeds}: mean (min-max)); "
-              "the merge command's seed (split and training) is the same in every row.", "",
-              md_table(pd.DataFrame(rows)), ""]
+    lines = ["## Closed traffic with the synthetic lane-5 fill off and on", "",
+             f"All simulated merges, fill off and on (fill seeds {seeds}: mean (min-max)); the merge command's "
+             "seed (split and training) is the same in every row.", "", md_table(pd.DataFrame(rows)), ""]
     return "\n".join(lines)
 
 
@@ -331,14 +355,18 @@ def activation_bars(summary: pd.DataFrame):
     import matplotlib.pyplot as plt
 
     part = summary[summary.policy.str.contains(r"\+")]
-    fig, ax = plt.subplots(figsize=(7, 3.5))
-    labels = [f"{p}\n{t} / {s}" for p, t, s in zip(part.policy, part.traffic, part.subset)]
-    ax.bar(labels, part.activations_pct, color="tab:blue")
-    for k, (v, c) in enumerate(zip(part.activations_pct, part.activations)):
-        ax.text(k, v, f"{int(c)}", ha="center", va="bottom")
-    ax.axhline(12.5, color="tab:red", ls="--", label="thesis: 35 of 280 (12.5%)")
-    ax.set_ylabel("merges with >= 1 filtered step (%)")
-    ax.legend()
+    labels = [f"{p}, {t}, {s} merges" for p, t, s in zip(part.policy, part.traffic, part.subset)]
+    fig, ax = plt.subplots(figsize=(8, 1.2 + 0.32 * max(len(labels), 1)))
+    pos = np.arange(len(labels))[::-1]  # first row at the top
+    ax.barh(pos, part.activations_pct, color="tab:blue", height=0.7)
+    for k, v, c in zip(pos, part.activations_pct, part.activations):
+        ax.text(v, k, f" {int(c)}", ha="left", va="center", fontsize=8)
+    ax.set_yticks(pos, labels, fontsize=8)
+    ax.axvline(12.5, color="tab:red", ls="--", label="thesis: 35 of 280 (12.5%)")
+    ax.set_xlabel("merges with >= 1 filtered step (%)")
+    ax.set_xlim(0, max(float(part.activations_pct.max()) if len(part) else 0.0, 12.5) * 1.15 + 1)
+    ax.set_title("How often each filter acted (number of merges at the bar's end)", fontsize=9)
+    ax.legend(fontsize=8, loc="lower right")
     fig.tight_layout()
     return fig
 

@@ -2,8 +2,10 @@
 
 Drawn as the published simulator draws (Local_Y along the road, Local_X downwards, lane lines every
 12 ft, the ramp edge and the Cahuenga gore): the controlled car in blue, the human's recorded car as
-a light-blue shadow (thesis Figure 16), the target-lane cars in yellow, the other merging cars in
-orange, each labelled with its track id (and its role: front, back, leader, follower).
+a light-blue shadow (thesis Figure 16), the recorded target-lane cars in yellow, the other merging
+cars in orange, the closed world's synthetic lane-5 cars in plum, each labelled with its track id
+(and its role: front, back, leader, follower). A legend beside the road names every box and line;
+the title gives the policy, the traffic and the episode's outcome in words, the axes their units.
 """
 
 from __future__ import annotations
@@ -14,23 +16,55 @@ from safeopt.merge.data import GORE_Y_FT, MERGE_X_FT
 from safeopt.merge.geometry import box_distance
 from safeopt.merge.rollout import ROLES, Rollout
 from safeopt.merge.scene import VehicleBatch
-from safeopt.merge.world.fill import KIND_SYNTHETIC
+from safeopt.merge.world.entry import KIND_SYNTHETIC
 from safeopt.merge.world.tracks import KIND_MERGING
 
-__all__ = ["scene_snapshot", "scene_animation", "closest_frame"]
+__all__ = ["scene_snapshot", "scene_animation", "closest_frame", "outcome_words", "traffic_words"]
+
+#: Box colours: target-lane (recorded), other merging car, synthetic target-lane car.
+_COLOURS = {KIND_MERGING: "orange", KIND_SYNTHETIC: "plum"}
+_TARGET_LANE = "gold"
+
+
+def outcome_words(r: Rollout, i: int) -> str:
+    """Episode ``i``'s outcome in words (``merged into lane 5 at step 42``, ``collided with track 893
+    (from behind) at step 16``, ...)."""
+    out, why, step = str(r.outcome[i]), str(r.reason[i]), int(r.steps[i])
+    if out == "merged":
+        return f"merged into lane 5 at step {step}"
+    if out == "collided":
+        behind = " from behind" if bool(r.collided_from_behind[i]) else ""
+        return f"collided with track {int(r.collided_track[i])}{behind} at step {int(r.collided_step[i])}"
+    if out == "failed":
+        return f"failed: reached the gore unmerged at step {step}"
+    if why == "time_limit":
+        return f"unresolved: still unmerged at the time limit (step {step})"
+    if why == "recording_end":
+        return f"unresolved: the recording ended first (step {step})"
+    return f"{out} ({why}) at step {step}"
+
+
+def traffic_words(r: Rollout, i: int) -> str:
+    """The traffic of episode ``i`` in words."""
+    if r.traffic == "closed":
+        fill = (r.world_kind[i] == KIND_SYNTHETIC).any()
+        return "closed traffic (IDM" + (", synthetic lane-5 fill)" if fill else ", recorded vehicles only)")
+    if r.traffic == "replay":
+        return "replayed traffic"
+    return f"{r.traffic} traffic"
 
 
 def _draw_road(ax) -> None:
     kw = {"color": "black", "ls": "-.", "lw": 0.6}
     for k in range(1, 5):
-        ax.plot([195, 1405], [12 * k, 12 * k], **kw)
+        ax.plot([195, 1405], [12 * k, 12 * k], **kw, label="lane lines (every 12 ft)" if k == 1 else None)
     ax.plot([470, 1405], [60, 60], **kw)
-    ax.plot([195, 540], [60, 60], color="tab:blue", lw=1)
-    ax.plot([370.5, 540], [82 - 12, 72 - 12], color="c", lw=1)
+    ax.plot([195, 540], [60, 60], color="tab:blue", lw=1, label="road edge (lane 5, auxiliary lane)")
+    ax.plot([370.5, 540], [82 - 12, 72 - 12], color="c", lw=1, label="on-ramp edges")
     ax.plot([370.5, 540], [82, 72], color="c", lw=1)
     ax.plot([540, 1405], [72, 72], color="tab:blue", lw=1)
-    ax.plot([GORE_Y_FT, GORE_Y_FT], [60, 72], color="red", lw=1.5, label="gore")
-    ax.axhline(MERGE_X_FT, color="tab:green", lw=0.5, ls=":", label="merged left of this line")
+    ax.plot([GORE_Y_FT, GORE_Y_FT], [60, 72], color="red", lw=1.5, label=f"gore (Local_Y {GORE_Y_FT} ft)")
+    ax.axhline(MERGE_X_FT, color="tab:green", lw=0.5, ls=":", label=f"merged: left of Local_X {MERGE_X_FT} ft")
 
 
 def _box(ax, x, y, length, width, **kw) -> None:
@@ -51,7 +85,7 @@ def _draw_frame(ax, r: Rollout, i: int, t: int, window_ft: float = 250.0) -> Non
     role_of = {int(r.role_track[ro][i, t]): ro for ro in ROLES if r.role_track[ro][i, t] >= 0}
     for j in np.flatnonzero(r.near["present"][i, :, t]):
         trk = int(r.near["track"][i, j, t])
-        colour = {KIND_MERGING: "orange", KIND_SYNTHETIC: "plum"}.get(_kind_of(r, i, trk), "gold")
+        colour = _COLOURS.get(_kind_of(r, i, trk), _TARGET_LANE)
         x, y = r.near["x"][i, j, t], r.near["y"][i, j, t]
         _box(ax, x, y, r.near["length"][i, j, t], r.near["width"][i, j, t], fc=colour, ec="k", lw=0.5)
         ax.text(y - r.near["length"][i, j, t] / 2, x, f"{trk}" + (f" {role_of[trk]}" if trk in role_of else ""),
@@ -60,19 +94,25 @@ def _draw_frame(ax, r: Rollout, i: int, t: int, window_ft: float = 250.0) -> Non
         _box(ax, r.human_x[i, t], r.human_y[i, t], r.ego_length[i], r.ego_width[i],
              fc=(0, 1, 1, 0.35), ec=(0, 0, 0, 0.6), lw=0.5, label="human (recorded)")
     _box(ax, r.ego_x[i, t], r.ego_y[i, t], r.ego_length[i], r.ego_width[i], fc=(0, 0.6, 1), ec="k", lw=0.5,
-         label=f"{r.policy} (controlled)")
-    _box(ax, np.nan, np.nan, 0, 0, fc="gold", ec="k", lw=0.5, label="target-lane car")
-    _box(ax, np.nan, np.nan, 0, 0, fc="orange", ec="k", lw=0.5, label="other merging car")
+         label=f"ego: {_policy_name(r)} (controlled)")
+    _box(ax, np.nan, np.nan, 0, 0, fc=_TARGET_LANE, ec="k", lw=0.5, label="recorded target-lane car")
+    _box(ax, np.nan, np.nan, 0, 0, fc=_COLOURS[KIND_MERGING], ec="k", lw=0.5, label="recorded merging car")
     if (r.world_kind[i] == KIND_SYNTHETIC).any():
-        _box(ax, np.nan, np.nan, 0, 0, fc="plum", ec="k", lw=0.5, label="synthetic target-lane car")
+        _box(ax, np.nan, np.nan, 0, 0, fc=_COLOURS[KIND_SYNTHETIC], ec="k", lw=0.5, label="synthetic target-lane car")
     y0 = r.ego_y[i, t]
     ax.set_xlim(y0 - window_ft / 2, y0 + window_ft / 2)
     ax.set_ylim(80, 40)
     ax.set_xlabel("Local_Y (ft, direction of travel)")
-    ax.set_ylabel("Local_X (ft)")
-    ax.set_title(f"merge {r.merge_ids[i]}, {r.policy} in {r.traffic} traffic, step {t}: "
-                 f"outcome {r.outcome[i]} ({r.reason[i]})", fontsize=9)
-    ax.legend(loc="upper left", fontsize=6, ncol=3)
+    ax.set_ylabel("Local_X (ft, lateral)")
+    ax.set_title(f"merge {r.merge_ids[i]}: {_policy_name(r)} in {traffic_words(r, i)}\n"
+                 f"step {t} ({0.1 * t:.1f} s); outcome: {outcome_words(r, i)}; labels: track id and role",
+                 fontsize=8)
+    ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=6, frameon=False)
+
+
+def _policy_name(r: Rollout) -> str:
+    name = r.policy or "policy"
+    return f"{name}+{r.filter}" if getattr(r, "filter", "") and f"+{r.filter}" not in name else name
 
 
 def closest_frame(rollout: Rollout, i: int) -> int:
@@ -93,7 +133,7 @@ def scene_snapshot(rollout: Rollout, i: int, t: int | None = None):
 
     if t is None:
         t = closest_frame(rollout, i)
-    fig, ax = plt.subplots(figsize=(9, 3.0))
+    fig, ax = plt.subplots(figsize=(11, 3.4))
     _draw_frame(ax, rollout, i, t)
     fig.tight_layout()
     return fig
@@ -104,7 +144,8 @@ def scene_animation(rollout: Rollout, i: int, *, stride: int = 2):
     import matplotlib.pyplot as plt
     from matplotlib.animation import FuncAnimation
 
-    fig, ax = plt.subplots(figsize=(9, 3.0))
+    fig, ax = plt.subplots(figsize=(11, 3.4))
+    fig.subplots_adjust(left=0.07, right=0.74, top=0.84, bottom=0.16)
     frames = list(range(0, int(rollout.steps[i]) + 1, stride))
     anim = FuncAnimation(fig, lambda t: _draw_frame(ax, rollout, i, t), frames=frames, interval=100 * stride)
     return fig, anim

@@ -22,10 +22,17 @@ y_F, speed v_F in ft/frame), at its first recorded lateral position:
 Cars on a lead-in are solved together frame by frame (the ones ahead first), so no two lead-ins
 and no lead-in and record overlap where the bounds are feasible. Vectorised over the vehicles of a
 frame; one loop over frames.
+
+Only **recorded** tracks are placed: a synthetic vehicle (kind :data:`KIND_SYNTHETIC`, the lane-5
+fill of :mod:`~safeopt.merge.world.fill`) starts at the edge and has no lead-in, and it never moves
+a recorded one's (the fill gives way to the lead-ins, not the other way round). So the recorded
+tracks' lead-ins are the same with the fill on and off; the last result is kept for that reason
+(keyed by the recorded tracks' contents).
 """
 
 from __future__ import annotations
 
+import hashlib
 from dataclasses import dataclass
 
 import numpy as np
@@ -33,7 +40,10 @@ import numpy as np
 from safeopt.merge.world.idm import IDMParams
 from safeopt.merge.world.tracks import Tracks
 
-__all__ = ["LEAD_IN_CLOSING_FT", "MIN_LEAD_IN_STEP_FT", "LeadIns", "lead_ins"]
+__all__ = ["LEAD_IN_CLOSING_FT", "MIN_LEAD_IN_STEP_FT", "KIND_SYNTHETIC", "LeadIns", "lead_ins"]
+
+#: ``Tracks.kind`` of a synthetic lane-5 vehicle (recorded ones are 0 merging, 1 lane 5).
+KIND_SYNTHETIC = 2
 
 #: Blend: how fast (ft/frame) a car on its lead-in may close in on the car ahead of it.
 LEAD_IN_CLOSING_FT = 0.3
@@ -143,15 +153,40 @@ def _file_lead_ins(tracks: Tracks, ids: np.ndarray, idm: IDMParams, entry_y: flo
     return out
 
 
+def _recorded_key(tracks: Tracks, rec: np.ndarray, idm: IDMParams, entry_y: float) -> tuple:
+    """A fingerprint of the recorded tracks ``rec`` (their records and sizes) and the options."""
+    h = hashlib.sha1()
+    rows = np.repeat(rec, np.diff(tracks.offsets))
+    for a in (tracks.offsets[np.append(rec, False)], tracks.frame[rows], tracks.x[rows], tracks.y[rows],
+              tracks.speed[rows], tracks.length[rec], tracks.width[rec]):
+        h.update(np.ascontiguousarray(a).tobytes())
+    h.update(repr(sorted(set(tracks.source[rec].tolist()))).encode())
+    return idm, float(entry_y), int(rec.sum()), h.hexdigest()
+
+
+_CACHE: dict = {}
+
+
 def lead_ins(tracks: Tracks, idm: IDMParams | None = None, entry_y: float = 0.0) -> LeadIns:
     """The lead-in of every track (see the module docstring), entering at Local_Y ``entry_y``
-    (``idm``: default :class:`~safeopt.merge.world.idm.IDMParams`)."""
+    (``idm``: default :class:`~safeopt.merge.world.idm.IDMParams`); synthetic tracks get none."""
     idm = idm or IDMParams()
-    first, ys = np.zeros(tracks.n, int), [np.zeros(0)] * tracks.n
-    for src in np.unique(tracks.source):
-        ids = np.flatnonzero(tracks.source == src)
-        for t, (f, y) in zip(ids, _file_lead_ins(tracks, ids, idm, entry_y)):
-            first[t], ys[t] = f, y
+    rec = tracks.kind != KIND_SYNTHETIC
+    key = _recorded_key(tracks, rec, idm, entry_y)
+    if _CACHE.get("key") != key:
+        first, ys = {}, {}
+        for src in np.unique(tracks.source[rec]):
+            ids = np.flatnonzero((tracks.source == src) & rec)
+            for t, (f, y) in zip(ids, _file_lead_ins(tracks, ids, idm, entry_y)):
+                first[int(t)], ys[int(t)] = f, y
+        order = np.flatnonzero(rec)
+        _CACHE.update(key=key, recorded=(np.array([first[int(t)] for t in order], int), [ys[int(t)] for t in order]))
+    rec_first, rec_ys = _CACHE["recorded"]
+    first = tracks.first_frame().astype(int).copy()
+    first[rec] = rec_first
+    ys = [np.zeros(0)] * tracks.n
+    for t, y in zip(np.flatnonzero(rec), rec_ys):
+        ys[t] = y
     length = np.array([y.size for y in ys], int)
     offset = np.concatenate([[0], np.cumsum(length)[:-1]]).astype(int)
     y_first = tracks.y[tracks.offsets[:-1]]

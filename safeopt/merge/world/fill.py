@@ -2,63 +2,78 @@
 
 The processed files record a lane-5 car only as some merging car's yielding or front neighbour, so
 the recorded tracks hold a fraction of the lane's traffic. :func:`fill_tracks` adds the rest, per
-file (one 15-minute period), as extra tracks of kind :data:`KIND_SYNTHETIC`:
+file (one 15-minute period), as extra tracks of kind :data:`KIND_SYNTHETIC`, placed against the
+closed world as it is simulated (:mod:`~safeopt.merge.world.lane5`: the recorded tracks on their
+lead-ins, their records and, past them, IDM):
 
-- **Measured inflow.** Vehicles enter lane 5 at the upstream edge (front at
-  :data:`~safeopt.merge.world.traffic.ENTRY_Y_FT`) at the lane centre. Their speeds are drawn from
-  the recorded lane-5 speeds of the same file, and the time gaps between arrivals from the gaps
-  between consecutive recorded cars where both are known (a merge's yielding and front car:
-  ``(front gap + front length) / yielding speed``), both within :data:`WINDOW_FRAMES` of the
-  arrival (the whole file where fewer than :data:`MIN_SAMPLES` are there). Draws take a numpy
-  Generator seeded by ``seed``: the same seed gives the same world.
-- **IDM.** Each synthetic vehicle drives by IDM (:mod:`safeopt.merge.world.idm`), its desired speed
-  its drawn speed, behind the nearest vehicle ahead in lane 5 (recorded or synthetic).
-- **Recorded tracks first.** Recorded tracks move as the closed world places them (their records,
-  extrapolated back to the entry at their first speed, forward at their last speed); a synthetic
-  vehicle enters only when the gap to the vehicle ahead and to a recorded one behind is at least
-  IDM's desired gap (otherwise it waits at the edge), and one that would ever overlap a recorded
-  track (or, following one, another synthetic vehicle) is removed. Its plan becomes its records; in
-  an episode it is a closed-world vehicle like any other (it follows its plan until it reacts, then IDM).
+- **Measured inflow.** Arrivals at the upstream edge of lane 5 follow one another at time gaps
+  drawn from the gaps between consecutive recorded cars where both are known (a merge's yielding
+  and front car: ``(front gap + front length) / yielding speed``), with speeds drawn from the
+  recorded lane-5 speeds, both from the same file within :data:`WINDOW_FRAMES` of the arrival (the
+  whole file's where fewer than :data:`MIN_SAMPLES` are there). Draws take
+  ``numpy.random.default_rng(seed)``: the same seed gives the same world.
+- **Room.** An arrival enters only where the recorded cars leave it IDM's desired gap ahead and
+  behind; otherwise it waits at the edge, and one that finds no room before the next arrival is
+  dropped (a recorded car took its place).
+- **IDM**, behind the nearest vehicle ahead whose box overlaps its own laterally (recorded or
+  synthetic); recorded vehicles never react to a synthetic one.
+- **Recorded tracks first.** A synthetic vehicle whose box ever overlaps a recorded vehicle's (on
+  its lead-in, its records or past them) or another synthetic one's is removed and the file run
+  again without it (:data:`MAX_ROUNDS` at most; the ones left then are removed too), so none does.
 
-:func:`lane5_density` and :func:`density_table` audit the result against the spacing around the
-mergers (``front_gap + 15 ft``) per file; :func:`density_figure` plots density over time.
+The synthetic path becomes the track's records (one per frame, x = 54 ft); in an episode it is a
+closed-world vehicle like any other: it follows its plan until it reacts, then drives by IDM.
+:mod:`~safeopt.merge.world.density` audits the density of the result.
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import replace
+from dataclasses import dataclass, replace
 
 import numpy as np
-import pandas as pd
 
 from safeopt.errors import ModelError
 from safeopt.merge.data import DEFAULT_OTHER_LENGTH_FT, DEFAULT_OTHER_WIDTH_FT, Merge
-from safeopt.merge.world.idm import IDMParams, idm_acceleration
+from safeopt.merge.world.entry import KIND_SYNTHETIC, lead_ins
+from safeopt.merge.world.idm import IDMParams
+from safeopt.merge.world.lane5 import LANE5_X_FT, Arrivals, FileRun, simulate_file
 from safeopt.merge.world.tracks import Tracks
-from safeopt.merge.world.traffic import ENTRY_Y_FT, EXIT_Y_FT, LANE_WIDTH_FT, lane_centre
+from safeopt.merge.world.traffic import ENTRY_Y_FT
 
-__all__ = ["FILL_MODES", "KIND_SYNTHETIC", "REGION_FT", "WINDOW_FRAMES", "MIN_SAMPLES", "fill_tracks",
-           "measured_samples", "world_tracks", "lane5_density", "density_table", "density_figure", "is_synthetic"]
+__all__ = ["FILL_MODES", "KIND_SYNTHETIC", "WINDOW_FRAMES", "MIN_SAMPLES", "WARMUP_FRAMES", "TAIL_FRAMES",
+           "MAX_ROUNDS", "Fill", "fill_tracks", "fill_world", "cached_fill", "measured_samples", "world_tracks",
+           "is_synthetic"]
 
 FILL_MODES: tuple[str, ...] = ("none", "measured")
-#: ``Tracks.kind`` of a synthetic lane-5 vehicle (recorded ones are 0 merging, 1 lane 5).
-KIND_SYNTHETIC = 2
-#: The merge region whose lane-5 density is audited, Local_Y ft.
-REGION_FT = (400.0, 1340.0)
 #: Distributions are drawn from the measurements within this many frames of the arrival (2.5 min).
 WINDOW_FRAMES = 1500
 #: Fewer measurements than this in the window: the whole file's are used.
 MIN_SAMPLES = 20
-_LANE5_X = float(lane_centre(4.5 * LANE_WIDTH_FT))  # lane 5's centre, 54 ft
-_DT = 0.1
-_CACHE: dict = {}  # the last fill built (world_tracks)
+#: Arrivals start this many frames before the file's first vehicle enters (1 min: the lane is full
+#: when the first episode starts) and end this many after its last record (the episodes' tail).
+WARMUP_FRAMES, TAIL_FRAMES = 600, 600
+#: Runs of one file at most (each removes the synthetic vehicles that overlapped in the last).
+MAX_ROUNDS = 6
 _MIN_SPEED_FT_S = 1.0
+_CACHE: dict = {}
 
 
 def is_synthetic(kind: np.ndarray) -> np.ndarray:
     """True where ``kind`` (a track's or a world vehicle's) is a synthetic vehicle."""
     return np.asarray(kind) == KIND_SYNTHETIC
+
+
+@dataclass(frozen=True, eq=False)
+class Fill:
+    """A filled world: ``tracks`` (recorded then synthetic), ``runs`` (file -> its final
+    :class:`~safeopt.merge.world.lane5.FileRun`, the fill's and the density audit's ground),
+    ``removed`` (file -> synthetic vehicles removed for an overlap), ``seed``."""
+
+    tracks: Tracks
+    runs: dict
+    removed: dict
+    seed: int | None
 
 
 def measured_samples(tracks: Tracks, merges: Sequence[Merge], source: str) -> dict[str, np.ndarray]:
@@ -88,132 +103,82 @@ def _draw(rng: np.random.Generator, frames: np.ndarray, values: np.ndarray, at: 
     return float(pool[rng.integers(pool.size)])
 
 
-def _recorded_paths(tracks: Tracks, source: str, frames: np.ndarray):
-    """Per frame (F,) and recorded track of ``source`` (M,): the closed world's placement (front y,
-    x; present), (F, M) each, and the tracks' lengths and widths."""
-    ids = np.flatnonzero(tracks.source == source)
-    F, M = frames.size, ids.size
-    y, x, pres = np.full((F, M), np.nan), np.full((F, M), np.nan), np.zeros((F, M), bool)
-    for j, t in enumerate(ids):
-        s = slice(tracks.offsets[t], tracks.offsets[t + 1])
-        f, ty, tx = tracks.frame[s], tracks.y[s], tracks.x[s]
-        v0 = max(0.1 * float(tracks.speed[s][0]), 0.1)
-        v1 = max(0.1 * float(tracks.speed[s][-1]), 0.1)
-        yy = np.interp(frames, f, ty)
-        yy = np.where(frames < f[0], ty[0] + v0 * (frames - f[0]), yy)
-        yy = np.where(frames > f[-1], ty[-1] + v1 * (frames - f[-1]), yy)
-        y[:, j], x[:, j] = yy, np.interp(frames, f, tx)
-        pres[:, j] = (yy >= ENTRY_Y_FT - 400.0) & (yy - tracks.length[t] < EXIT_Y_FT)
-    return y, x, pres, tracks.length[ids], tracks.width[ids]
+def _arrivals(samples: dict, rng: np.random.Generator, f_lo: int, f_hi: int) -> Arrivals:
+    """Arrival frames from ``f_lo`` to ``f_hi`` at drawn gaps, with drawn speeds (ft/s)."""
+    frames, speeds, t = [], [], float(f_lo)
+    while t <= f_hi:
+        frames.append(int(np.ceil(t)))
+        speeds.append(max(_draw(rng, samples["speed_frame"], samples["speed"], t), _MIN_SPEED_FT_S))
+        t += max(10.0 * _draw(rng, samples["gap_frame"], samples["gap_s"], t), 1.0)
+    return Arrivals(frame=np.array(frames, int), speed=np.array(speeds))
 
 
-def _simulate_file(tracks: Tracks, merges: Sequence[Merge], source: str, rng: np.random.Generator,
-                   idm: IDMParams):
-    """The synthetic vehicles of one file as flat records (vehicle (R,), frame (R,), front y (R,))
-    sorted by vehicle then frame, only of vehicles that never overlap a recorded track."""
-    samples = measured_samples(tracks, merges, source)
-    own = tracks.source == source
-    f_lo, f_hi = int(tracks.first_frame()[own].min()), int(tracks.last_frame()[own].max())
-    frames = np.arange(f_lo - 600, f_hi + 1)
-    ry, rx, rpres, rlen, rwid = _recorded_paths(tracks, source, frames)
-    in_lane = rpres & (np.abs(rx - _LANE5_X) < 0.5 * (rwid[None, :] + DEFAULT_OTHER_WIDTH_FT))
-    L = DEFAULT_OTHER_LENGTH_FT
-    last_rec = tracks.last_frame()[own]
-    ident, y_syn, v_syn, v0_syn = np.zeros(0, int), np.zeros(0), np.zeros(0), np.zeros(0)
-    rec_id, rec_f, rec_y, bad = [], [], [], []
-    next_t, queue = float(frames[0]), []
-    for k, f in enumerate(frames):
-        lane, rv = in_lane[k], _rec_speed(ry, k)
-        ly = np.concatenate([ry[k][lane], y_syn])
-        ll = np.concatenate([rlen[lane], np.full(y_syn.size, L)])
-        lv = np.concatenate([rv[lane], v_syn])
-        if y_syn.size:  # IDM behind the nearest lane-5 vehicle ahead, recorded or synthetic
-            gap = np.where(ly[None, :] > y_syn[:, None] + 1e-9, (ly - ll)[None, :] - y_syn[:, None], np.inf)
-            j = np.argmin(gap, axis=1)
-            g = gap[np.arange(y_syn.size), j]
-            acc = idm_acceleration(idm, v_syn, v0_syn, g, np.where(np.isfinite(g), lv[j], v_syn))
-            v_new = np.maximum(v_syn + acc * _DT, 0.0)
-            y_syn, v_syn = y_syn + 0.5 * (v_syn + v_new) * _DT, v_new
-            stay = y_syn - L < EXIT_Y_FT
-            ident, y_syn, v_syn, v0_syn = ident[stay], y_syn[stay], v_syn[stay], v0_syn[stay]
-        if f >= next_t:  # an arrival joins the queue upstream of the edge
-            queue.append(_draw(rng, samples["speed_frame"], samples["speed"], f))
-            next_t = f + 10.0 * _draw(rng, samples["gap_frame"], samples["gap_s"], f)
-        if queue and _room(idm, queue[0], ly, ll, lv, ry[k], lane, rv):
-            v = max(queue.pop(0), _MIN_SPEED_FT_S)
-            ident, y_syn = np.append(ident, len(bad)), np.append(y_syn, ENTRY_Y_FT)
-            v_syn, v0_syn = np.append(v_syn, v), np.append(v0_syn, v)
-            bad.append(False)
-        if y_syn.size:  # overlaps with recorded vehicles placed by their records (past them: IDM)
-            placed = lane & (frames[k] <= last_rec)
-            b = ry[k][placed][None, :]
-            ov = ((y_syn[:, None] - L < b) & (b - rlen[placed][None, :] < y_syn[:, None])).any(axis=1)
-            o = np.argsort(y_syn)  # a synthetic follower overlapping a synthetic leader goes too
-            ov[o[:-1]] |= y_syn[o[1:]] - L < y_syn[o[:-1]]
-            for i in ident[ov]:
-                bad[i] = True
-            rec_id.append(ident)
-            rec_f.append(np.full(ident.size, f))
-            rec_y.append(y_syn)
-    if not rec_id:
-        return np.zeros(0, int), np.zeros(0, int), np.zeros(0)
-    vid, fr, y = np.concatenate(rec_id), np.concatenate(rec_f), np.concatenate(rec_y)
-    keep = ~np.asarray(bad, bool)[vid]
-    order = np.lexsort((fr[keep], vid[keep]))
-    return vid[keep][order], fr[keep][order], y[keep][order]
+def _file_frames(tracks: Tracks, ids: np.ndarray, lead) -> np.ndarray:
+    return np.arange(int(lead.first[ids].min()) - WARMUP_FRAMES, int(tracks.last_frame()[ids].max()) + TAIL_FRAMES)
 
 
-def _rec_speed(ry: np.ndarray, k: int) -> np.ndarray:
-    """Recorded vehicles' speeds at frame index k (ft/s), from their placed positions."""
-    lo, hi = max(k - 1, 0), min(k + 1, ry.shape[0] - 1)
-    return np.nan_to_num((ry[hi] - ry[lo]) / ((hi - lo) * _DT))
+def _fill_file(tracks: Tracks, merges: Sequence[Merge], source: str, rng: np.random.Generator | None,
+               idm: IDMParams, lead) -> tuple[FileRun, int]:
+    """The final run of one file and how many synthetic vehicles were removed (``rng`` None: no fill)."""
+    ids = np.flatnonzero((tracks.source == source) & ~is_synthetic(tracks.kind))
+    frames = _file_frames(tracks, ids, lead)
+    if rng is None:
+        arr = Arrivals(frame=np.zeros(0, int), speed=np.zeros(0))
+    else:
+        arr = _arrivals(measured_samples(tracks, merges, source), rng, int(frames[0]), int(frames[-1]))
+    banned = np.zeros(arr.frame.size, bool)
+    for _ in range(MAX_ROUNDS):
+        run = simulate_file(tracks, ids, lead, arr, frames, idm, banned)
+        bad = (run.overlaps > 0) | (run.overlaps_synthetic > 0)
+        if not bad.any():
+            break
+        banned |= bad
+    keep = ~bad[run.syn_arrival]  # the last round's offenders leave too (no overlap is kept)
+    if bad.any():
+        run = replace(run, syn_arrival=run.syn_arrival[keep], syn_frame=run.syn_frame[keep],
+                      syn_y=run.syn_y[keep], syn_v=run.syn_v[keep], entered=run.entered & ~bad)
+    return run, int((banned | bad).sum())
 
 
-def _room(idm, v, ly, ll, lv, ry_k, lane_k, rv_k) -> bool:
-    """True when a vehicle entering at speed v (front at the edge) leaves IDM's desired gap to the
-    vehicle ahead and to a recorded one behind."""
-    ahead = ly > ENTRY_Y_FT
-    if ahead.any():
-        j = np.argmin(np.where(ahead, ly, np.inf))
-        if ly[j] - ll[j] - ENTRY_Y_FT < idm.desired_gap(np.array(v), np.array(v - lv[j])):
-            return False
-    behind = lane_k & (ry_k <= ENTRY_Y_FT)
-    if behind.any():
-        j = np.argmax(np.where(behind, ry_k, -np.inf))
-        if ENTRY_Y_FT - DEFAULT_OTHER_LENGTH_FT - ry_k[j] < idm.desired_gap(np.array(rv_k[j]), np.array(rv_k[j] - v)):
-            return False
-    return True
-
-
-def fill_tracks(tracks: Tracks, merges: Sequence[Merge], mode: str = "measured", *, seed: int = 0,
-                idm: IDMParams | None = None) -> Tracks:
-    """``tracks`` plus synthetic lane-5 vehicles (see the module docstring) in every file; ``mode``
-    ``"none"`` returns ``tracks`` itself. Synthetic tracks come after the recorded ones (their ids
-    are larger), with kind :data:`KIND_SYNTHETIC`, ``merge_index`` -1 and a record every frame."""
+def fill_world(tracks: Tracks, merges: Sequence[Merge], mode: str = "measured", *, seed: int = 0,
+               idm: IDMParams | None = None) -> Fill:
+    """``tracks`` plus synthetic lane-5 vehicles in every file (see the module docstring), and the
+    runs they were placed on; ``mode`` ``"none"`` runs the recorded tracks alone and returns
+    ``tracks`` itself. Synthetic tracks come after the recorded ones (larger ids), with kind
+    :data:`KIND_SYNTHETIC`, ``merge_index`` -1 and a record every frame."""
     if mode not in FILL_MODES:
         raise ModelError(f"traffic fill must be one of {', '.join(FILL_MODES)}, got {mode!r}")
     if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
         raise ModelError(f"the traffic fill's seed must be an integer >= 0, got {seed!r}")
-    if mode == "none":
-        return tracks
+    if is_synthetic(tracks.kind).any():
+        raise ModelError("fill_world takes the recorded tracks (build_tracks), not tracks already filled")
     idm = idm or IDMParams()
-    rng = np.random.default_rng(seed)
-    src, fr, ys, sp, lens = [], [], [], [], []
+    lead = lead_ins(tracks, idm, ENTRY_Y_FT)
+    rng = np.random.default_rng(seed) if mode == "measured" else None
+    runs, removed, parts = {}, {}, []
     for source in sorted(set(tracks.source.tolist())):
-        vid, f, y = _simulate_file(tracks, merges, source, rng, idm)
-        cut = np.flatnonzero(np.diff(vid)) + 1
-        for ff, yy in zip(np.split(f, cut), np.split(y, cut)):
+        runs[source], removed[source] = _fill_file(tracks, merges, source, rng, idm, lead)
+        parts.append((source, runs[source]))
+    if mode == "none":
+        return Fill(tracks=tracks, runs=runs, removed=removed, seed=None)
+    return Fill(tracks=_append_synthetic(tracks, parts), runs=runs, removed=removed, seed=int(seed))
+
+
+def _append_synthetic(tracks: Tracks, parts) -> Tracks:
+    src, fr, ys, sp, lens = [], [], [], [], []
+    for source, run in parts:
+        cut = np.flatnonzero(np.diff(run.syn_arrival)) + 1
+        for ff, yy, vv in zip(np.split(run.syn_frame, cut), np.split(run.syn_y, cut), np.split(run.syn_v, cut)):
             if ff.size < 2:
                 continue
             src.append(source)
             fr.append(ff)
             ys.append(yy)
-            sp.append(np.gradient(yy) / _DT)
+            sp.append(vv)
             lens.append(ff.size)
-    S = len(src)
+    S, n_rec = len(src), int(sum(lens))
     cat = {k: np.concatenate([getattr(tracks, k), np.concatenate(v) if v else np.zeros(0)])
            for k, v in (("frame", fr), ("y", ys), ("speed", sp))}
-    n_rec = int(sum(lens))
     return replace(
         tracks, source=np.concatenate([tracks.source, np.array(src, dtype=tracks.source.dtype)]),
         kind=np.concatenate([tracks.kind, np.full(S, KIND_SYNTHETIC, tracks.kind.dtype)]),
@@ -222,97 +187,38 @@ def fill_tracks(tracks: Tracks, merges: Sequence[Merge], mode: str = "measured",
         width=np.concatenate([tracks.width, np.full(S, DEFAULT_OTHER_WIDTH_FT)]),
         length_measured=np.concatenate([tracks.length_measured, np.zeros(S, bool)]),
         offsets=np.concatenate([tracks.offsets, tracks.offsets[-1] + np.cumsum(lens, dtype=int)]),
-        frame=cat["frame"].astype(tracks.frame.dtype), x=np.concatenate([tracks.x, np.full(n_rec, _LANE5_X)]),
+        frame=cat["frame"].astype(tracks.frame.dtype), x=np.concatenate([tracks.x, np.full(n_rec, LANE5_X_FT)]),
         y=cat["y"], speed=cat["speed"], own_row=np.concatenate([tracks.own_row, np.zeros(n_rec, bool)]),
     )
 
 
+def fill_tracks(tracks: Tracks, merges: Sequence[Merge], mode: str = "measured", *, seed: int = 0,
+                idm: IDMParams | None = None) -> Tracks:
+    """The tracks of :func:`fill_world` (``mode`` ``"none"``: ``tracks`` itself)."""
+    if mode == "none":
+        return tracks
+    return cached_fill(tracks, merges, mode, seed=seed, idm=idm).tracks
+
+
+def cached_fill(tracks: Tracks, merges: Sequence[Merge], mode: str = "measured", *, seed: int = 0,
+                idm: IDMParams | None = None) -> Fill:
+    """:func:`fill_world`, kept for the last few (tracks, mode, seed, IDM) asked for: every batch of a
+    run, the density audit and the figures ask for the same ones."""
+    idm = idm or IDMParams()
+    key = (id(tracks), mode, int(seed) if mode != "none" else 0, idm)
+    hit = _CACHE.get(key)
+    if hit is None or hit[0] is not tracks:
+        if len(_CACHE) >= 4:
+            _CACHE.pop(next(iter(_CACHE)))
+        _CACHE[key] = (tracks, fill_world(tracks, merges, mode, seed=seed, idm=idm))
+    return _CACHE[key][1]
+
+
 def world_tracks(tracks: Tracks, merges: Sequence[Merge], config) -> Tracks:
     """The tracks a world of ``config`` (a :class:`~safeopt.merge.world.traffic.WorldConfig`) holds:
-    ``tracks`` plus, in closed traffic, the synthetic vehicles of ``config.fill`` (cached per
-    tracks object, fill, seed and IDM, since every batch of one run asks for the same)."""
+    ``tracks`` plus, in closed traffic, the synthetic vehicles of ``config.fill``."""
     if config.fill not in FILL_MODES:
         raise ModelError(f"WorldConfig.fill must be one of {', '.join(FILL_MODES)}, got {config.fill!r}")
     if not config.closed or config.fill == "none":
         return tracks
-    key = (id(tracks), config.fill, int(config.fill_seed), config.idm)
-    if _CACHE.get("key") != key or _CACHE.get("tracks") is not tracks:
-        _CACHE.update(key=key, tracks=tracks, filled=fill_tracks(tracks, merges, config.fill,
-                                                                 seed=config.fill_seed, idm=config.idm))
-    return _CACHE["filled"]
-
-
-def lane5_density(tracks: Tracks, source: str, *, records_only: bool = False,
-                  region: tuple[float, float] = REGION_FT):
-    """Per frame of the file ``source``: (frames, lane-5 vehicles in the merge region, their mean
-    speed ft/s (NaN with none)). Vehicles are placed as the closed world places them (records;
-    before the first, extrapolated back at the first speed; after the last, at the last speed until
-    they leave, where the world drives them by IDM); ``records_only`` counts recorded frames only.
-    A vehicle is in lane 5 while its front centre is left of 60 ft (merging cars once merged)."""
-    own = np.flatnonzero(tracks.source == source)
-    rec = own[~is_synthetic(tracks.kind[own])]  # the frames of the file's records
-    frames = np.arange(int(tracks.first_frame()[rec].min()), int(tracks.last_frame()[rec].max()) + 1)
-    count, speed = np.zeros(frames.size), np.zeros(frames.size)
-    for t in own:
-        s = slice(tracks.offsets[t], tracks.offsets[t + 1])
-        f, ty = tracks.frame[s], tracks.y[s]
-        v0, v1 = max(0.1 * float(tracks.speed[s][0]), 0.1), max(0.1 * float(tracks.speed[s][-1]), 0.1)
-        y = np.interp(frames, f, ty)
-        y = np.where(frames < f[0], ty[0] + v0 * (frames - f[0]), y)
-        y = np.where(frames > f[-1], ty[-1] + v1 * (frames - f[-1]), y)
-        x = np.interp(frames, f, tracks.x[s])
-        inside = (frames >= f[0]) & (frames <= f[-1]) if records_only else frames >= frames[0]
-        m = inside & (x < 60.0) & (y >= region[0]) & (y <= region[1]) & (y >= ENTRY_Y_FT)
-        count += m
-        speed += np.where(m, np.interp(frames, f, tracks.speed[s]), 0.0)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        return frames, count, np.where(count > 0, speed / count, np.nan)
-
-
-def density_table(recorded: Tracks, filled: Tracks, merges: Sequence[Merge]) -> pd.DataFrame:
-    """Per file: the lane-5 vehicles of the merge region per frame (median, p90, over the frames of the
-    file's merges) and their median speed, counted on the records alone (``records_``), on the
-    recorded tracks as the closed world places them (``recorded_``) and with the fill
-    (``filled_``), and the implied density from the spacing
-    around the mergers (region length / median spacing), with the filled density's ratio to it."""
-    rows = []
-    length = REGION_FT[1] - REGION_FT[0]
-    for source in sorted(set(recorded.source.tolist())):
-        s = measured_samples(recorded, merges, source)
-        f_lo = min(int(m.frame[0]) for m in merges if m.source == source)
-        f_hi = max(int(m.frame[-1]) for m in merges if m.source == source)
-        row = {"file": source}
-        for name, tr, only in (("records", recorded, True), ("recorded", recorded, False),
-                               ("filled", filled, False)):
-            fr, c, v = lane5_density(tr, source, records_only=only)
-            w = (fr >= f_lo) & (fr <= f_hi)
-            row[f"{name}_median"], row[f"{name}_p90"] = float(np.median(c[w])), float(np.quantile(c[w], 0.9))
-            row[f"{name}_speed_ft_s"] = float(np.nanmedian(v[w]))
-        row["spacing_ft"] = float(np.median(s["spacing_ft"]))
-        row["implied"] = length / row["spacing_ft"]
-        row["filled_vs_implied"] = row["filled_median"] / row["implied"] - 1.0
-        rows.append(row)
-    return pd.DataFrame(rows)
-
-
-def density_figure(recorded: Tracks, filled: Tracks, merges: Sequence[Merge]):
-    """Lane-5 vehicles in the merge region over time per file, recorded and filled, with the
-    implied density; returns the matplotlib figure."""
-    import matplotlib.pyplot as plt
-
-    table = density_table(recorded, filled, merges).set_index("file")
-    files = list(table.index)
-    fig, axes = plt.subplots(len(files), 1, figsize=(10, 2.6 * len(files)), squeeze=False)
-    for ax, source in zip(axes[:, 0], files):
-        for name, tr, colour in (("recorded tracks as placed", recorded, "goldenrod"),
-                                 ("recorded + synthetic", filled, "tab:purple")):
-            fr, c, _ = lane5_density(tr, source)
-            smooth = np.convolve(c, np.ones(50) / 50, mode="same")
-            ax.plot(fr / 600.0, smooth, color=colour, lw=1, label=f"{name} (5 s mean)")
-        ax.axhline(table.loc[source, "implied"], color="k", ls="--", lw=1, label="implied by merge spacing")
-        ax.set_title(f"{source}: lane-5 vehicles in Local_Y {REGION_FT[0]:.0f}-{REGION_FT[1]:.0f} ft")
-        ax.set_ylabel("vehicles")
-        ax.legend(fontsize=7, loc="upper right")
-    axes[-1, 0].set_xlabel("NGSIM frame / 600 (minutes)")
-    fig.tight_layout()
-    return fig
+    return fill_tracks(tracks, merges, config.fill, seed=config.fill_seed, idm=config.idm)
