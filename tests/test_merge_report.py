@@ -85,8 +85,23 @@ def test_trajectories_table_and_figures():
     i = ro.merge_ids.index("syn:a")
     snap = scene_figures.scene_snapshot(ro, i)
     assert len(snap.axes[0].patches) >= 3  # the ego, the human's shadow and the front car
+    title = snap.axes[0].get_title()
+    assert "bc+rule" in title and "replayed traffic" in title and scene_figures.outcome_words(ro, i) in title
+    assert "(merged, merged)" not in title and "(merged)" not in title
+    assert ro.outcome[i] != "merged" or "merged into lane 5" in title
+    legend = [t.get_text() for t in snap.axes[0].get_legend().get_texts()]
+    for name in ("ego: bc+rule (controlled)", "human (recorded)", "recorded target-lane car", "recorded merging car",
+                 "lane lines (every 12 ft)", "gore (Local_Y 1344.5 ft)"):
+        assert name in legend, (name, legend)
+    assert "ft" in snap.axes[0].get_xlabel() and "ft" in snap.axes[0].get_ylabel()
     fig, anim = scene_figures.scene_animation(ro, i, stride=5)
     assert len(list(anim.new_frame_seq())) == ro.steps[i] // 5 + 1
     anim._draw_was_started = True  # (not rendered here: the CLI test writes the GIF)
+    bars = report.activation_bars(res.summary)  # one labelled row per filtered run: horizontal, no overlap
+    labels = [t.get_text() for t in bars.axes[0].get_yticklabels()]
+    assert len(labels) == int(res.summary.policy.str.contains(r"\+").sum()) and all(", " in t for t in labels)
+    bars.canvas.draw()
+    boxes = [t.get_window_extent() for t in bars.axes[0].get_yticklabels()]
+    assert not any(a.overlaps(b) for a, b in zip(boxes, boxes[1:]))
     fig = report.paired_filter_figure(res.episodes, traffic="replay", a="bc", b="bc+rule")
     assert len(fig.axes) == 2 and len(fig.axes[0].collections[0].get_offsets()) == 3

@@ -16,6 +16,7 @@ from safeopt.merge.filters.base import SafetyFilter, with_statistics
 from safeopt.merge.metrics import episode_metrics, summarize
 from safeopt.merge.rollout import Rollout
 from safeopt.merge.sim import SimConfig, human_rollout, simulate
+from safeopt.merge.world.fill import cached_fill
 from safeopt.merge.world.tracks import Tracks, build_tracks
 from safeopt.merge.world.traffic import WorldConfig, episode_world, overlapping_pairs
 
@@ -80,6 +81,8 @@ def run_comparison(
     if progress:
         print(f"world: building the tracks of {len(merges)} merges", flush=True)
     tracks = build_tracks(merges)
+    if "closed" in traffics and world.fill != "none":  # the synthetic lane-5 traffic, built once (cached)
+        cached_fill(tracks, merges, world.fill, seed=world.fill_seed, idm=world.idm, progress=progress)
     ids = [m.merge_id for m in merges]
     chosen = ids if simulate_ids is None else [i for i in ids if i in set(simulate_ids)]
     index = [ids.index(i) for i in chosen]

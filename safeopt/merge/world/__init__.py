@@ -7,6 +7,10 @@
   recording and where a vehicle reacts, until the gore);
 - :mod:`~safeopt.merge.world.motion` and :mod:`~safeopt.merge.world.idm`: how the vehicles move;
 - :mod:`~safeopt.merge.world.nearby`: who is where relative to the ego (roles, the filter's scene);
+- :mod:`~safeopt.merge.world.entry`: a closed-world vehicle's lead-in from the upstream edge;
+- :mod:`~safeopt.merge.world.fill`, :mod:`~safeopt.merge.world.lane5` and
+  :mod:`~safeopt.merge.world.density`: the closed world's synthetic lane-5 traffic, the planned
+  file run it is placed on, and the audit of the lane's density;
 - :mod:`~safeopt.merge.world.limits`: the kinematic limits (:class:`VehicleLimits`), the box of
   admissible next displacements (:func:`step_bounds`) and the nearest admissible one
   (:func:`admissible_step`).

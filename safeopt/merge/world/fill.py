@@ -118,7 +118,7 @@ def _file_frames(tracks: Tracks, ids: np.ndarray, lead) -> np.ndarray:
 
 
 def _fill_file(tracks: Tracks, merges: Sequence[Merge], source: str, rng: np.random.Generator | None,
-               idm: IDMParams, lead) -> tuple[FileRun, int]:
+               idm: IDMParams, lead, progress: bool = False) -> tuple[FileRun, int]:
     """The final run of one file and how many synthetic vehicles were removed (``rng`` None: no fill)."""
     ids = np.flatnonzero((tracks.source == source) & ~is_synthetic(tracks.kind))
     frames = _file_frames(tracks, ids, lead)
@@ -127,7 +127,10 @@ def _fill_file(tracks: Tracks, merges: Sequence[Merge], source: str, rng: np.ran
     else:
         arr = _arrivals(measured_samples(tracks, merges, source), rng, int(frames[0]), int(frames[-1]))
     banned = np.zeros(arr.frame.size, bool)
-    for _ in range(MAX_ROUNDS):
+    for k in range(MAX_ROUNDS):
+        if progress:
+            print(f"world: lane-5 fill of {source}, run {k + 1} ({arr.frame.size} arrivals, {int(banned.sum())} "
+                  "removed)", flush=True)
         run = simulate_file(tracks, ids, lead, arr, frames, idm, banned)
         bad = (run.overlaps > 0) | (run.overlaps_synthetic > 0)
         if not bad.any():
@@ -141,11 +144,12 @@ def _fill_file(tracks: Tracks, merges: Sequence[Merge], source: str, rng: np.ran
 
 
 def fill_world(tracks: Tracks, merges: Sequence[Merge], mode: str = "measured", *, seed: int = 0,
-               idm: IDMParams | None = None) -> Fill:
+               idm: IDMParams | None = None, progress: bool = False) -> Fill:
     """``tracks`` plus synthetic lane-5 vehicles in every file (see the module docstring), and the
     runs they were placed on; ``mode`` ``"none"`` runs the recorded tracks alone and returns
     ``tracks`` itself. Synthetic tracks come after the recorded ones (larger ids), with kind
-    :data:`KIND_SYNTHETIC`, ``merge_index`` -1 and a record every frame."""
+    :data:`KIND_SYNTHETIC`, ``merge_index`` -1 and a record every frame. ``progress``: a line per run.
+    """
     if mode not in FILL_MODES:
         raise ModelError(f"traffic fill must be one of {', '.join(FILL_MODES)}, got {mode!r}")
     if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
@@ -157,7 +161,7 @@ def fill_world(tracks: Tracks, merges: Sequence[Merge], mode: str = "measured", 
     rng = np.random.default_rng(seed) if mode == "measured" else None
     runs, removed, parts = {}, {}, []
     for source in sorted(set(tracks.source.tolist())):
-        runs[source], removed[source] = _fill_file(tracks, merges, source, rng, idm, lead)
+        runs[source], removed[source] = _fill_file(tracks, merges, source, rng, idm, lead, progress)
         parts.append((source, runs[source]))
     if mode == "none":
         return Fill(tracks=tracks, runs=runs, removed=removed, seed=None)
@@ -201,7 +205,7 @@ def fill_tracks(tracks: Tracks, merges: Sequence[Merge], mode: str = "measured",
 
 
 def cached_fill(tracks: Tracks, merges: Sequence[Merge], mode: str = "measured", *, seed: int = 0,
-                idm: IDMParams | None = None) -> Fill:
+                idm: IDMParams | None = None, progress: bool = False) -> Fill:
     """:func:`fill_world`, kept for the last few (tracks, mode, seed, IDM) asked for: every batch of a
     run, the density audit and the figures ask for the same ones."""
     idm = idm or IDMParams()
@@ -210,7 +214,7 @@ def cached_fill(tracks: Tracks, merges: Sequence[Merge], mode: str = "measured",
     if hit is None or hit[0] is not tracks:
         if len(_CACHE) >= 4:
             _CACHE.pop(next(iter(_CACHE)))
-        _CACHE[key] = (tracks, fill_world(tracks, merges, mode, seed=seed, idm=idm))
+        _CACHE[key] = (tracks, fill_world(tracks, merges, mode, seed=seed, idm=idm, progress=progress))
     return _CACHE[key][1]
 
 
