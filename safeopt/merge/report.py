@@ -182,7 +182,10 @@ def traffic_fill_markdown(fill_summary: pd.DataFrame) -> str:
         rows.append(row)
     lines = ["## Closed traffic with the synthetic lane-5 fill off and on", "",
              f"All simulated merges, fill off and on (fill seeds {seeds}: mean (min-max)); the merge command's "
-             "seed (split and training) is the same in every row.", "", md_table(pd.DataFrame(rows)), ""]
+             "seed (split and training) is the same in every row. The main tables above are closed traffic with "
+             f"the fill on (seed {seeds[0] if seeds else 0})"
+             + ("; a default run uses one fill seed, `--fill-seeds 0 1 2` reports three." if len(seeds) < 3 else ".")
+             + " Fill off: `--traffic-fill none`.", "", md_table(pd.DataFrame(rows)), ""]
     return "\n".join(lines)
 
 

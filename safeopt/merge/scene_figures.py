@@ -59,7 +59,7 @@ def _draw_road(ax) -> None:
     for k in range(1, 5):
         ax.plot([195, 1405], [12 * k, 12 * k], **kw, label="lane lines (every 12 ft)" if k == 1 else None)
     ax.plot([470, 1405], [60, 60], **kw)
-    ax.plot([195, 540], [60, 60], color="tab:blue", lw=1, label="road edge (lane 5, auxiliary lane)")
+    ax.plot([195, 540], [60, 60], color="tab:blue", lw=1, label="road edges")
     ax.plot([370.5, 540], [82 - 12, 72 - 12], color="c", lw=1, label="on-ramp edges")
     ax.plot([370.5, 540], [82, 72], color="c", lw=1)
     ax.plot([540, 1405], [72, 72], color="tab:blue", lw=1)

@@ -118,10 +118,10 @@ def density_figure(off: Fill, merges: Sequence[Merge], on: Fill | None = None, *
         run = off.runs[source]
         f_lo, f_hi = _window(merges, source)
         series = [("records alone", run.frames, records_density(off.tracks, source, run.frames), "0.6"),
-                  ("closed world, recorded tracks", run.frames, run.count, "goldenrod")]
+                  ("file run (planned, no ego), fill off", run.frames, run.count, "goldenrod")]
         if on is not None:
             r_on = on.runs[source]
-            series.append((f"closed world with fill (seed {on.seed})", r_on.frames, r_on.count, "tab:purple"))
+            series.append((f"file run, fill on (seed {on.seed})", r_on.frames, r_on.count, "tab:purple"))
         for label, ep, colour in (("episodes, fill off", episodes_off, "tab:orange"),
                                   ("episodes, fill on", episodes_on, "tab:green")):
             if ep is not None and (ep.file == source).any():
