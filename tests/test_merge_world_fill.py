@@ -197,6 +197,8 @@ def test_density_per_frame_and_figure(real, tmp_path):
     assert run.frames.shape == run.count.shape == run.speed_sum.shape and np.all(run.count >= 0)
     assert np.all(run.count == run.count_lead_in + run.count_records + run.count_past + run.count_synthetic)
     assert run.count_synthetic.sum() > 0 and off.runs["df1.csv"].count_synthetic.sum() == 0
+    k, inside = run.syn_frame - run.frames[0], (run.syn_y >= 400.0) & (run.syn_y <= 1340.0)
+    np.testing.assert_array_equal(np.bincount(k[inside], minlength=run.frames.size), run.count_synthetic)
     fig = density_figure(off, merges, fill)
     path = tmp_path / "lane5_density.png"
     fig.savefig(path, dpi=60)

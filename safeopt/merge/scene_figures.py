@@ -89,7 +89,7 @@ def _draw_frame(ax, r: Rollout, i: int, t: int, window_ft: float = 250.0) -> Non
         x, y = r.near["x"][i, j, t], r.near["y"][i, j, t]
         _box(ax, x, y, r.near["length"][i, j, t], r.near["width"][i, j, t], fc=colour, ec="k", lw=0.5)
         ax.text(y - r.near["length"][i, j, t] / 2, x, f"{trk}" + (f" {role_of[trk]}" if trk in role_of else ""),
-                fontsize=6, ha="center", va="center")
+                fontsize=6, ha="center", va="center", clip_on=True)
     if t < r.human_x.shape[1] and np.isfinite(r.human_x[i, t]):
         _box(ax, r.human_x[i, t], r.human_y[i, t], r.ego_length[i], r.ego_width[i],
              fc=(0, 1, 1, 0.35), ec=(0, 0, 0, 0.6), lw=0.5, label="human (recorded)")

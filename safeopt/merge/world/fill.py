@@ -37,7 +37,7 @@ from safeopt.errors import ModelError
 from safeopt.merge.data import DEFAULT_OTHER_LENGTH_FT, DEFAULT_OTHER_WIDTH_FT, Merge
 from safeopt.merge.world.entry import KIND_SYNTHETIC, lead_ins
 from safeopt.merge.world.idm import IDMParams
-from safeopt.merge.world.lane5 import LANE5_X_FT, Arrivals, FileRun, simulate_file
+from safeopt.merge.world.lane5 import LANE5_X_FT, REGION_FT, Arrivals, FileRun, simulate_file
 from safeopt.merge.world.tracks import Tracks
 from safeopt.merge.world.traffic import ENTRY_Y_FT
 
@@ -136,10 +136,15 @@ def _fill_file(tracks: Tracks, merges: Sequence[Merge], source: str, rng: np.ran
         if not bad.any():
             break
         banned |= bad
-    keep = ~bad[run.syn_arrival]  # the last round's offenders leave too (no overlap is kept)
-    if bad.any():
-        run = replace(run, syn_arrival=run.syn_arrival[keep], syn_frame=run.syn_frame[keep],
-                      syn_y=run.syn_y[keep], syn_v=run.syn_v[keep], entered=run.entered & ~bad)
+    if bad.any():  # the last round's offenders leave too (no overlap is kept), and leave the counts
+        gone = bad[run.syn_arrival]
+        k = run.syn_frame[gone] - run.frames[0]
+        inside = (run.syn_y[gone] >= REGION_FT[0]) & (run.syn_y[gone] <= REGION_FT[1])
+        count = run.count_synthetic - np.bincount(k[inside], minlength=run.frames.size)
+        speed = run.speed_sum - np.bincount(k[inside], weights=run.syn_v[gone][inside], minlength=run.frames.size)
+        run = replace(run, syn_arrival=run.syn_arrival[~gone], syn_frame=run.syn_frame[~gone],
+                      syn_y=run.syn_y[~gone], syn_v=run.syn_v[~gone], entered=run.entered & ~bad,
+                      count_synthetic=count, speed_sum=speed)
     return run, int((banned | bad).sum())
 
 
