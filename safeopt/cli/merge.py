@@ -407,7 +407,7 @@ def reproduce_stage(out_dir: Path, *, quick: bool, previous: Path | None = None,
     args = argparse.Namespace(
         out=Path(out_dir), data=folder, epochs=None, seed=0, retrain=False, force=False, previous=previous, argv=argv,
         traffic=["replay", "closed"], filters=list(DEFAULT_FILTERS), quick=quick, max_merges=None, extra_frames=20,
-        closed_frames=400, user_filters=[], policy=None,
+        closed_frames=400, user_filters=[], policy=None, traffic_fill="measured", fill_seeds=[0],
         save_trajectories=False,
         merge_id=None, no_figures=False, no_progress=False,
     )
