@@ -129,7 +129,8 @@ FILL_COLUMNS = ("merged", "failed", "collided", "unsafe_distance", "mean_correct
 #: Columns of the density audit's table (those present), and their headers.
 _DENSITY_COLUMNS = {
     "records_median": "records alone", "episodes_recorded_median": "episodes, fill off",
-    "episodes_recorded_vs_implied": "off vs implied", "episodes_filled_median": "episodes, fill on",
+    "episodes_recorded_vs_implied": "off vs implied", "episodes_recorded_speed_ft_s": "speed, fill off (ft/s)",
+    "episodes_filled_median": "episodes, fill on",
     "episodes_filled_vs_implied": "on vs implied", "episodes_filled_speed_ft_s": "speed, fill on (ft/s)",
     "recorded_median": "file run, off", "filled_median": "file run, on", "lane5_speed_ft_s": "recorded speed (ft/s)",
     "spacing_ft": "merge spacing (ft)", "implied": "implied"}
