@@ -15,9 +15,12 @@ predictor-corrector with separate primal and dual step lengths, Mehrotra's start
 iterative refinement per solve, and a best-iterate safeguard for the endgame, where the normal
 equations lose accuracy.
 
-The answer is never trusted on the method's word: it is converted to safeopt's sign conventions and
-passed through :func:`safeopt.solvers.verified_solution`, which recomputes the primal residual, dual
-residual and duality gap and raises :class:`~safeopt.errors.SolverError` if any exceeds ``tol``.
+The answer is never trusted on the method's word: :func:`solve` converts it to safeopt's sign
+conventions and returns it as a :class:`~safeopt.solvers.backend_answer.BackendAnswer`, which the caller
+(:func:`safeopt.solvers.solve_lp`, or :func:`solve_standard_lp`) certifies once through
+:func:`safeopt.solvers.certification.verified_solution`: it recomputes the primal residual, dual residual and
+duality gap and raises :class:`~safeopt.errors.SolverError` if any exceeds ``tol``. This module imports
+neither :mod:`safeopt.solvers.api` nor the package, so there is no import cycle.
 """
 
 from __future__ import annotations
@@ -30,12 +33,25 @@ import scipy.sparse as sp
 from threadpoolctl import threadpool_limits
 
 from safeopt.errors import SolverError
-from safeopt.solvers import DEFAULT_TOL, LinearProgram, LPSolution, verified_solution
+from safeopt.solvers.backend_answer import BackendAnswer
+from safeopt.solvers.certification import DEFAULT_TOL, verified_solution
+from safeopt.solvers.lp import LinearProgram, LPSolution
 from safeopt.solvers.normal_equations import NormalEquations
+from safeopt.solvers.status import Status
 
-__all__ = ["solve_standard_lp", "NAME", "THREADS_ENV", "default_threads"]
+__all__ = ["solve", "solve_standard_lp", "NAME", "THREADS_ENV", "default_threads", "STATUS_MAP"]
 
 NAME = "ipm"
+
+#: The method's own stopping words -> :class:`~safeopt.solvers.status.Status`. "stalled" and "max_iter" reach
+#: the caller only when the best iterate meets ``tol`` (else the method raises with that status).
+STATUS_MAP = {
+    "optimal": Status.OPTIMAL,
+    "optimal (complementarity exhausted)": Status.OPTIMAL,
+    "stalled": Status.NUMERICAL,
+    "max_iter": Status.MAX_ITER,
+    "diverged": Status.NUMERICAL,
+}
 
 #: iterative-refinement steps per Newton solve, at most (each kept only while it halves the residual)
 _REFINE_STEPS = 3
@@ -61,7 +77,7 @@ def default_threads() -> int:
         n = 0
     if n < 1:
         raise SolverError(f"${THREADS_ENV} must be an integer >= 1 (BLAS threads of the 'ipm' backend); "
-                          f"got {raw!r}.", solver=NAME, status="bad option")
+                          f"got {raw!r}.", solver=NAME, status=Status.UNSUPPORTED, reason="bad option")
     return n
 
 
@@ -115,10 +131,20 @@ def _start(b, c, U, uU, normal):
     return x, y, z, s, w
 
 
-def solve_standard_lp(lp: LinearProgram, *, tol: float = DEFAULT_TOL, max_iter: int = 150,
-                      inner_tol: float | None = None, history: list | None = None,
-                      factor_backend: str = "auto", correctors: int = 2, threads: int | None = None) -> LPSolution:
-    """Solve ``lp`` (finite lower bounds) by the normal-equation IPM.
+def solve_standard_lp(lp: LinearProgram, *, tol: float = DEFAULT_TOL, **options) -> LPSolution:
+    """Solve ``lp`` by the normal-equation IPM (:func:`solve`, whose options it takes) and certify the
+    answer once (:func:`~safeopt.solvers.certification.verified_solution`); the same as
+    ``solve_lp(lp, backend="ipm")``."""
+    t0 = time.perf_counter()
+    ans = solve(lp, tol=tol, **options)
+    return verified_solution(lp, ans.x, ans.y_eq, ans.y_ub, reason=ans.reason, solver=NAME,
+                             wall_time=time.perf_counter() - t0, iterations=ans.iterations, tol=tol)
+
+
+def solve(lp: LinearProgram, *, tol: float = DEFAULT_TOL, max_iter: int = 150,
+          inner_tol: float | None = None, history: list | None = None,
+          factor_backend: str = "auto", correctors: int = 2, threads: int | None = None) -> BackendAnswer:
+    """Solve ``lp`` (finite lower bounds) by the normal-equation IPM; the answer, not yet certified.
 
     Parameters
     ----------
@@ -127,7 +153,7 @@ def solve_standard_lp(lp: LinearProgram, *, tol: float = DEFAULT_TOL, max_iter: 
         bounds are shifted to 0 internally, and inequality rows ``A_ub x <= b_ub`` get slack columns
         ``s >= 0`` (their duals ``y_ub`` are the slacks' reduced costs).
     tol:
-        Acceptance tolerance of safeopt's certificate (:func:`safeopt.solvers.verified_solution`).
+        Acceptance tolerance of safeopt's certificate (:func:`safeopt.solvers.certification.verified_solution`).
     inner_tol:
         The method's own stopping tolerance on its scaled residuals and gap (default
         ``min(tol / 10, 1e-6)``: a loose acceptance ``tol`` does not make the method stop early). Near
@@ -150,27 +176,29 @@ def solve_standard_lp(lp: LinearProgram, *, tol: float = DEFAULT_TOL, max_iter: 
     Raises
     ------
     SolverError
-        If the program has infinite lower bounds, if the iteration limit is reached, or if the
-        certificate fails.
+        If the program has infinite lower bounds or fixed variables (status ``UNSUPPORTED``), or if the
+        method stops (iteration limit, stall, divergence) with its best iterate above ``tol``.
     """
     if threads is None:
         threads = default_threads()
     elif isinstance(threads, bool) or not isinstance(threads, (int, np.integer)) or threads < 1:
-        raise SolverError(f"threads must be an integer >= 1; got {threads!r}.", solver=NAME, status="bad option")
+        raise SolverError(f"threads must be an integer >= 1; got {threads!r}.", solver=NAME,
+                          status=Status.UNSUPPORTED, reason="bad option")
     with threadpool_limits(limits=int(threads), user_api="blas"):
         return _solve(lp, tol=tol, max_iter=max_iter, inner_tol=inner_tol, history=history,
                       factor_backend=factor_backend, correctors=correctors)
 
 
-def _solve(lp, *, tol, max_iter, inner_tol, history, factor_backend, correctors) -> LPSolution:
-    """The method itself (:func:`solve_standard_lp`, whose docstring it follows)."""
-    t0 = time.perf_counter()
-    if not np.all(np.isfinite(lp.lb)):
-        raise SolverError("the 'ipm' backend needs finite lower bounds; use backend='clarabel'.",
-                          solver=NAME, status="unsupported")
-    eps = min(tol / 10.0, 1e-6) if inner_tol is None else inner_tol
-    n0, m_eq, m_ub = lp.n, lp.m_eq, lp.m_ub
-    if m_ub:  # slack columns: [A_eq 0; A_ub I] (x, s) = (b_eq, b_ub), s >= 0
+def _standard_form(lp: LinearProgram):
+    """``lp`` as ``A x = b, 0 <= x <= u`` for the method: ``(A, b, c, lo, u, perm, n_dense)``.
+
+    Inequality rows get slack columns (``[A_eq 0; A_ub I] (x, s) = (b_eq, b_ub)``, ``s >= 0``), lower
+    bounds ``lo`` are shifted to 0, and the rows are permuted by ``perm`` so that the ``n_dense`` rows with
+    many entries (feature rows) come last: their blocks of ``A D A'`` are formed densely, since a
+    sparse-times-sparse product through dense rows costs far more than the dense products.
+    """
+    m_eq, m_ub = lp.m_eq, lp.m_ub
+    if m_ub:
         A = sp.bmat([[lp.A_eq, sp.csr_matrix((m_eq, m_ub))], [lp.A_ub, sp.identity(m_ub, format="csr")]],
                     format="csr")
         lo = np.concatenate([lp.lb, np.zeros(m_ub)])
@@ -183,16 +211,77 @@ def _solve(lp, *, tol, max_iter, inner_tol, history, factor_backend, correctors)
         u = lp.ub - lo
         b = lp.b_eq - A @ lo
         c = lp.c
-    # rows with many entries (feature rows) go last and their blocks of A D A' are formed densely: a
-    # sparse-times-sparse product through dense rows costs far more than the dense products
     row_nnz = np.diff(A.indptr)
     dense = row_nnz > max(1000, A.shape[1] // 10)
     if dense.all():  # nothing sparse to factor: treat every row as sparse
         dense[:] = False
     perm = np.concatenate([np.flatnonzero(~dense), np.flatnonzero(dense)])
-    A = A[perm].tocsr()
-    b = b[perm]
-    normal = NormalEquations(A, int(dense.sum()), backend=factor_backend)
+    return A[perm].tocsr(), b[perm], c, lo, u, perm, int(dense.sum())
+
+
+def _step(normal, U, point, residuals, mu, correctors):
+    """One Mehrotra predictor-corrector direction with up to ``correctors`` Gondzio correctors, and its
+    primal and dual step lengths (at most 1, before the 0.995 back-off): ``(step, ap, ad)``.
+
+    ``point`` is ``(x, z, s, w)``, ``residuals`` ``(r_b, r_u, r_c)`` (all ``(n,)`` but ``r_b`` ``(m,)``),
+    ``U`` the mask of finite upper bounds; ``step`` is ``(dx, dy, dz, ds, dw)``.
+    """
+    x, z, s, w = point
+    r_b, r_u, r_c = residuals
+    n = x.shape[0]
+    d_inv = z / x + np.where(U, w / s, 0.0)
+    D = 1.0 / d_inv
+    lu = normal.factor(D)
+
+    def direction(r_xz, r_sw, st=(x, z, s, w, D, lu, r_b, r_u, r_c)):
+        return _newton(normal, U, st, r_xz, r_sw)
+
+    def steps(d):
+        """Largest primal and dual step lengths (at most 1) that keep the iterate positive."""
+        dx, _, dz, ds, dw = d
+        return (min(_max_step(x, dx), _max_step(s[U], ds[U]) if U.any() else 1.0),
+                min(_max_step(z, dz), _max_step(w[U], dw[U]) if U.any() else 1.0))
+
+    # predictor (affine scaling)
+    dx, dy, dz, ds, dw = direction(-x * z, np.where(U, -s * w, 0.0))
+    ap = min(_max_step(x, dx), _max_step(s[U], ds[U]) if U.any() else 1.0)
+    ad = min(_max_step(z, dz), _max_step(w[U], dw[U]) if U.any() else 1.0)
+    mu_aff = ((x + ap * dx) @ (z + ad * dz) + (s[U] + ap * ds[U]) @ (w[U] + ad * dw[U])) / (n + int(U.sum()))
+    sigma = (mu_aff / mu) ** 3
+    # corrector
+    r_xz = sigma * mu - x * z - dx * dz
+    r_sw = np.where(U, sigma * mu - s * w - ds * dw, 0.0)
+    step = direction(r_xz, r_sw)
+    ap, ad = steps(step)
+    # Gondzio's centrality correctors: push the products x z of a trial point (longer steps) back
+    # into [0.1, 10] sigma mu with the same factor; keep a corrector only if it lengthens the steps
+    for _ in range(correctors):
+        if min(ap, ad) >= 1.0:
+            break
+        tp, td = min(1.0, 1.5 * ap + 0.1), min(1.0, 1.5 * ad + 0.1)
+        target = sigma * mu
+        dx, _, dz, ds, dw = step
+        v = (x + tp * dx) * (z + td * dz)
+        corr = np.maximum(np.clip(v, 0.1 * target, 10.0 * target) - v, -10.0 * target)
+        vs = np.where(U, (s + tp * ds) * (w + td * dw), target)
+        corr_s = np.where(U, np.maximum(np.clip(vs, 0.1 * target, 10.0 * target) - vs, -10.0 * target), 0.0)
+        trial = direction(r_xz + corr, r_sw + corr_s)
+        tap, tad = steps(trial)
+        if tap + tad < 1.01 * (ap + ad):
+            break
+        step, ap, ad, r_xz, r_sw = trial, tap, tad, r_xz + corr, r_sw + corr_s
+    return step, ap, ad
+
+
+def _solve(lp, *, tol, max_iter, inner_tol, history, factor_backend, correctors) -> BackendAnswer:
+    """The method itself (:func:`solve`, whose docstring it follows)."""
+    if not np.all(np.isfinite(lp.lb)):
+        raise SolverError("the 'ipm' backend needs finite lower bounds; use backend='clarabel'.",
+                          solver=NAME, status=Status.UNSUPPORTED)
+    eps = min(tol / 10.0, 1e-6) if inner_tol is None else inner_tol
+    n0, m_eq = lp.n, lp.m_eq
+    A, b, c, lo, u, perm, n_dense = _standard_form(lp)
+    normal = NormalEquations(A, n_dense, backend=factor_backend)
     m, n = A.shape
     U = np.isfinite(u)
     uU = np.where(U, u, 0.0)
@@ -201,7 +290,7 @@ def _solve(lp, *, tol, max_iter, inner_tol, history, factor_backend, correctors)
 
     if np.any(U & (uU <= 0)):
         raise SolverError("the 'ipm' backend needs lb < ub for every variable; remove fixed variables first.",
-                          solver=NAME, status="unsupported")
+                          solver=NAME, status=Status.UNSUPPORTED)
     x, y, z, s, w = _start(b, c, U, uU, normal)
     status = "max_iter"
     it = 0
@@ -236,47 +325,7 @@ def _solve(lp, *, tol, max_iter, inner_tol, history, factor_backend, correctors)
             if stall >= 5:
                 status = "stalled"
                 break
-            d_inv = z / x + np.where(U, w / s, 0.0)
-            D = 1.0 / d_inv
-            lu = normal.factor(D)
-
-            def direction(r_xz, r_sw, st=(x, z, s, w, D, lu, r_b, r_u, r_c)):
-                return _newton(normal, U, st, r_xz, r_sw)
-
-            def steps(d, x=x, z=z, s=s, w=w):
-                """Largest primal and dual step lengths (at most 1) that keep the iterate positive."""
-                dx, _, dz, ds, dw = d
-                return (min(_max_step(x, dx), _max_step(s[U], ds[U]) if U.any() else 1.0),
-                        min(_max_step(z, dz), _max_step(w[U], dw[U]) if U.any() else 1.0))
-
-            # predictor (affine scaling)
-            dx, dy, dz, ds, dw = direction(-x * z, np.where(U, -s * w, 0.0))
-            ap = min(_max_step(x, dx), _max_step(s[U], ds[U]) if U.any() else 1.0)
-            ad = min(_max_step(z, dz), _max_step(w[U], dw[U]) if U.any() else 1.0)
-            mu_aff = ((x + ap * dx) @ (z + ad * dz) + (s[U] + ap * ds[U]) @ (w[U] + ad * dw[U])) / (n + int(U.sum()))
-            sigma = (mu_aff / mu) ** 3
-            # corrector
-            r_xz = sigma * mu - x * z - dx * dz
-            r_sw = np.where(U, sigma * mu - s * w - ds * dw, 0.0)
-            step = direction(r_xz, r_sw)
-            ap, ad = steps(step)
-            # Gondzio's centrality correctors: push the products x z of a trial point (longer steps) back
-            # into [0.1, 10] sigma mu with the same factor; keep a corrector only if it lengthens the steps
-            for _ in range(correctors):
-                if min(ap, ad) >= 1.0:
-                    break
-                tp, td = min(1.0, 1.5 * ap + 0.1), min(1.0, 1.5 * ad + 0.1)
-                target = sigma * mu
-                dx, _, dz, ds, dw = step
-                v = (x + tp * dx) * (z + td * dz)
-                corr = np.maximum(np.clip(v, 0.1 * target, 10.0 * target) - v, -10.0 * target)
-                vs = np.where(U, (s + tp * ds) * (w + td * dw), target)
-                corr_s = np.where(U, np.maximum(np.clip(vs, 0.1 * target, 10.0 * target) - vs, -10.0 * target), 0.0)
-                trial = direction(r_xz + corr, r_sw + corr_s)
-                tap, tad = steps(trial)
-                if tap + tad < 1.01 * (ap + ad):
-                    break
-                step, ap, ad, r_xz, r_sw = trial, tap, tad, r_xz + corr, r_sw + corr_s
+            step, ap, ad = _step(normal, U, (x, z, s, w), (r_b, r_u, r_c), mu, correctors)
             dx, dy, dz, ds, dw = step
             ap, ad = min(0.995 * ap, 1.0), min(0.995 * ad, 1.0)
             x = x + ap * dx
@@ -286,14 +335,14 @@ def _solve(lp, *, tol, max_iter, inner_tol, history, factor_backend, correctors)
             w = np.where(U, w + ad * dw, 0.0)
             if not (np.all(np.isfinite(x)) and np.all(np.isfinite(y))):
                 raise SolverError("the 'ipm' backend diverged (non-finite iterate); try backend='clarabel'.",
-                                  solver=NAME, status="diverged")
+                                  solver=NAME, status=Status.NUMERICAL, reason="diverged")
     x, y = best[1]
     if not status.startswith("optimal") and best[0] > tol:
         raise SolverError(f"the 'ipm' backend stopped ({status}) at scaled residual/gap {best[0]:.2e} > tol = "
-                          f"{tol:g}; try backend='clarabel'.", solver=NAME, status=status)
+                          f"{tol:g}; try backend='clarabel'.", solver=NAME, status=STATUS_MAP[status], reason=status)
     # safeopt's convention: c + A' y_eq = r (reduced costs); here c - A' y = z - w
     x_out = (np.clip(x, 0.0, np.where(U, uU, np.inf)) + lo)[:n0]
     y_orig = np.empty_like(y)
     y_orig[perm] = y
-    return verified_solution(lp, x_out, -y_orig[:m_eq], -y_orig[m_eq:], status=status, solver=NAME,
-                             wall_time=time.perf_counter() - t0, iterations=it, tol=tol)
+    # a stall or the iteration limit with the best iterate within tol is passed on: the certificate decides
+    return BackendAnswer(Status.OPTIMAL, status, x_out, -y_orig[:m_eq], -y_orig[m_eq:], it)
