@@ -73,14 +73,15 @@ def register(sub) -> None:
     p.add_argument("--closed-frames", type=positive_int, default=400, metavar="K",
                    help="closed: frames an episode may run past the human's recording before it is unresolved; "
                    "the gore ends nearly every episode before (default: 400, i.e. 40 s)")
-    p.add_argument("--traffic-fill", choices=("none", "measured"), default="none",
+    p.add_argument("--traffic-fill", choices=("none", "measured"), default="measured",
                    help="closed: synthetic lane-5 vehicles for the traffic the files never recorded, entering "
-                   "upstream with speeds and time gaps measured in the same file, reported beside the closed "
-                   "world without them; not yet placed against the closed world's lead-ins, see docs/merging.md "
-                   "(default: none, the recorded tracks alone)")
-    p.add_argument("--fill-seeds", nargs="+", type=nonnegative_int, default=[0, 1, 2], metavar="S",
-                   help="seeds of the synthetic traffic: the first gives the main tables; with closed traffic, "
-                   "summary.md also reports closed traffic with the fill off and with every seed (default: 0 1 2)")
+                   "upstream with speeds and time gaps measured in the same file where the recorded tracks (their "
+                   "lead-ins included) leave room at IDM spacing; summary.md reports closed traffic with the fill "
+                   "off beside it, and a density audit (default: measured; none: the recorded tracks alone)")
+    p.add_argument("--fill-seeds", nargs="+", type=nonnegative_int, default=[0], metavar="S",
+                   help="seeds of the synthetic traffic: the first gives the main tables; with closed traffic and "
+                   "the fill on, summary.md also reports closed traffic with the fill off and with every seed given "
+                   "(e.g. 0 1 2: one closed run and about 20 s of CPU per extra seed) (default: 0)")
     p.add_argument("--quick", action="store_true", help=f"{QUICK_EPOCHS} epochs and every 2nd merge (a smoke run)")
     p.add_argument("--max-merges", type=positive_int, default=None, metavar="N",
                    help="simulate only N merges spread over the three files; training uses all (default: all)")

@@ -61,8 +61,8 @@ class MergeConfig:
     policy: str | None = None
     extra_frames: int = 20
     closed_frames: int = 400
-    traffic_fill: str = "none"
-    fill_seeds: Sequence[int] = (0, 1, 2)
+    traffic_fill: str = "measured"
+    fill_seeds: Sequence[int] = (0,)
     quick: bool = False
     max_merges: int | None = None
     save_trajectories: bool = False
@@ -118,11 +118,12 @@ def run(config: MergeConfig, *, previous: Path | None = None, log: Callable[[str
                                                                traffic=config.traffic[0], pname=choice.name,
                                                                figures=config.figures)
     tables.update(goal_tables)
-    fill_md, filled = None, None
-    if "closed" in config.traffic and config.traffic_fill == "measured":
-        fill_tables, fill_md, filled, note = steps.fill_tables(config, data, choice, filters, world, res)
+    fill_md, filled = None, None  # filled: the density figure's maker
+    if "closed" in config.traffic:
+        fill_tables, fill_md, filled, note = steps.fill_tables(config, data, choice, filters, world, res, log=log)
         tables.update(fill_tables)
-        notes.append(note)
+        if note:
+            notes.append(note)
     human = report.human_collisions(res.rollouts[("human", "recorded")], res.tracks)
     like_for_like = (len(data.simulated) == len(data.merges) == 280 and "replay" in config.traffic
                      and choice.epochs == FULL_EPOCHS)
@@ -149,10 +150,7 @@ def _figures(config: MergeConfig, data, choice, res, filters, missed, checked, f
     pname, first = choice.name, config.traffic[0]
     figures = {"activation_bars.png": Figure(lambda: report.activation_bars(res.summary), dpi=110, tight=False)}
     if filled is not None:
-        from safeopt.merge.world.fill import density_figure
-
-        figures["lane5_density.png"] = Figure(lambda: density_figure(res.tracks, filled, data.merges), dpi=110,
-                                              tight=False)
+        figures["lane5_density.png"] = Figure(filled, dpi=110, tight=False)
     if missed is not None:
         ro_q = res.rollouts[(f"{pname}+{checked[0]}", first)]
         figures[f"missed_{missed.replace(':', '_')}.png"] = Figure(
