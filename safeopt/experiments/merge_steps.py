@@ -173,23 +173,40 @@ def goal_tables(episodes: pd.DataFrame, *, filters: Sequence[str], traffic: str,
     return {"goals.csv": goals, "goal_misses.csv": misses}, md, missed, checked
 
 
-def fill_tables(config, data: MergeData, choice: PolicyChoice, filters: dict, world, res):
-    """Closed traffic with the synthetic lane-5 fill off and per fill seed, and the density audit:
-    ``(tables, markdown, filled tracks, note)``; ``tables`` holds traffic_fill.csv and lane5_density.csv."""
+def fill_tables(config, data: MergeData, choice: PolicyChoice, filters: dict, world, res, log=print):
+    """The closed world's lane-5 density audit and, with the fill on, closed traffic with the fill off and
+    per fill seed: ``(tables, markdown, density figure maker, note or None)``; ``tables`` holds
+    lane5_density.csv and, with the fill on, traffic_fill.csv."""
+    from dataclasses import replace
+
     from safeopt.experiments.comparison import fill_comparison
     from safeopt.merge import report
-    from safeopt.merge.world.fill import density_table, fill_tracks
+    from safeopt.merge.world.density import density_figure, density_table, episode_density
+    from safeopt.merge.world.fill import cached_fill
+    from safeopt.merge.world.traffic import episode_world
 
-    fills = fill_comparison(data.merges, choice.policy, test_ids=choice.split.test, filters=filters, world=world,
-                            seeds=config.fill_seeds, simulate_ids=[m.merge_id for m in data.simulated], done=res)
-    filled = fill_tracks(res.tracks, data.merges, "measured", seed=config.fill_seeds[0], idm=world.idm)
-    density = density_table(res.tracks, filled, data.merges)
-    note = (f"closed traffic: synthetic lane-5 fill '{config.traffic_fill}' (fill seed {config.fill_seeds[0]} "
-            "in the main tables; the fill seeds are the synthetic traffic's own, the split and training "
-            f"keep seed {config.seed}); synthetic vehicles are flagged near*_synthetic in trajectories.csv.")
-    md = report.traffic_fill_markdown(fills, density, density_seed=config.fill_seeds[0],
-                                      figure="lane5_density.png" if config.figures else None)
-    return {"traffic_fill.csv": fills, "lane5_density.csv": density}, md, filled, note
+    merges = data.merges
+    off = cached_fill(res.tracks, merges, "none", idm=world.idm)
+    on = None if config.traffic_fill == "none" else cached_fill(res.tracks, merges, config.traffic_fill,
+                                                                seed=config.fill_seeds[0], idm=world.idm)
+    closed = replace(world, traffic="closed")
+    log("density audit: the closed episodes of every merge, fill off" + ("" if on is None else " and on"))
+    ep_off = episode_density(episode_world(res.tracks, merges, replace(closed, fill="none")))
+    ep_on = None if on is None else episode_density(episode_world(res.tracks, merges, closed))
+    density = density_table(off, merges, on, episodes_off=ep_off, episodes_on=ep_on)
+    tables = {"lane5_density.csv": density}
+    blocks = [report.lane5_density_markdown(density, figure="lane5_density.png" if config.figures else None)]
+    note = None
+    if on is not None:
+        fills = fill_comparison(merges, choice.policy, test_ids=choice.split.test, filters=filters, world=world,
+                                seeds=config.fill_seeds, simulate_ids=[m.merge_id for m in data.simulated], done=res)
+        tables["traffic_fill.csv"] = fills
+        blocks.append(report.traffic_fill_markdown(fills))
+        note = (f"closed traffic: synthetic lane-5 fill '{config.traffic_fill}' (fill seed {config.fill_seeds[0]} "
+                "in the main tables; the fill seeds are the synthetic traffic's own, the split and training "
+                f"keep seed {config.seed}); synthetic vehicles are flagged near*_synthetic in trajectories.csv.")
+    return tables, "\n\n".join(blocks), (lambda: density_figure(off, merges, on, episodes_off=ep_off,
+                                                                  episodes_on=ep_on)), note
 
 
 def merge_notes(config, *, n_simulated: int, n_merges: int, n_test: int, epochs: int, pname: str) -> list[str]:

@@ -27,7 +27,8 @@ filter's scene at that state: every world vehicle within the scene radius):
   only after state 0: entering at the upstream edge in closed traffic, at their first record in
   replay), ``driven`` (closed: drove by IDM at some point), ``ghost_frames`` (states at which a
   world vehicle sat on the human's own car; 0 when every ghost was recognised), ``saturated_steps``
-  (steps whose motion the vehicle limits changed).
+  (the ego's steps whose motion the vehicle limits changed), ``world_saturated_steps`` (closed: the
+  IDM steps of the world's vehicles that the same limits changed, summed over them).
 - ``end_x_ft``: the ego's lateral position at its last state.
 - filter: ``fallback_steps`` (steps with status FALLBACK), ``filter_steps`` (modified steps),
   ``filter_share`` (of the steps), ``activated`` (at least one), ``mean_correction`` /
@@ -46,7 +47,7 @@ import numpy as np
 import pandas as pd
 
 from safeopt.merge.geometry import FRAME_S, box_distance, drac, time_to_collision
-from safeopt.merge.kinematics import smoothed_derivative, smoothed_velocity
+from safeopt.merge.kinematics import smoothed_derivative_rows, smoothed_velocity_rows
 from safeopt.merge.rollout import ROLES, Rollout
 from safeopt.merge.scene import STATUS_FALLBACK, VehicleBatch
 
@@ -74,17 +75,11 @@ COMFORT_LIMITS = {
 
 def _ego_motion(r: Rollout) -> dict[str, np.ndarray]:
     """(n, H + 1) smoothed ego velocities (ft/frame) and accelerations / jerks (ft/s^2, ft/s^3)."""
-    n, H1 = r.ego_x.shape
-    out = {k: np.full((n, H1), np.nan) for k in ("lon_acc", "lat_acc", "lon_jerk", "lat_jerk")}
-    out["vx"], out["vy"] = np.zeros((n, H1)), np.zeros((n, H1))
-    for i in range(n):  # one smoothing per episode (different lengths)
-        k = int(r.steps[i]) + 1
-        out["vx"][i, :k] = smoothed_velocity(r.ego_x[i, :k])
-        out["vy"][i, :k] = smoothed_velocity(r.ego_y[i, :k])
-        out["lon_acc"][i, :k] = smoothed_derivative(r.ego_y[i, :k], 2) / FRAME_S**2
-        out["lat_acc"][i, :k] = smoothed_derivative(r.ego_x[i, :k], 2) / FRAME_S**2
-        out["lon_jerk"][i, :k] = smoothed_derivative(r.ego_y[i, :k], 3) / FRAME_S**3
-        out["lat_jerk"][i, :k] = smoothed_derivative(r.ego_x[i, :k], 3) / FRAME_S**3
+    k = r.steps + 1  # every episode at once (rows of different lengths)
+    out = {"vx": smoothed_velocity_rows(r.ego_x, k), "vy": smoothed_velocity_rows(r.ego_y, k)}
+    for name, pos in (("lon", r.ego_y), ("lat", r.ego_x)):
+        out[f"{name}_acc"] = smoothed_derivative_rows(pos, k, 2) / FRAME_S**2
+        out[f"{name}_jerk"] = smoothed_derivative_rows(pos, k, 3) / FRAME_S**3
     return out
 
 
@@ -200,6 +195,7 @@ def episode_metrics(rollout: Rollout) -> pd.DataFrame:
         "end_x_ft": r.ego_x[np.arange(n), r.steps], "start_conflict": r.start_conflict,
         **_conflicts(r, pw),
         "vehicles": seen.sum(1), "boundary_entries": r.boundary_entry.sum(1), "driven": r.driven.sum(1),
+        "world_saturated_steps": (np.zeros(n, int) if r.world_saturated is None else r.world_saturated.sum(1)),
         "ghost_frames": r.ghost_frames,
         **_filter_columns(r),
         "min_lon_acc": _rowwise(mo["lon_acc"], np.min), "max_lon_acc": _rowwise(mo["lon_acc"], np.max),
@@ -253,6 +249,7 @@ def summarize(episodes: pd.DataFrame, *, subsets: dict[str, Sequence[str]] | Non
                 "ghost_frames": int(g.ghost_frames.sum()),
                 "saturated_steps": int(g.saturated_steps.sum()),
                 "saturated_episodes": int((g.saturated_steps > 0).sum()),
+                "world_saturated_steps": int(g.world_saturated_steps.sum()),
                 "fallback_steps": int(g.fallback_steps.sum()),
                 "ttc_below_1.5_pct": 100.0 * float((g.min_ttc_s < 1.5).mean()),
                 "ttc_below_3.0_pct": 100.0 * float((g.min_ttc_s < 3.0).mean()),

@@ -44,8 +44,9 @@ class Rollout:
     ``world_track``, ``world_kind``, ``entry_state`` (-1 never present before the end), ``entry_distance``
     (ft) and ``entry_ttc`` (s): the ego's distance and TTC when it first was present (its velocity
     then the ego's last displacement), ``boundary_entry``, ``driven`` (closed: drove
-    by IDM at some point). ``ghost_frames`` (n,): recorded frames at which a world vehicle's track sat
-    on the human's own car (0 when every ghost was recognised; closed traffic: its planned state).
+    by IDM at some point), ``world_saturated`` (closed: its IDM steps that the vehicle limits changed,
+    :func:`~safeopt.merge.world.idm.idm_step`). ``ghost_frames`` (n,): recorded frames at which a world
+    vehicle's track sat on the human's own car (0 when every ghost was recognised; closed traffic: its planned state).
     ``start_conflict`` (n,): a box overlapped at state 0. ``human_x``, ``human_y`` (n, H + 1).
     """
 
@@ -85,6 +86,7 @@ class Rollout:
     human_x: np.ndarray
     human_y: np.ndarray
     wall_seconds: float = 0.0
+    world_saturated: np.ndarray | None = None
 
     @property
     def n(self) -> int:
@@ -119,8 +121,10 @@ class RolloutRecorder:
         self.modified = np.zeros((n, H), bool)
         self.saturated = np.zeros((n, H), bool)
         self.correction = np.zeros((n, H))
-        self.near = {f: (np.full((n, k, H + 1), -1) if f == "track" else np.zeros((n, k, H + 1), bool)
-                         if f == "present" else np.zeros((n, k, H + 1))) for f in NEAR_FIELDS}
+        # time-major (H + 1, n, k) while recording (each state's write is contiguous); the
+        # rollout's (n, k, H + 1) arrays are made once at the end
+        self.near = {f: (np.full((H + 1, n, k), -1) if f == "track" else np.zeros((H + 1, n, k), bool)
+                         if f == "present" else np.zeros((H + 1, n, k))) for f in NEAR_FIELDS}
         self.role_track = {r: np.full((n, H + 1), -1) for r in ROLES}
         self.collided_track = np.full(n, -1)
         self.collided_step = np.full(n, -1)
@@ -131,31 +135,33 @@ class RolloutRecorder:
         self.entry_distance = np.full((n, K), np.inf)
         self.entry_ttc = np.full((n, K), np.inf)
         self.driven = np.zeros((n, K), bool)
+        self.world_saturated = np.zeros((n, K), int)
         self.ghost_frames = np.zeros(n, int)
         self.start_conflict = np.zeros(n, bool)
 
     def record_entries(self, t: int, ego: VehicleBatch, veh: VehicleBatch) -> None:
-        """First presence of every world vehicle, and the ego's distance to it then."""
+        """First presence of every world vehicle, and the ego's distance to it then (computed for
+        the new pairs only: a few of the n x K)."""
         new = veh.present & (self.entry_state < 0) & ego.present[:, None]
         if new.any():
-            d = box_distance(ego.as_column(), veh)
+            i, j = np.nonzero(new)
+            a, b = ego.take(i), veh.at(i, j)
+            self.entry_distance[i, j] = box_distance(a, b)
             with np.errstate(over="ignore"):
-                ttc = time_to_collision(ego.as_column(), veh)
-            self.entry_distance[new] = d[new]
-            self.entry_ttc[new] = ttc[new]
-            self.entry_state[new] = t
+                self.entry_ttc[i, j] = time_to_collision(a, b)
+            self.entry_state[i, j] = t
 
-    def check_ghosts(self, t: int, veh: VehicleBatch) -> None:
+    def check_ghosts(self, t: int, veh: VehicleBatch, plan: dict | None = None) -> None:
         """Count recorded frames at which a world vehicle's track sits on the human's own car. The
         question is one of identity, so in closed traffic the vehicles' planned (recorded) states are
         checked: an IDM-driven car may pass where the human was recorded, the simulated ego being
-        elsewhere."""
+        elsewhere (``plan``: ``world.planned(t)`` if the caller has it already)."""
         w = self.world
         if t >= int(w.n_frames.max()):
             return
         hx, hy = w.human_x[:, t:t + 1], w.human_y[:, t:t + 1]
         if w.config.closed:
-            plan = w.planned(t)
+            plan = w.planned(t) if plan is None else plan
             veh = VehicleBatch(x=plan["x"], y=plan["y"], vx=plan["vx"], vy=plan["vy"], length=w.length,
                                width=w.width, present=plan["present"])
         with np.errstate(invalid="ignore"):
@@ -203,9 +209,9 @@ class RolloutRecorder:
     def record_scene(self, t: int, scene: Scene, roles) -> None:
         """The filter's scene and the ego's roles at state t (every episode running at t)."""
         nb = scene.nearby
-        self.near["track"][:, :, t] = scene.track
+        self.near["track"][t] = scene.track
         for f in ("x", "y", "vx", "vy", "length", "width", "present"):
-            self.near[f][:, :, t] = getattr(nb, f)
+            self.near[f][t] = getattr(nb, f)
         rows = np.arange(scene.n)
         shown = scene.ego.present
         for r in ROLES:
@@ -228,7 +234,7 @@ class RolloutRecorder:
             **{k: v[:, : max(H1 - 1, 1)] for k, v in self.actions.items()},
             status=self.status[:, : max(H1 - 1, 1)], modified=self.modified[:, : max(H1 - 1, 1)],
             saturated=self.saturated[:, : max(H1 - 1, 1)], correction=self.correction[:, : max(H1 - 1, 1)],
-            near={f: a[:, :, :H1] for f, a in self.near.items()},
+            near={f: np.ascontiguousarray(a[:H1].transpose(1, 2, 0)) for f, a in self.near.items()},
             role_track={r: a[:, :H1] for r, a in self.role_track.items()},
             collided_track=self.collided_track, collided_step=self.collided_step,
             collided_from_behind=self.collided_from_behind,
@@ -239,4 +245,5 @@ class RolloutRecorder:
             boundary_entry=seen & (self.entry_state > 0), driven=self.driven & seen,
             ghost_frames=self.ghost_frames, start_conflict=self.start_conflict,
             human_x=w.human_x[:, :H1], human_y=w.human_y[:, :H1], wall_seconds=wall_seconds,
+            world_saturated=np.where(seen, self.world_saturated, 0),
         )

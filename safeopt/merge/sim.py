@@ -100,6 +100,20 @@ def _scene(world: EpisodeWorld, ego: VehicleBatch, veh: VehicleBatch, active, t:
     return scene, roles, cols, dist
 
 
+def _hits(ego0: VehicleBatch, ego1: VehicleBatch, veh0: VehicleBatch, veh1: VehicleBatch, now: np.ndarray,
+          ignore: np.ndarray) -> np.ndarray:
+    """(n, K) the ego met vehicle j during the frame from veh0/ego0 to veh1/ego1: the swept check
+    (:func:`~safeopt.merge.geometry.swept_overlap`) where j was present at both ends, the overlap
+    ``now`` where it just appeared; never where ``ignore`` (a start conflict) or j is gone. The swept
+    check runs on those pairs only (a few of the n x K)."""
+    was = veh0.present
+    hit = now & ~was
+    i, j = np.nonzero(was & veh1.present & ~ignore & ego0.present[:, None])
+    if i.size:
+        hit[i, j] = swept_overlap(ego0.take(i), ego1.take(i), veh0.at(i, j), veh1.at(i, j))
+    return hit & ~ignore & veh1.present
+
+
 def _without_ended(scene: Scene, active: np.ndarray) -> Scene:
     """``scene`` with no nearby vehicle (and no role) in the episodes that are not ``active``."""
     nb = scene.nearby
@@ -139,7 +153,8 @@ class ClosedLoop:
         n, H = world.n, world.horizon
         self.world, self.config, self.idm, self.human = world, config, idm, human
         self.rec = RolloutRecorder(world, config.scene_size)
-        self.state = initial_state(world)
+        self.plan = world.planned(0)  # the vehicles' planned states at t (advance and the ghost check share it)
+        self.state = initial_state(world, self.plan)
         self.ex, self.ey = world.ego_x0.copy(), world.ego_y0.copy()
         self.prev = np.stack([np.nan_to_num(world.human_x[:, 1] - world.human_x[:, 0]), world.ego_speed0 * FRAME_S],
                              axis=1)
@@ -160,18 +175,18 @@ class ClosedLoop:
         ego = VehicleBatch(x=ex, y=ey, vx=self.prev[:, 0], vy=self.prev[:, 1], length=world.ego_length,
                            width=world.ego_width, present=active.copy())
         veh = _vehicles(world, self.state)
-        now = boxes_overlap(ego.as_column(), veh)
+        now = np.zeros(veh.x.shape, bool)
+        i, j = np.nonzero(veh.present & ego.present[:, None])
+        now[i, j] = boxes_overlap(ego.take(i), veh.at(i, j))
         if t == 0:
             self.ignore = now.copy()
             rec.start_conflict[:] = now.any(axis=1)
             hit = np.zeros_like(now)
         else:
-            was = self.last_veh.present
-            hit = np.where(was, swept_overlap(self.last_ego.as_column(), ego.as_column(), self.last_veh, veh), now)
-            hit &= ~self.ignore & veh.present
+            hit = _hits(self.last_ego, ego, self.last_veh, veh, now, self.ignore)
             self.ignore &= now
         rec.record_entries(t, ego, veh)
-        rec.check_ghosts(t, veh)
+        rec.check_ghosts(t, veh, self.plan)
         active = self.active = rec.outcomes(t, ex, ey, hit, veh.y < ey[:, None], active, human=self.human)
         self.done = not active.any()
         # the scene at t is recorded for every episode running at t (its last state included); the
@@ -198,7 +213,12 @@ class ClosedLoop:
             return
         self.last_ego, self.last_veh = ego, veh
         self.prev_vy = self.state["vy"]
-        self.state = advance(self.world, t, self.state, ego, self.idm)
+        counted = self.state["saturated"]
+        self.plan = self.world.planned(t + 1)
+        self.state = advance(self.world, t, self.state, ego, self.idm, self.plan)
+        # the world's saturated steps count while the episode runs (an episode that ended at t is moved on
+        # with the batch but would not be alone)
+        self.state["saturated"] = np.where(active[:, None], self.state["saturated"], counted)
         self.ex = np.where(active, self.ex + a[:, 0], self.ex)
         self.ey = np.where(active, self.ey + a[:, 1], self.ey)
         self.prev = np.where(active[:, None], a, self.prev)
@@ -208,6 +228,7 @@ class ClosedLoop:
     def finish(self) -> RolloutRecorder:
         """The recorder, with the world's IDM bookkeeping copied in (call once the loop is done)."""
         self.rec.driven[:] = self.state["driven"]
+        self.rec.world_saturated[:] = self.state["saturated"]
         return self.rec
 
 
@@ -220,6 +241,7 @@ def _run(world: EpisodeWorld, act: Callable, *, config: SimConfig, idm: IDMParam
     if progress:
         from safeopt.progress import progress as report
 
+        print(f"{label}: {world.n} episodes, at most {world.horizon} steps", flush=True)
         states = report(states, desc=label, unit="step")
     for t in states:
         scene, feats, active = loop.observe()

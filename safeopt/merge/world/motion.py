@@ -20,7 +20,7 @@ from __future__ import annotations
 import numpy as np
 
 from safeopt.merge.scene import VehicleBatch
-from safeopt.merge.world.idm import IDMParams, idm_acceleration
+from safeopt.merge.world.idm import IDMParams, idm_step
 from safeopt.merge.world.nearby import leaders
 from safeopt.merge.world.traffic import EXIT_Y_FT, LANE_KEEP_STEP_FT, EpisodeWorld, lane_centre
 
@@ -29,23 +29,30 @@ __all__ = ["initial_state", "advance"]
 _DT = 0.1
 
 
-def initial_state(world: EpisodeWorld) -> dict[str, np.ndarray]:
-    """The vehicles at state 0, with ``driven`` (n, K) all False and ``v0`` (n, K) desired speeds."""
-    p = world.planned(0)
+def initial_state(world: EpisodeWorld, plan: dict | None = None) -> dict[str, np.ndarray]:
+    """The vehicles at state 0, with ``driven`` (n, K) all False and ``v0`` (n, K) desired speeds;
+    ``plan``: ``world.planned(0)`` if the caller has it already (it is not modified)."""
+    p = world.planned(0) if plan is None else plan
     state = {k: p[k] for k in ("x", "y", "vx", "vy", "present")}
     state["driven"] = np.zeros(p["x"].shape, bool)
     state["v0"] = np.zeros(p["x"].shape)
+    state["saturated"] = np.zeros(p["x"].shape, int)
     return state
 
 
-def advance(world: EpisodeWorld, t: int, state: dict, ego: VehicleBatch, idm: IDMParams) -> dict:
+def advance(world: EpisodeWorld, t: int, state: dict, ego: VehicleBatch, idm: IDMParams,
+            plan: dict | None = None) -> dict:
     """The vehicles at state t + 1 from those at t (``state``) and the ego at t (see the module
-    docstring). Episodes whose ego has ended (``ego.present`` False) only follow their plan."""
-    plan = world.planned(t + 1)
-    nxt = {k: plan[k] for k in ("x", "y", "vx", "vy", "present")}
-    nxt["driven"], nxt["v0"] = state["driven"].copy(), state["v0"].copy()
+    docstring). Episodes whose ego has ended (``ego.present`` False) only follow their plan.
+    ``plan``: ``world.planned(t + 1)`` if the caller has it already (it is not modified)."""
+    plan = world.planned(t + 1) if plan is None else plan
     live = np.flatnonzero(ego.present)
-    if not world.config.closed or live.size == 0:
+    closed = world.config.closed and live.size > 0
+    # closed traffic overwrites the driven vehicles' states: copy the plan's arrays first
+    nxt = {k: plan[k].copy() if closed else plan[k] for k in ("x", "y", "vx", "vy", "present")}
+    nxt["driven"], nxt["v0"] = state["driven"].copy(), state["v0"].copy()
+    nxt["saturated"] = state["saturated"].copy()
+    if not closed:
         return nxt
     sub = _closed_step(world, t, {k: v[live] for k, v in state.items()}, {k: v[live] for k, v in plan.items()},
                        ego.take(live), idm, live)
@@ -79,16 +86,24 @@ def _closed_step(world: EpisodeWorld, t: int, state: dict, plan: dict, ego: Vehi
     newly = cur & ~state["driven"] & (react | ~plan["in_plan"])
     v0 = np.where(newly, np.maximum(v, 1.0) if idm.desired_speed_ft_s is None else idm.desired_speed_ft_s,
                   state["v0"])
+    if idm.limits is not None:
+        v0 = np.minimum(v0, idm.limits.max_speed)
     driven = state["driven"] | newly
-    acc = idm_acceleration(idm, v, v0, np.where(has, gap, np.inf), v_lead)
-    v_new = np.maximum(v + acc * _DT, 0.0)
-    y_new = state["y"] + 0.5 * (v + v_new) * _DT
-    to_centre = np.clip(lane_centre(state["x"]) - state["x"], -LANE_KEEP_STEP_FT, LANE_KEEP_STEP_FT)
-    nxt["x"] = np.where(driven, state["x"] + to_centre, nxt["x"])
-    nxt["y"] = np.where(driven, y_new, nxt["y"])
-    nxt["vx"] = np.where(driven, to_centre, nxt["vx"])
-    nxt["vy"] = np.where(driven, v_new * _DT, nxt["vy"])
-    leave = y_new - length >= EXIT_Y_FT
+    # IDM with lane keeping, held to the vehicle limits (idm_step), for the driven vehicles present
+    d = np.flatnonzero((driven & cur).ravel())
+    saturated = np.zeros(driven.shape, bool)
+    if d.size:
+        x, y = state["x"].ravel()[d], state["y"].ravel()[d]
+        to_centre = np.clip(lane_centre(x) - x, -LANE_KEEP_STEP_FT, LANE_KEEP_STEP_FT)
+        prev = np.stack([state["vx"].ravel()[d], state["vy"].ravel()[d]], axis=1)
+        step, sat = idm_step(idm, prev, to_centre, v0.ravel()[d], np.where(has, gap, np.inf).ravel()[d],
+                             v_lead.ravel()[d])
+        np.put(saturated, d, sat)
+        for k, base, s in (("x", x, step[:, 0]), ("y", y, step[:, 1]), ("vx", 0.0, step[:, 0]),
+                           ("vy", 0.0, step[:, 1])):
+            np.put(nxt[k], d, base + s)
+    leave = nxt["y"] - length >= EXIT_Y_FT
     nxt["present"] = np.where(driven, cur & ~leave & (t + 1 <= last[:, None]), nxt["present"])
     nxt["driven"], nxt["v0"] = driven, v0
+    nxt["saturated"] = state["saturated"] + saturated
     return nxt
