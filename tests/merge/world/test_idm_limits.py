@@ -1,11 +1,9 @@
 """Every vehicle the closed world drives obeys the ego's vehicle limits: IDM held to them
 (``world.idm.idm_step``), the world's saturated steps counted, and lead-ins without teleports."""
 
-from pathlib import Path
 
 import numpy as np
 import pytest
-from merge_worlds import recorded_car
 
 from safeopt.errors import ModelError
 from safeopt.merge.data import load_merges
@@ -18,8 +16,9 @@ from safeopt.merge.world.limits import VehicleLimits, limit_violations, step_bou
 from safeopt.merge.world.motion import advance, initial_state
 from safeopt.merge.world.tracks import build_tracks
 from safeopt.merge.world.traffic import WorldConfig, episode_world
+from tests.support.merge_worlds import recorded_car
+from tests.support.paths import DATA_DIR
 
-DATA_DIR = Path(__file__).resolve().parents[1].parent / "shared/ngsim/us101-merges"
 LIMITS = VehicleLimits()
 
 

@@ -4,12 +4,12 @@ comes from and which vehicle limits its recorded motion exceeds."""
 from dataclasses import replace
 
 import numpy as np
-from merge_worlds import recorded_car
 
 from safeopt.merge import report
 from safeopt.merge.sim import human_rollout
 from safeopt.merge.world.tracks import build_tracks
 from safeopt.merge.world.traffic import episode_world
+from tests.support.merge_worlds import recorded_car
 
 
 def _overlap(jump: bool):
