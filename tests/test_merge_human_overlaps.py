@@ -6,7 +6,7 @@ from dataclasses import replace
 import numpy as np
 from merge_worlds import recorded_car
 
-from safeopt.merge import report
+from safeopt.merge import world_report
 from safeopt.merge.sim import human_rollout
 from safeopt.merge.world.tracks import build_tracks
 from safeopt.merge.world.traffic import episode_world
@@ -23,7 +23,7 @@ def _overlap(jump: bool):
     merges = [ego, other]
     tracks = build_tracks(merges)
     h = human_rollout(episode_world(tracks, merges, merge_index=[0]))
-    return report.human_collisions(h, tracks)
+    return world_report.human_collisions(h, tracks)
 
 
 def test_a_human_overlap_names_the_width_source_and_the_limits_its_neighbour_breaks():
@@ -36,5 +36,5 @@ def test_a_human_overlap_names_the_width_source_and_the_limits_its_neighbour_bre
     assert len(jump) == 1
     assert "lateral_accel" in jump.iloc[0].other_beyond_limits
     assert jump.iloc[0].other_max_lat_acc_ft_s2 >= 100.0  # 1.1 ft in one frame: 110 ft/s^2
-    md = report.human_collisions_markdown(jump)
+    md = world_report.human_collisions_markdown(jump)
     assert "other_beyond_limits" in md and "video tracking" in md

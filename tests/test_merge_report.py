@@ -6,7 +6,7 @@ import numpy as np
 from merge_worlds import constant, recorded_car
 
 from safeopt.experiments.merge import run_comparison
-from safeopt.merge import goals, report, scene_figures
+from safeopt.merge import goals, report, scene_figures, world_report
 from safeopt.merge.filters.rule import RuleBasedFilter
 
 matplotlib.use("Agg")
@@ -36,14 +36,14 @@ def test_summary_world_audit_and_human_row():
     e = res.episodes
     assert (e.unsafe_distance == e.unsafe_distance_created | e.unsafe_distance_appeared).all()
     assert not (e.unsafe_distance_created & e.unsafe_distance_appeared).any()
-    audit = report.world_audit_markdown(res.summary, res.tracks.audit, res.world_overlaps)
+    audit = world_report.world_audit_markdown(res.summary, res.tracks.audit, res.world_overlaps)
     assert "World audit" in audit and "ghosts" in audit and "own-lane leaders" in audit
     assert set(res.world_overlaps) == {"replay", "closed"} and "pairs of other vehicles overlap" in audit
-    human = report.human_collisions(res.rollouts[("human", "recorded")], res.tracks)
+    human = world_report.human_collisions(res.rollouts[("human", "recorded")], res.tracks)
     assert human.empty  # syn:d appears 2 ft ahead of syn:c: close, but the boxes never meet
     md = report.summary_markdown(res.summary, bc_errors={}, sim_seconds=res.sim_seconds, notes=["a note"],
                                  goals=goals.goals_markdown(res.episodes, qp="bc+rule", figure="missed_x.png"),
-                                 audit=audit, human=report.human_collisions_markdown(human))
+                                 audit=audit, human=world_report.human_collisions_markdown(human))
     for text in ("Safety targets of bc+rule", "missed_x.png", "0 collisions", "World audit", "human row's overlaps",
                  "a note", "unresolved"):
         assert text in md

@@ -9,7 +9,7 @@ from merge_worlds import constant, recorded_car
 
 from safeopt.errors import ModelError
 from safeopt.merge.data import DEFAULT_OTHER_LENGTH_FT, load_merges
-from safeopt.merge.report import lane5_density_markdown, trajectories_frame
+from safeopt.merge.report import trajectories_frame
 from safeopt.merge.sim import simulate
 from safeopt.merge.world.density import density_figure, density_table, episode_density
 from safeopt.merge.world.entry import lead_ins
@@ -24,6 +24,7 @@ from safeopt.merge.world.fill import (
 from safeopt.merge.world.idm import IDMParams
 from safeopt.merge.world.tracks import build_tracks
 from safeopt.merge.world.traffic import ENTRY_Y_FT, WorldConfig, episode_world
+from safeopt.merge.world_report import lane5_density_markdown
 
 DATA_DIR = Path(__file__).resolve().parents[1].parent / "shared/ngsim/us101-merges"
 

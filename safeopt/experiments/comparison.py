@@ -14,10 +14,11 @@ from dataclasses import dataclass, replace
 import pandas as pd
 
 from safeopt.merge.data import Merge
-from safeopt.merge.filters.base import SafetyFilter, with_statistics
+from safeopt.merge.filters.base import SafetyFilter
 from safeopt.merge.metrics import episode_metrics, summarize
+from safeopt.merge.prepared import PreparedWorlds, run_policies
 from safeopt.merge.rollout import Rollout
-from safeopt.merge.sim import SimConfig, human_rollout, simulate
+from safeopt.merge.sim import SimConfig, human_rollout
 from safeopt.merge.world.fill import cached_fill
 from safeopt.merge.world.tracks import Tracks, build_tracks
 from safeopt.merge.world.traffic import WorldConfig, episode_world, overlapping_pairs
@@ -80,7 +81,8 @@ def run_comparison(
     with heartbeat("world: building the tracks", enabled=progress):
         tracks = build_tracks(merges)
     if "closed" in traffics and world.fill != "none":  # the synthetic lane-5 traffic, built once (cached)
-        cached_fill(tracks, merges, world.fill, seed=world.fill_seed, idm=world.idm, progress=progress)
+        with heartbeat("world: the lane-5 fill", enabled=progress):
+            cached_fill(tracks, merges, world.fill, seed=world.fill_seed, idm=world.idm, progress=progress)
     with heartbeat("world: the replayed world", enabled=progress):
         replay = episode_world(tracks, merges, replace(world, traffic="replay"), merge_index=index)
     if progress:
@@ -99,15 +101,12 @@ def run_comparison(
             with heartbeat(f"world: {traffic} traffic", enabled=progress):
                 w = episode_world(tracks, merges, replace(world, traffic=traffic), merge_index=index)
         overlaps[traffic] = overlapping_pairs(w, 0)
-        runs = [(policy_name, None)] + [(f"{policy_name}+{k}", with_statistics(f)) for k, f in filters.items()]
-        for name, flt in runs:
-            ro = simulate(w, policy, safety_filter=flt, config=sim, progress=progress, name=f"{name} {traffic}")
-            rollouts[(name, traffic)] = replace(ro, policy=name)
-            seconds[(name, traffic)] = ro.wall_seconds
-            if flt is not None:
-                # read right after the run: the same filter object serves every traffic mode (reset(n)
-                # restarts its statistics at the start of each simulate)
-                stats[(name, traffic)] = flt.statistics()
+        one = PreparedWorlds(tracks=tracks, merge_ids=tuple(chosen), world=world, worlds={traffic: w})
+        runs = run_policies(one, policy, filters=filters, sim=sim, policy_name=policy_name, unfiltered=True,
+                            progress=progress)
+        rollouts.update(runs.rollouts)
+        seconds.update(runs.sim_seconds)
+        stats.update(runs.filter_statistics)
     if progress:
         print(f"metrics: {len(rollouts)} runs", flush=True)
     with heartbeat("metrics", enabled=progress):

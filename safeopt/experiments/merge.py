@@ -24,6 +24,7 @@ from safeopt.experiments import merge_steps as steps
 from safeopt.experiments.comparison import ComparisonResult, fill_comparison, run_comparison
 from safeopt.experiments.report import Animation, Figure, Report
 from safeopt.merge.filters.registry import DEFAULT_FILTERS
+from safeopt.progress import heartbeat
 
 __all__ = ["ComparisonResult", "fill_comparison", "run_comparison", "MergeConfig", "run", "FULL_EPOCHS",
            "QUICK_EPOCHS", "PRINTED_COLUMNS"]
@@ -94,7 +95,7 @@ def run(config: MergeConfig, *, previous: Path | None = None, log: Callable[[str
     """Run the experiment of ``config``; ``previous``: an earlier run's folder whose network is reused
     when it matches; ``log``: progress lines. The report's files are those listed by ``safeopt merge
     --help``; its ``record`` holds the data folder and checksums."""
-    from safeopt.merge import report
+    from safeopt.merge import report, world_report
     from safeopt.merge.world.traffic import WorldConfig
 
     log("safeopt merge: loading")
@@ -114,9 +115,10 @@ def run(config: MergeConfig, *, previous: Path | None = None, log: Callable[[str
     notes = steps.merge_notes(config, n_simulated=len(data.simulated), n_merges=len(data.merges), n_test=n_test,
                               epochs=choice.epochs, pname=choice.name)
     tables = {"episodes.csv": res.episodes, "summary.csv": res.summary}
-    goal_tables, goals_md, missed, checked = steps.goal_tables(res.episodes, filters=config.filters,
-                                                               traffic=config.traffic[0], pname=choice.name,
-                                                               figures=config.figures)
+    with heartbeat("the goal tables", enabled=config.progress):
+        goal_tables, goals_md, missed, checked = steps.goal_tables(res.episodes, filters=config.filters,
+                                                                   traffic=config.traffic[0], pname=choice.name,
+                                                                   figures=config.figures)
     tables.update(goal_tables)
     fill_md, filled = None, None  # filled: the density figure's maker
     if "closed" in config.traffic:
@@ -124,13 +126,13 @@ def run(config: MergeConfig, *, previous: Path | None = None, log: Callable[[str
         tables.update(fill_tables)
         if note:
             notes.append(note)
-    human = report.human_collisions(res.rollouts[("human", "recorded")], res.tracks)
+    human = world_report.human_collisions(res.rollouts[("human", "recorded")], res.tracks)
     like_for_like = (len(data.simulated) == len(data.merges) == 280 and "replay" in config.traffic
                      and choice.epochs == FULL_EPOCHS)
     summary_md = report.summary_markdown(
         res.summary, bc_errors=choice.errors, sim_seconds=res.sim_seconds, notes=notes, goals=goals_md,
-        audit=report.world_audit_markdown(res.summary, res.tracks.audit, res.world_overlaps),
-        human="\n\n".join(b for b in (report.human_collisions_markdown(human), fill_md) if b),
+        audit=world_report.world_audit_markdown(res.summary, res.tracks.audit, res.world_overlaps),
+        human="\n\n".join(b for b in (world_report.human_collisions_markdown(human), fill_md) if b),
         like_for_like=like_for_like)
     if config.save_trajectories:
         tables["trajectories.csv"] = pd.concat([report.trajectories_frame(r) for r in res.rollouts.values()],

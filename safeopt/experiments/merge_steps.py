@@ -180,10 +180,11 @@ def fill_tables(config, data: MergeData, choice: PolicyChoice, filters: dict, wo
     from dataclasses import replace
 
     from safeopt.experiments.comparison import fill_comparison
-    from safeopt.merge import report
+    from safeopt.merge import world_report
     from safeopt.merge.world.density import density_figure, density_table, episode_density
     from safeopt.merge.world.fill import cached_fill
     from safeopt.merge.world.traffic import episode_world
+    from safeopt.progress import heartbeat
 
     merges = data.merges
     off = cached_fill(res.tracks, merges, "none", idm=world.idm)
@@ -191,17 +192,21 @@ def fill_tables(config, data: MergeData, choice: PolicyChoice, filters: dict, wo
                                                                 seed=config.fill_seeds[0], idm=world.idm)
     closed = replace(world, traffic="closed")
     log("density audit: the closed episodes of every merge, fill off" + ("" if on is None else " and on"))
-    ep_off = episode_density(episode_world(res.tracks, merges, replace(closed, fill="none")))
-    ep_on = None if on is None else episode_density(episode_world(res.tracks, merges, closed))
+    with heartbeat("density audit", enabled=config.progress):
+        ep_off = episode_density(episode_world(res.tracks, merges, replace(closed, fill="none")))
+        ep_on = None if on is None else episode_density(episode_world(res.tracks, merges, closed))
     density = density_table(off, merges, on, episodes_off=ep_off, episodes_on=ep_on)
     tables = {"lane5_density.csv": density}
-    blocks = [report.lane5_density_markdown(density, figure="lane5_density.png" if config.figures else None)]
+    blocks = [world_report.lane5_density_markdown(density, figure="lane5_density.png" if config.figures else None)]
     note = None
     if on is not None:
+        log("closed traffic with the fill off" + (f" and fill seeds {list(config.fill_seeds[1:])}"
+                                                   if len(config.fill_seeds) > 1 else ""))
         fills = fill_comparison(merges, choice.policy, test_ids=choice.split.test, filters=filters, world=world,
-                                seeds=config.fill_seeds, simulate_ids=[m.merge_id for m in data.simulated], done=res)
+                                seeds=config.fill_seeds, simulate_ids=[m.merge_id for m in data.simulated], done=res,
+                                progress=config.progress)
         tables["traffic_fill.csv"] = fills
-        blocks.append(report.traffic_fill_markdown(fills))
+        blocks.append(world_report.traffic_fill_markdown(fills))
         note = (f"closed traffic: synthetic lane-5 fill '{config.traffic_fill}' (fill seed {config.fill_seeds[0]} "
                 "in the main tables; the fill seeds are the synthetic traffic's own, the split and training "
                 f"keep seed {config.seed}); synthetic vehicles are flagged near*_synthetic in trajectories.csv.")
