@@ -33,7 +33,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from safeopt.merge.data import DEFAULT_OTHER_LENGTH_FT, DEFAULT_OTHER_WIDTH_FT
-from safeopt.merge.kinematics import smoothed_velocity
+from safeopt.merge.world.dense import dense_track
 from safeopt.merge.world.entry import LeadIns
 from safeopt.merge.world.idm import IDMParams, idm_acceleration
 from safeopt.merge.world.tracks import Tracks
@@ -104,12 +104,7 @@ def _plans(tracks: Tracks, ids: np.ndarray, lead: LeadIns):
     first, last, off, xs, ys, vs = [], [], [], [], [], []
     pos = 0
     for t in ids:
-        s = slice(tracks.offsets[t], tracks.offsets[t + 1])
-        f = tracks.frame[s]
-        grid = np.arange(f[0], f[-1] + 1)
-        x, y = np.interp(grid, f, tracks.x[s]), np.interp(grid, f, tracks.y[s])
-        vy = smoothed_velocity(y)
-        vy = np.where(np.isnan(vy), 0.1 * float(tracks.speed[s][0]), vy)
+        f, grid, x, y, vy = dense_track(tracks, t)
         o, n = lead.offset[t], lead.length[t]
         ly, lv = lead.y[o:o + n], lead.vy[o:o + n]
         xs.append(np.concatenate([np.full(n, x[0]), x]))

@@ -32,6 +32,7 @@ import numpy as np
 from safeopt.errors import ModelError
 from safeopt.merge.data import Merge
 from safeopt.merge.kinematics import smoothed_velocity
+from safeopt.merge.world.dense import dense_track
 from safeopt.merge.world.entry import LeadIns, lead_ins
 from safeopt.merge.world.idm import IDMParams
 from safeopt.merge.world.tracks import Tracks
@@ -198,14 +199,9 @@ def _dense_tracks(tracks: Tracks, wanted: np.ndarray):
     parts, offs, firsts, lens = [], [], [], []
     off = 0
     for t in wanted:
-        s = slice(tracks.offsets[t], tracks.offsets[t + 1])
-        f = tracks.frame[s]
-        grid = np.arange(f[0], f[-1] + 1)
-        x, y = np.interp(grid, f, tracks.x[s]), np.interp(grid, f, tracks.y[s])
+        f, grid, x, y, vy = dense_track(tracks, t)
         rec = np.zeros(grid.shape[0], bool)
         rec[f - f[0]] = True
-        vy = smoothed_velocity(y)
-        vy = np.where(np.isnan(vy), 0.1 * float(tracks.speed[s][0]), vy)
         parts.append((x, y, np.nan_to_num(smoothed_velocity(x)), vy, rec))
         offs.append(off)
         firsts.append(int(f[0]))
