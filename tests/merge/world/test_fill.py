@@ -1,13 +1,12 @@
 """The closed world's synthetic lane-5 traffic: measured inflow, placed against the recorded tracks as
 the closed world moves them (lead-ins included), seeded, and as dense as the merge spacing implies."""
 
-
 import numpy as np
 import pytest
 
 from safeopt.errors import ModelError
 from safeopt.merge.data import DEFAULT_OTHER_LENGTH_FT, load_merges
-from safeopt.merge.report import lane5_density_markdown, trajectories_frame
+from safeopt.merge.report import trajectories_frame
 from safeopt.merge.sim import simulate
 from safeopt.merge.world.density import density_figure, density_table, episode_density
 from safeopt.merge.world.entry import lead_ins
@@ -22,6 +21,7 @@ from safeopt.merge.world.fill import (
 from safeopt.merge.world.idm import IDMParams
 from safeopt.merge.world.tracks import build_tracks
 from safeopt.merge.world.traffic import ENTRY_Y_FT, WorldConfig, episode_world
+from safeopt.merge.world_report import lane5_density_markdown
 from tests.support.merge_worlds import constant, recorded_car
 from tests.support.paths import DATA_DIR
 
