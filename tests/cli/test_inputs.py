@@ -318,9 +318,15 @@ def test_ctrl_c_during_the_backend_probe_is_not_lost(monkeypatch):
         return True
 
     monkeypatch.setitem(api.BACKENDS, "fake", (None, ok, "a probe that swallows Ctrl-C"))
-    with pytest.raises(KeyboardInterrupt):
-        api.available_backends()
-    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    # Python's own Ctrl-C handler for the test, whatever pytest was started with (a background job of a
+    # shell without job control starts with SIGINT ignored, where a Ctrl-C never reaches the probe)
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            api.available_backends()
+        assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    finally:
+        signal.signal(signal.SIGINT, previous)
 
 
 def test_ctrl_c_while_the_commands_are_imported_is_130(monkeypatch, capsys):
