@@ -225,6 +225,7 @@ def run_experiment(experiment: Callable[[RunFolder], object], *, out, force: boo
         report = experiment(folder)
         write_report(report, folder.path, log=say)
         folder.record.update(report.record)
+        say(f"finishing: the run manifest ({MANIFEST}) and the results folder")
     if report.printed:
         print(report.printed)
     names = [*report.texts, *report.tables][:4]

@@ -187,12 +187,13 @@ def fill_tables(config, data: MergeData, choice: PolicyChoice, filters: dict, wo
     from safeopt.progress import heartbeat
 
     merges = data.merges
-    off = cached_fill(res.tracks, merges, "none", idm=world.idm)
-    on = None if config.traffic_fill == "none" else cached_fill(res.tracks, merges, config.traffic_fill,
-                                                                seed=config.fill_seeds[0], idm=world.idm)
-    closed = replace(world, traffic="closed")
-    log("density audit: the closed episodes of every merge, fill off" + ("" if on is None else " and on"))
+    fill_on = config.traffic_fill != "none"
+    log("density audit: the closed episodes of every merge, fill off" + (" and on" if fill_on else ""))
     with heartbeat("density audit", enabled=config.progress):
+        off = cached_fill(res.tracks, merges, "none", idm=world.idm)
+        on = None if not fill_on else cached_fill(res.tracks, merges, config.traffic_fill,
+                                                  seed=config.fill_seeds[0], idm=world.idm)
+        closed = replace(world, traffic="closed")
         ep_off = episode_density(episode_world(res.tracks, merges, replace(closed, fill="none")))
         ep_on = None if on is None else episode_density(episode_world(res.tracks, merges, closed))
     density = density_table(off, merges, on, episodes_off=ep_off, episodes_on=ep_on)

@@ -102,15 +102,18 @@ def write_report(report: Report, folder: Path, *, log: Callable[[str], None] | N
         say(f"figure: {name}")
         paths.append(save_figure(fig.draw(), folder / name, dpi=fig.dpi, tight=fig.tight))
     for name, anim in report.animations.items():
-        paths.append(_save_animation(anim, folder / name, say))
+        paths.append(_save_animation(anim, folder / name, say, progress=log is not None))
     return paths
 
 
-def _save_animation(anim: Animation, path: Path, say: Callable[[str], None]) -> Path:
+def _save_animation(anim: Animation, path: Path, say: Callable[[str], None], *, progress: bool = False) -> Path:
+    """Draw and save ``anim`` as a GIF at ``path`` (atomically); with ``progress``, plain lines while its
+    frames are drawn and while the GIF is encoded (PillowWriter encodes every frame at the end)."""
     import matplotlib.pyplot as plt
     from matplotlib.animation import PillowWriter
 
     from safeopt.files import atomic_path
+    from safeopt.progress import heartbeat
 
     say(f"figure: {path.name}")
     fig, animation = anim.draw()
@@ -118,7 +121,7 @@ def _save_animation(anim: Animation, path: Path, say: Callable[[str], None]) -> 
     # requests per frame (draw_idle), which drew every frame twice (the same pixels)
     fig.canvas.draw_idle = lambda *a, **k: None
     try:
-        with atomic_path(path) as tmp:
+        with atomic_path(path) as tmp, heartbeat(f"figure: {path.name}", enabled=progress):
             animation.save(tmp, writer=PillowWriter(fps=anim.fps), progress_callback=_frames(path.name, say))
     finally:
         plt.close(fig)
