@@ -276,14 +276,15 @@ def train_bc(merges: Sequence[Merge], config: BCConfig = BCConfig(), *, progress
     Returns the policy of the epoch with the lowest validation loss and its errors on all three
     sides of the split (in ft/frame, every row of the validation and test merges).
     """
-    with heartbeat("training BC: loading torch", enabled=progress):  # seconds on a busy machine
+    # seconds on a busy machine: the torch import, then the feature rows of every merge
+    with heartbeat("training BC: loading torch and building the rows", every_s=1.0, enabled=progress):
         import torch
 
-    t0 = time.perf_counter()
-    ids = [m.merge_id for m in merges]
-    split = split_by_merge(ids, fractions=config.fractions, seed=config.seed)
-    X, Y, group = training_rows(merges)
-    _check_rows(X, Y, ids, group)
+        t0 = time.perf_counter()
+        ids = [m.merge_id for m in merges]
+        split = split_by_merge(ids, fractions=config.fractions, seed=config.seed)
+        X, Y, group = training_rows(merges)
+        _check_rows(X, Y, ids, group)
     train_ids, val_ids = set(split.train), set(split.validation)
     side = np.array([0 if i in train_ids else 1 if i in val_ids else 2 for i in ids])
     row_side = side[group]
