@@ -58,6 +58,7 @@ def run(args) -> int:
     from safeopt.files import write_text_atomic
     from safeopt.merge.bc import split_by_merge
     from safeopt.merge.data import data_checksums, load_merges, locate_data
+    from safeopt.progress import heartbeat
     from safeopt.sweep import heldout, report, select
     from safeopt.sweep.config import load_config
     from safeopt.sweep.executors import make_executor
@@ -66,36 +67,47 @@ def run(args) -> int:
 
     started = time.time()
     config = load_config(args.config)
-    executor = make_executor(args.executor, workers=args.workers, address=args.address)
+    show = not args.no_progress
+    print(f"sweep: starting the {args.executor} executor", flush=True)
+    with heartbeat(f"sweep: starting the {args.executor} executor", enabled=show):
+        executor = make_executor(args.executor, workers=args.workers, address=args.address)
     out = args.out or Path("results/sweep") / args.config.stem
     store = Store(out, config)
     folder = locate_data(args.data)
-    merges = load_merges(folder)
-    checksums = data_checksums(folder)
+    print(f"data: reading and checking {folder}", flush=True)
+    with heartbeat("data", enabled=show):
+        merges = load_merges(folder)
+        checksums = data_checksums(folder)
     seeds = args.bc_seeds or [config.seed, config.seed + 1, config.seed + 2]
     if len(set(seeds)) < 3:
         import warnings
 
         warnings.warn(f"--bc-seeds {' '.join(map(str, seeds))}: fewer than 3 BC seeds give no meaningful spread "
                       "in the held-out report", stacklevel=1)
-    bc = heldout.bc_policies(merges, store.path, config, [config.seed], checksums=checksums)[config.seed]
+    print(f"BC network: seed {config.seed} (trained once, then cached in the store)", flush=True)
+    with heartbeat("BC network", enabled=show):
+        bc = heldout.bc_policies(merges, store.path, config, [config.seed], checksums=checksums)[config.seed]
     split = split_by_merge([m.merge_id for m in merges], fractions=config.fractions, seed=config.split_seed)
     print("preparing the shared worlds (tracks; each traffic mode over the selection and test merges)", flush=True)
-    context = make_context(config, merges, bc, split)
+    with heartbeat("preparing the shared worlds", enabled=show):
+        context = make_context(config, merges, bc, split)
     print(f"sweep {config.hash}: {len(context.train_ids)} selection merges, {len(context.test_ids)} test merges")
     frame = run_sweep(config, context, store, executor, progress=not args.no_progress)
     chosen = select.select(frame, config.objective, config.traffic)
     folds = select.kfold(frame, config.objective, config.traffic, config.folds) if config.folds > 1 else None
     front = select.front(frame, config.traffic)
     overrides = json.loads(frame.set_index("trial").loc[chosen, "config"])
-    policies = heldout.bc_policies(merges, store.path, config, seeds, checksums=checksums)
-    test = heldout.held_out(context, chosen, overrides, policies, log=lambda line: print(line, flush=True))
+    print(f"held-out report: BC seeds {seeds}", flush=True)
+    with heartbeat("held-out report", enabled=show):
+        policies = heldout.bc_policies(merges, store.path, config, seeds, checksums=checksums)
+        test = heldout.held_out(context, chosen, overrides, policies, log=lambda line: print(line, flush=True))
     results = Report(
         tables={"test.csv": test, "front.csv": front},
         texts={"selected.json": json.dumps({"trial": chosen, "config": overrides}, indent=2) + "\n",
                "report.md": report.report_markdown(config, frame, chosen, test, context, kfold=folds, front=front)},
         figures={"front.png": Figure(lambda: report.front_figure(front, chosen), dpi=110, tight=False)})
-    write_report(results, out)
+    with heartbeat("writing the report", enabled=show):
+        write_report(results, out)
     record = RunFolder(path=out, final=out, previous=None, record={"data": {"folder": str(folder),
                                                                             "checksums": checksums}})
     manifest = _manifest(record, command="sweep", args=args, argv=getattr(args, "argv", None), started=started)
