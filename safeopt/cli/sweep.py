@@ -19,6 +19,7 @@ seed), ``selected.json``, ``front.csv``, ``front.png`` and the manifest ``run.js
 from __future__ import annotations
 
 import argparse
+import sys
 from pathlib import Path
 
 from safeopt.cli.args import nonnegative_int, positive_int
@@ -92,7 +93,9 @@ def run(args) -> int:
     with heartbeat("preparing the shared worlds", enabled=show):
         context = make_context(config, merges, bc, split)
     print(f"sweep {config.hash}: {len(context.train_ids)} selection merges, {len(context.test_ids)} test merges")
-    frame = run_sweep(config, context, store, executor, progress=not args.no_progress)
+    # the trials line comes once per finished trial; off a terminal a plain line fills the seconds between
+    with heartbeat("sweep: trials", every_s=1.9, enabled=show and not sys.stderr.isatty()):
+        frame = run_sweep(config, context, store, executor, progress=show)
     chosen = select.select(frame, config.objective, config.traffic)
     folds = select.kfold(frame, config.objective, config.traffic, config.folds) if config.folds > 1 else None
     front = select.front(frame, config.traffic)
