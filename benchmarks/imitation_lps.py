@@ -1,19 +1,22 @@
 """The imitation LPs on N x N gridworlds: safeopt's paths against cvxpy + Clarabel, measured in one run.
 
-    python benchmarks/imitation_lps.py                          # N = 5, 20, 50, 100, 200
-    python benchmarks/imitation_lps.py --sizes 20 50 --backends auto cvxpy --timeout 120
+    python benchmarks/imitation_lps.py                          # N = 5, 20, 50, 100, 200, backend auto
+    python benchmarks/imitation_lps.py --sizes 20 50 --backends auto cvxpy --timeout 120 --baseline-timeout 60
     python benchmarks/imitation_lps.py --programs conic --sizes 30 50     # exact MCE IRL and tabular GAIL
 
-Instance per N: the episodic gridworld (slip 0.3) with a seeded random reward, the optimal expert (value
+Instance per N: the episodic gridworld (slip 0.3) with a seeded random reward, the optimal expert (policy
 iteration), 100 expert demonstrations and their empirical occupancy. Two LPs (issue 3):
 
 * ``identity``: distribution matching (eq. 3.17), ``Phi = I``;
 * ``random16``: the l1 minimax LP (eq. 4.10) with 16 random features in [0, 1].
 
-Backends: ``auto`` (safeopt's normal-equation IPM, :mod:`safeopt.solvers.ipm_backend`, Clarabel fallback),
-``clarabel`` (safeopt's LP layer, native Clarabel), ``highs`` (scipy HiGHS IPM), and ``cvxpy``, the
-baseline: the textbook model ``cp.norm1(Phi.T @ (mu - mu_hat))`` over the flow constraints solved by
-cvxpy + Clarabel, with no tie-break (what the issue's 5 s / 150 s figures measured).
+Backends, exactly those of ``--backends`` (default ``auto``): ``auto`` (the least-length stage of the
+shortest tie-break by policy iteration, the l1 LPs by safeopt's normal-equation IPM,
+:mod:`safeopt.solvers.ipm_backend`, Clarabel as fallback), ``ipm`` (every LP on the IPM), ``clarabel``
+(safeopt's LP layer, native Clarabel), ``highs`` (scipy HiGHS IPM), and ``cvxpy``, the baseline, only when
+asked for (under ``--baseline-timeout``): the textbook model ``cp.norm1(Phi.T @ (mu - mu_hat))`` over the
+flow constraints solved by cvxpy + Clarabel, with no tie-break (what the issue's 5 s / 150 s figures
+measured).
 
 Columns: ``first_s`` (the l1 LP: model build + solve + certificate; on the shortest-face-first path,
 the restricted l1 LP), ``tie_s`` (the second LP's wall time: the face LP of the shortest-episode
@@ -41,18 +44,21 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 FEATURES = ("identity", "random16")
-BACKENDS = ("auto", "clarabel", "highs", "cvxpy")
+BACKENDS = ("auto", "ipm", "clarabel", "highs", "cvxpy")
+#: what ``--backends`` of ``benchmarks/lp_scaling.py`` (planning backends) runs here: ``structured`` is the
+#: imitation LPs' ``auto`` path (policy iteration for the least-length stage, the ipm for the l1 LP)
+PLANNING_TO_IMITATION = {"structured": "auto"}
 
 
 def _instance(N: int, seed: int = 0):
     from safeopt.envs import GridWorld
     from safeopt.imitation import empirical_occupancy, random_features, sample_trajectories
-    from safeopt.mdp import policy_evaluation, value_iteration
+    from safeopt.mdp import policy_evaluation, policy_iteration
 
     rng = np.random.default_rng(seed)
     grid = GridWorld(N, N)
     mdp = grid.to_mdp(grid.random_reward(rng))
-    expert = value_iteration(mdp, tol=1e-8).policy
+    expert = policy_iteration(mdp).policy  # exact; value iteration took 100+ s at N = 300 under load
     J_exp = float(mdp.d0 @ policy_evaluation(mdp, expert))
     mu_hat = empirical_occupancy(mdp, sample_trajectories(mdp, expert, 100, rng=rng))
     phi = random_features(np.random.default_rng(seed + 1), mdp, 16)
@@ -114,10 +120,15 @@ def job_imitation(N: int, features: str, backend: str) -> dict:
 
 
 def jobs(backends) -> list:
-    """``(name, backend, fn, extra_args)`` for ``benchmarks/lp_scaling.py`` (``fn(N, *extra_args)``)."""
-    wanted = [b for b in backends if b in BACKENDS] or list(BACKENDS)
-    if "auto" not in wanted:
-        wanted = ["auto", *wanted]
+    """``(name, backend, fn, extra_args)`` for ``benchmarks/lp_scaling.py`` (``fn(N, *extra_args)``): the
+    imitation LPs on exactly the backends asked for (``structured`` meaning ``auto``, see
+    :data:`PLANNING_TO_IMITATION`; names the imitation LPs do not take are skipped). The cvxpy baseline runs
+    only when ``cvxpy`` is asked for."""
+    wanted = []
+    for b in backends:
+        b = PLANNING_TO_IMITATION.get(b, b)
+        if b in BACKENDS and b not in wanted:
+            wanted.append(b)
     return [(f"imitation l1 ({f})", b, job_imitation, (f, b)) for f in FEATURES for b in wanted]
 
 
@@ -136,15 +147,18 @@ def _run(fn, args, timeout):
         return {"status": "error", "info": f"{type(exc).__name__}: {str(exc)[:80]}", "wall_s": time.perf_counter() - t0}
 
 
-def bench_rows(sizes, backends=BACKENDS, *, timeout: float = 300.0) -> list[dict]:
-    """Run every (N, features, backend) cell; rows carry ``x_cvxpy`` = ``total_s`` / the baseline's."""
+def bench_rows(sizes, backends=("auto",), *, timeout: float = 300.0, baseline_timeout: float | None = None,
+               features=FEATURES) -> list[dict]:
+    """Run every (N, features, backend) cell; rows carry ``x_cvxpy`` = ``total_s`` / the baseline's. The
+    cvxpy cells run under ``baseline_timeout`` (default ``timeout``)."""
     rows = []
     for N in sizes:
-        for features in FEATURES:
+        for features_ in features:
             for backend in backends:
-                r = _run(job_imitation, (N, features, backend), timeout)
-                rows.append({"N": N, "S": N * N, "features": features, "backend": backend, **r})
-                print(f"  N={N:4d} {features:9s} {backend:9s} {r.get('status', '?'):8s} "
+                limit = baseline_timeout if backend == "cvxpy" and baseline_timeout else timeout
+                r = _run(job_imitation, (N, features_, backend), limit)
+                rows.append({"N": N, "S": N * N, "features": features_, "backend": backend, **r})
+                print(f"  N={N:4d} {features_:9s} {backend:9s} {r.get('status', '?'):8s} "
                       f"total {r.get('total_s', float('nan')):.3f} s", file=sys.stderr, flush=True)
     for r in rows:
         base = next((q.get("total_s", float("nan")) for q in rows if q["N"] == r["N"]
@@ -192,8 +206,12 @@ def format_rows(rows, columns=COLUMNS) -> str:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--sizes", type=int, nargs="+", default=[5, 20, 50, 100, 200])
-    ap.add_argument("--backends", nargs="+", default=list(BACKENDS), choices=list(BACKENDS))
+    ap.add_argument("--backends", nargs="+", default=["auto"], choices=list(BACKENDS),
+                    help="backends to run, exactly these (default: auto); add cvxpy for the baseline")
+    ap.add_argument("--features", nargs="+", default=list(FEATURES), choices=list(FEATURES))
     ap.add_argument("--timeout", type=float, default=300.0, help="seconds per cell (default 300)")
+    ap.add_argument("--baseline-timeout", type=float, default=None,
+                    help="seconds per cvxpy cell (default: --timeout)")
     ap.add_argument("--programs", nargs="+", default=["lp"], choices=["lp", "conic"],
                     help="lp: the l1 LPs (default); conic: exact MCE IRL and tabular GAIL")
     args = ap.parse_args(argv)
@@ -202,7 +220,8 @@ def main(argv=None) -> int:
     import safeopt.imitation  # noqa: F401
 
     if "lp" in args.programs:
-        rows = bench_rows(args.sizes, args.backends, timeout=args.timeout)
+        rows = bench_rows(args.sizes, args.backends, timeout=args.timeout, baseline_timeout=args.baseline_timeout,
+                          features=args.features)
         print(format_rows(rows))
         print("\nx_cvxpy: total_s (both LPs) / cvxpy+Clarabel's (one LP, no tie-break; same N, same features, "
               "same run). regret and episode_length "

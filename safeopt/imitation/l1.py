@@ -116,7 +116,26 @@ def _finish(mdp, *, method, mu, Phi, mu_hat, sol_first, sols, y_feat, tie_break,
     )
 
 
-def _shortest_face_first(lp1: LinearProgram, fl, *, backend, tol, tie_tol, face_tol, what, options):
+def _least_length(mdp, plan: LinearProgram, fl, *, backend, tol, what, options):
+    """The certified least-length LP ``plan`` (``min sum(mu)`` over the flow polytope): by policy iteration
+    (:func:`safeopt.mdp.lp.solve_flow_lp_structured`, one sparse factor per improvement, exact duals on every
+    state) under ``backend="auto"``, else (or if that fails) on ``backend``; ``None`` if no backend certifies it."""
+    from safeopt.errors import SafeoptError, SolverError
+    from safeopt.mdp.lp import solve_flow_lp_structured
+
+    if backend == "auto" and not options:
+        try:
+            return solve_flow_lp_structured(mdp, plan, flow=fl.flow, tol=tol)
+        except SafeoptError:
+            pass
+    try:
+        return certified_solve(plan, backend=backend, tol=tol, what=what + " (least episode length)",
+                               hint=_INFEASIBLE_HINT, **options)
+    except SolverError:
+        return None
+
+
+def _shortest_face_first(mdp, lp1: LinearProgram, fl, *, backend, tol, tie_tol, face_tol, what, options):
     """The ``"shortest"`` tie-break in the reverse order, when it applies (module docstring).
 
     1. The planning LP ``min sum(mu)`` over the flow polytope gives the least expected episode length
@@ -139,12 +158,13 @@ def _shortest_face_first(lp1: LinearProgram, fl, *, backend, tol, tie_tol, face_
 
     n = fl.n
     plan = LinearProgram(np.ones(n), A_eq=fl.A_eq, b_eq=fl.b_eq)
-    try:
-        sol_plan = certified_solve(plan, backend=backend, tol=tol, what=what + " (least episode length)",
-                                   hint=_INFEASIBLE_HINT, **options)
-    except SolverError:
+    sol_plan = _least_length(mdp, plan, fl, backend=backend, tol=tol, what=what, options=options)
+    if sol_plan is None:
         return None
-    pinned, _, _ = optimal_face(plan, sol_plan)
+    # a vertex with nearly optimal duals (policy iteration stops at a Bellman residual ~1e-10 |V|): pin only
+    # what clearly exceeds their dual infeasibility, so that tied actions stay on the face
+    floor = max(1e-9, 100.0 * float(np.max(-sol_plan.reduced_costs, initial=0.0)))
+    pinned, _, _ = optimal_face(plan, sol_plan, floor=floor)
     keep = np.flatnonzero(~pinned)
     cols = np.concatenate([keep, np.arange(n, lp1.n)])
     restricted = LinearProgram(lp1.c[cols], A_eq=lp1.A_eq[:, cols], b_eq=lp1.b_eq)
@@ -247,7 +267,7 @@ def imitate_l1(
     what = "imitate_l1"
     lp1 = LinearProgram(cost, A_eq=A_eq, b_eq=b_eq)
     if tie_break == "shortest" and k < m:
-        found = _shortest_face_first(lp1, fl, backend=backend, tol=tol, tie_tol=tie_tol, face_tol=face_tol,
+        found = _shortest_face_first(mdp, lp1, fl, backend=backend, tol=tol, tie_tol=tie_tol, face_tol=face_tol,
                                      what=what, options=options)
         if found is not None:
             x, sols = found

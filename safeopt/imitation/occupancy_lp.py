@@ -132,26 +132,29 @@ def face_slack(optimum_scaled: float, rhs_scaled: np.ndarray, face_tol: float) -
     return float(face_tol * (1.0 + abs(optimum_scaled) + float(np.mean(np.abs(rhs_scaled)))))
 
 
-def optimal_face(lp: LinearProgram, sol: LPSolution) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def optimal_face(lp: LinearProgram, sol: LPSolution, *,
+                 floor: float = 1e-9) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """What complementary slackness pins on the whole optimal face of ``lp``.
 
     For ANY optimal dual ``(y, r)``, every optimal ``x`` has ``(x_j - lb_j) r_j = 0`` where ``r_j > 0``,
     ``(ub_j - x_j) r_j = 0`` where ``r_j < 0`` and ``(b_ub - A_ub x)_i y_ub_i = 0``; with those variables
     fixed and those rows made equalities, every feasible point is optimal (its objective equals the dual
     objective). A variable (row) counts as pinned when its dual clearly dominates its distance to the
-    bound (``|dual| > max(1e-9, distance)``, the interior-point indicator); ambiguous ones stay free,
-    which only enlarges the set searched.
+    bound (``|dual| > max(floor, distance)``, the interior-point indicator); ambiguous ones stay free,
+    which only enlarges the set searched. ``floor`` (default ``1e-9``): raise it above the dual's own error
+    (for a vertex with nearly optimal duals, a multiple of their dual infeasibility) so that actions tied
+    at the optimum are not pinned by that error.
 
     Returns ``(fixed, x_fixed, tight)``: a boolean ``(n,)`` mask, the ``(n,)`` bound values (where fixed)
     and a boolean ``(m_ub,)`` mask of the inequality rows that hold with equality on the face.
     """
     x, r = sol.x, sol.reduced_costs
-    to_lb = np.isfinite(lp.lb) & (r > np.maximum(1e-9, x - lp.lb))
-    to_ub = np.isfinite(lp.ub) & (-r > np.maximum(1e-9, lp.ub - x)) & ~to_lb
+    to_lb = np.isfinite(lp.lb) & (r > np.maximum(floor, x - lp.lb))
+    to_ub = np.isfinite(lp.ub) & (-r > np.maximum(floor, lp.ub - x)) & ~to_lb
     x_fixed = np.zeros(lp.n)
     x_fixed[to_lb] = lp.lb[to_lb]
     x_fixed[to_ub] = lp.ub[to_ub]
-    tight = sol.y_ub > np.maximum(1e-9, lp.b_ub - lp.A_ub @ x) if lp.m_ub else np.zeros(0, dtype=bool)
+    tight = sol.y_ub > np.maximum(floor, lp.b_ub - lp.A_ub @ x) if lp.m_ub else np.zeros(0, dtype=bool)
     return to_lb | to_ub, x_fixed, tight
 
 

@@ -31,14 +31,15 @@ import numpy as np
 
 from safeopt.errors import InfeasibleError, ModelError, SolverError
 from safeopt.mdp.model import MDP, require_mdp
-from safeopt.mdp.occupancy import FlowPolytope, flow_constraints, occupancy
+from safeopt.mdp.occupancy import FlowPolytope, flow_constraints
 from safeopt.mdp.planning import (
+    PolicySystem,
     _ssp_bound,
     bellman_residual,
     greedy_policy,
-    policy_evaluation,
-    policy_iteration,
+    policy_system,
     q_values,
+    solved_policy_iteration,
 )
 from safeopt.mdp.properness import (
     _list,
@@ -49,9 +50,13 @@ from safeopt.solvers import DEFAULT_TOL, LinearProgram, LPSolution, rhs_scale, s
 from safeopt.solvers.certification import check_tol
 from safeopt.solvers.status import Status
 
-__all__ = ["MDPLPResult", "dual_lp", "primal_lp", "solve_dual_lp", "solve_primal_lp"]
+__all__ = ["MDPLPResult", "dual_lp", "primal_lp", "solve_dual_lp", "solve_flow_lp_structured", "solve_primal_lp"]
 
 STRUCTURED = "structured"
+#: the structured backend stops policy iteration at a Bellman residual of ``1e-9 (1 + ||V||)``
+#: (:func:`~safeopt.mdp.planning.solved_policy_iteration`): far below the certificate's tolerance, and
+#: where near-ties would otherwise cost many more iterations for no measurable gain
+_STOP_RTOL = 1e-9
 #: backends whose variables must be bounded below: they solve the primal LP through the dual LP
 BOUNDED_BACKENDS = ("ipm",)
 
@@ -183,20 +188,65 @@ def _pair(which: str, V: np.ndarray, mu: np.ndarray) -> tuple[np.ndarray, np.nda
     return (mu, V, np.zeros(0)) if which == "dual" else (V, np.zeros(0), mu)
 
 
-def _structured(mdp: MDP, lp: LinearProgram, F: FlowPolytope, which: str, tol: float) -> LPSolution:
-    """Policy iteration (exact on every state) and the occupancy under the weighted initial distribution,
-    certified on the weighted LP ``lp``."""
+def _structured(mdp: MDP, lp: LinearProgram, F: FlowPolytope, which: str,
+                tol: float) -> tuple[LPSolution, PolicySystem]:
+    """Policy iteration (exact on every state) and the occupancy under the weighted initial distribution
+    (the transposed solve with the last policy's factor), certified on the weighted LP ``lp``; returns the
+    solution and the final policy's :class:`~safeopt.mdp.planning.PolicySystem`."""
     t0 = time.perf_counter()
-    pi_res = policy_iteration(mdp)
+    pi_res, system = solved_policy_iteration(mdp, stop_rtol=_STOP_RTOL)
     w0 = np.zeros(mdp.n_states)
     w0[F.states] = lp.b_eq if which == "dual" else lp.c
-    mu_w = occupancy(mdp.with_initial(w0 / w0.sum()), pi_res.policy) * w0.sum()
-    if not mdp.is_episodic:
-        mu_w /= 1.0 - mdp.gamma
+    mu_w = _measure(system, system.visits(w0), mdp.n_actions)
     wall = time.perf_counter() - t0
     reason = f"policy iteration converged in {pi_res.iterations} improvements"
-    return verified_solution(lp, *_pair(which, pi_res.V[F.states], F.from_full(mu_w)), reason=reason,
-                             solver=STRUCTURED, wall_time=wall, iterations=pi_res.iterations, tol=tol)
+    sol = verified_solution(lp, *_pair(which, pi_res.V[F.states], F.from_full(mu_w)), reason=reason,
+                            solver=STRUCTURED, wall_time=wall, iterations=pi_res.iterations, tol=tol)
+    return sol, system
+
+
+def _measure(system: PolicySystem, rho: np.ndarray, n_actions: int) -> np.ndarray:
+    """``(S, A)`` the measure ``rho(s)`` on the action ``system.policy[s]`` of each state."""
+    mu = np.zeros((rho.size, n_actions))
+    mu[np.arange(rho.size), system.policy] = rho
+    return mu
+
+
+def _occupancy(mdp: MDP, system: PolicySystem) -> np.ndarray:
+    """The exact occupancy ``(S, A)`` from ``d0`` of ``system.policy`` by the transposed solve with its
+    factor, negative round-off clipped with a warning (as :func:`~safeopt.mdp.occupancy.occupancy`)."""
+    rho = system.visits(mdp.d0 if mdp.is_episodic else (1.0 - mdp.gamma) * mdp.d0)
+    if np.any(rho < 0):
+        warnings.warn(f"occupancy: the flow solve returned {int((rho < 0).sum())} negative state occupancies "
+                      f"(the most negative {float(rho.min()):.3g}); they were clipped to 0.", RuntimeWarning,
+                      stacklevel=3)
+        rho = np.maximum(rho, 0.0)
+    return _measure(system, rho, mdp.n_actions)
+
+
+def solve_flow_lp_structured(mdp: MDP, lp: LinearProgram, *, flow: FlowPolytope | None = None,
+                             tol: float = DEFAULT_TOL) -> LPSolution:
+    """A certified optimum of ``lp = min c . mu  s.t.  F mu = b, mu >= 0`` over the flow polytope ``F`` of
+    ``mdp`` (its variables ``flow.pairs``), by policy iteration on the reward ``-c``: the backend
+    ``"structured"`` for any cost ``c`` ``(n,)`` and start weight ``b >= 0`` ``(m,)``, not only the planning LP.
+
+    The MDP with reward ``-c`` (0 on terminal states) must meet the SSP assumptions (checked; with ``c > 0``,
+    as the imitation LPs' episode length ``c = 1``, they reduce to a proper policy existing). Policy iteration
+    gives ``V*`` on every state, the LP's dual, and the final policy's visits from ``b`` (one transposed solve
+    with its factor), the primal; the pair is certified on ``lp`` like any backend's answer. The duals are an
+    optimal dual of ``lp`` whatever ``b``, so complementary slackness with them describes the whole optimal
+    face (:func:`safeopt.imitation.occupancy_lp.optimal_face`). Raises :class:`ModelError` when the
+    assumptions fail and :class:`SolverError` when the certificate does.
+    """
+    F = flow_constraints(mdp) if flow is None else flow
+    if lp.m_ub or lp.n != F.pairs.size or lp.m_eq != F.states.size or np.any(lp.lb != 0) or \
+            np.any(np.isfinite(lp.ub)) or np.any(lp.b_eq < 0):
+        raise ModelError("solve_flow_lp_structured needs min c . mu over the flow polytope of the MDP: one "
+                         "variable per pair of flow.pairs, mu >= 0, no other row, a nonnegative right-hand side.")
+    R = np.zeros(mdp.n_states * mdp.n_actions)
+    R[F.pairs] = -lp.c
+    cost_mdp = mdp.with_rewards(R.reshape(mdp.n_states, mdp.n_actions))  # PI checks its SSP assumptions
+    return _structured(cost_mdp, lp, F, "dual", check_tol(tol))[0]
 
 
 def _backend(mdp: MDP, lp_w: LinearProgram, F: FlowPolytope, which: str, backend: str, tol: float,
@@ -236,14 +286,16 @@ def _solve(mdp: MDP, which: str, backend: str, tol: float, options: dict) -> MDP
     lp = dual_lp(mdp, F) if which == "dual" else primal_lp(mdp, F)
     weight = _weight(F, mdp.gamma)
     lp_w = _with_rhs(lp, which, weight)
+    system = None
     if backend == STRUCTURED:
-        weighted = _structured(mdp, lp_w, F, which, tol)
+        weighted, system = _structured(mdp, lp_w, F, which, tol)
     else:
         weighted = _backend(mdp, lp_w, F, which, backend, tol, options)
     V = np.zeros(mdp.n_states)
     V[F.states] = weighted.y_eq if which == "dual" else weighted.x
-    policy, V_pi, repairs = _repaired_greedy(mdp, V)
-    mu = occupancy(mdp, policy)
+    system, repairs = _repaired_greedy(mdp, V, system)
+    policy, V_pi = system.policy, system.values()
+    mu = _occupancy(mdp, system)
     sol = verified_solution(lp, *_pair(which, V[F.states], F.from_full(mu)),
                             reason=f"{weighted.certificate.reason}; greedy policy evaluated on every state",
                             solver=weighted.solver, wall_time=weighted.wall_time, iterations=weighted.iterations,
@@ -253,21 +305,24 @@ def _solve(mdp: MDP, which: str, backend: str, tol: float, options: dict) -> MDP
                        weighted, weight, which, repairs)
 
 
-def _repaired_greedy(mdp: MDP, V: np.ndarray) -> tuple[np.ndarray, np.ndarray, int]:
-    """The greedy policy of ``V``, its exact value on every state, and the policy-iteration steps needed
-    to make it optimal (0 when ``V`` is accurate): ``(policy (S,), V^pi (S,), repairs)``."""
+def _repaired_greedy(mdp: MDP, V: np.ndarray, system: PolicySystem | None = None) -> tuple[PolicySystem, int]:
+    """The greedy policy of ``V`` as a :class:`~safeopt.mdp.planning.PolicySystem` (its exact value on every
+    state and its occupancy from one factor) and the policy-iteration steps needed to make it optimal (0
+    when ``V`` is accurate). ``system``: the structured backend's final policy, reused when the greedy
+    policy is that policy (the usual case: the same factor then serves every solve)."""
     policy = greedy_policy(mdp, V)
-    if mdp.is_episodic and improper_states(mdp, policy).size:
-        raise SolverError(
-            f"the LP's values are not V*: their greedy policy is improper from state(s) "
-            f"{_list(improper_states(mdp, policy))}, which cannot be optimal under the SSP assumptions. "
-            "Try another backend or a tighter tol.", solver="planning LP", status=Status.NUMERICAL,
-            reason="improper greedy policy")
-    V_pi = policy_evaluation(mdp, policy)
-    if np.array_equal(greedy_policy(mdp, V_pi, current=policy), policy):
-        return policy, V_pi, 0
-    res = policy_iteration(mdp, initial_policy=policy)
-    return res.policy, res.V, res.iterations - 1
+    if system is None or not np.array_equal(policy, system.policy):
+        if mdp.is_episodic and improper_states(mdp, policy).size:
+            raise SolverError(
+                f"the LP's values are not V*: their greedy policy is improper from state(s) "
+                f"{_list(improper_states(mdp, policy))}, which cannot be optimal under the SSP assumptions. "
+                "Try another backend or a tighter tol.", solver="planning LP", status=Status.NUMERICAL,
+                reason="improper greedy policy")
+        system = policy_system(mdp, policy)
+    if np.array_equal(greedy_policy(mdp, system.values(), current=policy), policy):
+        return system, 0
+    res, system = solved_policy_iteration(mdp, initial_policy=policy)
+    return system, res.iterations - 1
 
 
 def solve_dual_lp(mdp: MDP, *, backend: str = "auto", tol: float = DEFAULT_TOL, **options) -> MDPLPResult:

@@ -21,10 +21,13 @@ from safeopt.solvers.certification import check_tol
 
 __all__ = [
     "PlanningResult",
+    "PolicySystem",
     "bellman_residual",
     "greedy_policy",
     "policy_evaluation",
     "policy_iteration",
+    "policy_system",
+    "solved_policy_iteration",
     "q_values",
     "value_iteration",
 ]
@@ -128,10 +131,13 @@ def policy_evaluation(mdp: MDP, policy) -> np.ndarray:
     """
     require_mdp(mdp, "policy_evaluation")
     pi = mdp.as_stochastic_policy(policy)
+    if mdp.is_episodic:
+        require_proper(mdp, pi, "its SSP value is undefined")
+    if np.ndim(policy) == 1:
+        return policy_system(mdp, np.asarray(policy).astype(int)).values()
     r = (pi * mdp.R).sum(axis=1)
     Ppi = mdp.transition_under(pi)
     if mdp.is_episodic:
-        require_proper(mdp, pi, "its SSP value is undefined")
         T = mdp.transient
         M = sp.identity(T.size, format="csc") - Ppi[T][:, T].tocsc()
         V = np.zeros(mdp.n_states)
@@ -139,6 +145,58 @@ def policy_evaluation(mdp: MDP, policy) -> np.ndarray:
         return V
     M = (sp.identity(mdp.n_states, format="csc") - mdp.gamma * Ppi).tocsc()
     return np.asarray(spla.spsolve(M, r), dtype=float)
+
+
+@dataclass(frozen=True, eq=False, repr=False)
+class PolicySystem:
+    """One sparse LU factor of a deterministic policy's evaluation matrix, for its values and its visits.
+
+    ``M = I - gamma P_pi`` over every state (discounted) or ``I - Q_pi`` over the transient ones (SSP),
+    factored once (SuperLU with a symmetric-mode minimum-degree ordering of ``M + M'``: on gridworlds the
+    pattern is symmetric, and this is 20% faster than the default column ordering at ``S = 2.5 x 10^5``).
+    :meth:`values` solves ``M V = r_pi`` and :meth:`visits` the transposed system ``M' rho = d`` with the
+    same factor, so policy iteration, the exact occupancy and the evaluation of the final policy cost one
+    factorisation together. Built by :func:`policy_system`; the policy's properness is the caller's
+    business (:func:`policy_evaluation` checks it).
+
+    Attributes: ``policy`` ``(S,)`` action indices; ``states`` ``(m,)`` the rows of ``M``; ``reward``
+    ``(S,)`` ``r_pi``; ``lu`` the factor; ``n_states`` ``S``.
+    """
+
+    policy: np.ndarray
+    states: np.ndarray
+    reward: np.ndarray
+    lu: object
+    n_states: int
+
+    def values(self) -> np.ndarray:
+        """``V^pi`` ``(S,)``: ``M V = r_pi`` on :attr:`states`, 0 elsewhere (SSP terminal states)."""
+        V = np.zeros(self.n_states)
+        V[self.states] = self.lu.solve(self.reward[self.states])
+        return V
+
+    def visits(self, d: np.ndarray) -> np.ndarray:
+        """``rho`` ``(S,)`` with ``M' rho = d`` on :attr:`states` (0 elsewhere): the expected visits from the
+        (unnormalised) start weight ``d`` ``(S,)``; with ``d = (1 - gamma) d0`` the state occupancy."""
+        rho = np.zeros(self.n_states)
+        rho[self.states] = self.lu.solve(np.asarray(d, dtype=float)[self.states], trans="T")
+        return rho
+
+
+def policy_system(mdp: MDP, policy: np.ndarray) -> PolicySystem:
+    """The :class:`PolicySystem` of the deterministic ``policy`` ``(S,)`` (validated action indices; the
+    caller has checked that an SSP policy is proper): the rows ``s*A + policy[s]`` of ``P`` gathered, no
+    ``(S, S*A)`` product formed."""
+    S, A = mdp.n_states, mdp.n_actions
+    policy = np.asarray(policy).astype(int)
+    states = mdp.transient if mdp.is_episodic else np.arange(S)
+    Ppi = mdp.P[states * A + policy[states]]
+    gamma = 1.0 if mdp.is_episodic else mdp.gamma
+    if states.size != S:
+        Ppi = Ppi[:, states]
+    M = (sp.identity(states.size, format="csc") - gamma * Ppi).tocsc()
+    lu = spla.splu(M, permc_spec="MMD_AT_PLUS_A", options={"SymmetricMode": True}, diag_pivot_thresh=0.1)
+    return PolicySystem(policy, states, mdp.R[np.arange(S), policy], lu, S)
 
 
 def _ssp_bound(mdp: MDP, V_pi: np.ndarray) -> tuple[float, float]:
@@ -270,6 +328,21 @@ def policy_iteration(mdp: MDP, *, initial_policy=None, max_iter: int = 10_000) -
     The returned ``bound`` on ``||V - V*||_inf``: discounted ``||T V - V||_inf / (1 - gamma)``; SSP as in
     :func:`value_iteration`.
     """
+    return solved_policy_iteration(mdp, initial_policy=initial_policy, max_iter=max_iter)[0]
+
+
+def solved_policy_iteration(mdp: MDP, *, initial_policy=None, max_iter: int = 10_000,
+                            stop_rtol: float = 0.0) -> tuple[PlanningResult, PolicySystem]:
+    """:func:`policy_iteration` (same arguments and errors), with the :class:`PolicySystem` of the returned
+    policy: its factor gives the policy's occupancy (:meth:`PolicySystem.visits`) without a new one.
+
+    ``stop_rtol``: also stop as soon as the Bellman residual ``||T V - V||_inf`` of the current policy's
+    exact value is at most ``stop_rtol (1 + ||R||_inf)`` (0, the default: only when no action changes): the
+    scale of the dual residual of the LP certificate, ``(V, mu)`` then being certified to about that. Where
+    many actions nearly tie, Howard's last iterations chase gains far below any tolerance: on the 100 x 100
+    gridworld's least-episode-length problem 13 of 28 iterations came after the residual had fallen below
+    1e-9. The returned ``bound`` certifies how far the value is from ``V*`` either way.
+    """
     require_mdp(mdp, "policy_iteration")
     max_iter = check_count(max_iter, "max_iter")
     check_ssp_assumptions(mdp)
@@ -287,16 +360,24 @@ def policy_iteration(mdp: MDP, *, initial_policy=None, max_iter: int = 10_000) -
                 "policy iteration for an SSP must start from a proper policy (omit initial_policy to "
                 "have one built)."
             )
+    return _iterate(mdp, policy, max_iter, stop_rtol)
+
+
+def _iterate(mdp: MDP, policy: np.ndarray, max_iter: int, stop_rtol: float) -> tuple[PlanningResult, PolicySystem]:
+    """Howard's iterations from the (proper, validated) deterministic ``policy``: the result and the
+    :class:`PolicySystem` of the returned policy (its factor, for the occupancy; :func:`policy_iteration`)."""
+    stop = stop_rtol * (1.0 + float(np.max(np.abs(mdp.R))))
     for k in range(1, max_iter + 1):
-        V = policy_evaluation(mdp, policy)
+        system = policy_system(mdp, policy)  # proper: built so, checked on entry or after each improvement
+        V = system.values()
         new = greedy_policy(mdp, V, current=policy)
-        if np.array_equal(new, policy):
+        if np.array_equal(new, policy) or (stop_rtol > 0 and bellman_residual(mdp, V) <= stop):
             if mdp.is_episodic:
                 bound, residual = _ssp_bound(mdp, V)
             else:
                 residual = bellman_residual(mdp, V)
                 bound = residual / (1.0 - mdp.gamma)
-            return PlanningResult(V, policy, k, residual, bound, "policy_iteration")
+            return PlanningResult(V, policy, k, residual, bound, "policy_iteration"), system
         if mdp.is_episodic and improper_states(mdp, new).size:
             raise ModelError(
                 "policy improvement produced a policy that is improper from state(s) "
@@ -306,4 +387,3 @@ def policy_iteration(mdp: MDP, *, initial_policy=None, max_iter: int = 10_000) -
             )
         policy = new
     raise ModelError(f"policy iteration did not converge within max_iter={max_iter} improvements.")
-
