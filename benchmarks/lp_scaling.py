@@ -19,9 +19,12 @@ Columns, all measured in the same run:
 * x_VI, x_PE, x_cvxpy: total_s / value iteration's, / one policy evaluation's, / cvxpy+Clarabel's on
   the same LP at the same N (``-`` when cvxpy did not finish: its row shows the timeout).
 
-The imitation LPs (identity and 16 random features) are added from ``benchmarks/imitation_lps.py`` when
-it is present. ``--threads`` runs every ipm/auto job once per BLAS thread count
-(``$SAFEOPT_IPM_THREADS``); the load average is printed before and after the table.
+The imitation LPs (identity and 16 random features) are added from ``benchmarks/imitation_lps.py`` on
+exactly the backends asked for (``structured`` runs the imitation LPs' ``auto`` path, ``ipm`` every LP on
+the IPM, ``cvxpy`` the textbook baseline under ``--baseline-timeout``). ``--threads`` runs every ipm/auto
+job once per BLAS thread count (``$SAFEOPT_IPM_THREADS``); the load average is printed before and after
+the table. The last two tables: the fitted exponent ``b`` of ``time ~ S^b`` per job, and issue 18's goals
+(N = 300: each LP <= 20 s; N = 500: <= 90 s and <= 4 GB) against this run.
 """
 
 from __future__ import annotations
@@ -190,6 +193,29 @@ def fitted_exponents(rows) -> str:
     return "\n".join(lines)
 
 
+#: issue 18's goals: N -> (seconds per LP, peak MB); the LPs: the planning LP and the 16-feature imitation LP
+GOALS = {300: (20.0, None), 500: (90.0, 4096.0)}
+GOAL_JOBS = ("dual LP (SSP planning)", "imitation l1 (random16)")
+
+
+def goal_lines(rows) -> str:
+    """Each goal of :data:`GOALS` against the rows at that N (every backend that ran the LP): wall and CPU
+    time, peak memory, the certificate's gap, and whether the wall time meets it in this run."""
+    lines = ["| N | LP | backend | goal | total_s | cpu_s | peak_MB | gap | met (wall, this run) |",
+             "|---|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        if r["N"] not in GOALS or r["job"] not in GOAL_JOBS:
+            continue
+        secs, mb = GOALS[r["N"]]
+        goal = f"<= {secs:g} s" + (f", <= {mb:g} MB" if mb else "")
+        ok = r["status"] == "ok" and r["total_s"] <= secs and (mb is None or r["peak_MB"] <= mb)
+        met = "yes" if ok else ("no" if r["status"] == "ok" else r["status"])
+        cpu, gap = r.get("cpu_s", float("nan")), r.get("gap", float("nan"))
+        lines.append(f"| {r['N']} | {r['job']} | {r['backend']} | {goal} | {r['total_s']:.3g} | {cpu:.3g} | "
+                     f"{r['peak_MB']:.4g} | {gap:.2g} | {met} |")
+    return "\n".join(lines) if len(lines) > 2 else ""
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--sizes", type=int, nargs="+", default=[5, 20, 50, 100, 200])
@@ -246,6 +272,7 @@ def main(argv=None) -> int:
     _add_ratios(rows)
     print(_table(rows))
     print(fitted_exponents(rows))
+    print(goal_lines(rows))
     print(f"load average after: {' '.join(f'{v:.2f}' for v in os.getloadavg())}")
     return 0
 

@@ -28,6 +28,7 @@ import warnings
 from dataclasses import dataclass
 
 import numpy as np
+from threadpoolctl import threadpool_limits
 
 from safeopt.errors import InfeasibleError, ModelError, SolverError
 from safeopt.mdp.model import MDP, require_mdp
@@ -48,6 +49,7 @@ from safeopt.mdp.properness import (
 )
 from safeopt.solvers import DEFAULT_TOL, LinearProgram, LPSolution, rhs_scale, solve_lp, verified_solution
 from safeopt.solvers.certification import check_tol
+from safeopt.solvers.ipm_backend import default_threads
 from safeopt.solvers.status import Status
 
 __all__ = ["MDPLPResult", "dual_lp", "primal_lp", "solve_dual_lp", "solve_flow_lp_structured", "solve_primal_lp"]
@@ -194,7 +196,8 @@ def _structured(mdp: MDP, lp: LinearProgram, F: FlowPolytope, which: str,
     (the transposed solve with the last policy's factor), certified on the weighted LP ``lp``; returns the
     solution and the final policy's :class:`~safeopt.mdp.planning.PolicySystem`."""
     t0 = time.perf_counter()
-    pi_res, system = solved_policy_iteration(mdp, stop_rtol=_STOP_RTOL)
+    with threadpool_limits(limits=default_threads(), user_api="blas"):  # as the ipm: no spinning second thread
+        pi_res, system = solved_policy_iteration(mdp, stop_rtol=_STOP_RTOL)
     w0 = np.zeros(mdp.n_states)
     w0[F.states] = lp.b_eq if which == "dual" else lp.c
     mu_w = _measure(system, system.visits(w0), mdp.n_actions)

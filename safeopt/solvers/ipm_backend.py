@@ -88,8 +88,9 @@ def _max_step(v: np.ndarray, dv: np.ndarray) -> float:
     return float(min(1.0, np.min(-v[neg] / dv[neg])))
 
 
-def _newton(op, U, state, r_xz, r_sw):
-    """Newton direction from the normal equations ``A D A' dy = r_b + A D rho`` (module docstring)."""
+def _newton(op, U, state, r_xz, r_sw, refine=_REFINE_STEPS):
+    """Newton direction from the normal equations ``A D A' dy = r_b + A D rho`` (module docstring), with at
+    most ``refine`` steps of iterative refinement."""
     x, z, s, w, D, lu, r_b, r_u, r_c = state
     rho = r_c - r_xz / x + np.where(U, (r_sw - w * r_u) / s, 0.0)
     rhs = r_b + op.dot(D * rho)
@@ -97,7 +98,7 @@ def _newton(op, U, state, r_xz, r_sw):
     # iterative refinement against the unregularised matrix: up to three steps while the residual shrinks
     # (in the endgame D spans many decades and one step leaves the primal residual stalled near 1e-7)
     floor, last = 1e-13 * (1.0 + np.max(np.abs(rhs))), np.inf
-    for _ in range(_REFINE_STEPS):
+    for _ in range(refine):
         res = rhs - op.dot(D * op.tdot(dy))
         err = float(np.max(np.abs(res)))
         if err <= floor or err >= 0.5 * last:
@@ -233,8 +234,8 @@ def _step(normal, U, point, residuals, mu, correctors):
     D = 1.0 / d_inv
     lu = normal.factor(D)
 
-    def direction(r_xz, r_sw, st=(x, z, s, w, D, lu, r_b, r_u, r_c)):
-        return _newton(normal, U, st, r_xz, r_sw)
+    def direction(r_xz, r_sw, refine=_REFINE_STEPS, st=(x, z, s, w, D, lu, r_b, r_u, r_c)):
+        return _newton(normal, U, st, r_xz, r_sw, refine)
 
     def steps(d):
         """Largest primal and dual step lengths (at most 1) that keep the iterate positive."""
@@ -242,8 +243,9 @@ def _step(normal, U, point, residuals, mu, correctors):
         return (min(_max_step(x, dx), _max_step(s[U], ds[U]) if U.any() else 1.0),
                 min(_max_step(z, dz), _max_step(w[U], dw[U]) if U.any() else 1.0))
 
-    # predictor (affine scaling)
-    dx, dy, dz, ds, dw = direction(-x * z, np.where(U, -s * w, 0.0))
+    # predictor (affine scaling), unrefined: it only sets sigma and the second-order term of the corrector,
+    # which is solved (and refined) in full
+    dx, dy, dz, ds, dw = direction(-x * z, np.where(U, -s * w, 0.0), refine=0)
     ap = min(_max_step(x, dx), _max_step(s[U], ds[U]) if U.any() else 1.0)
     ad = min(_max_step(z, dz), _max_step(w[U], dw[U]) if U.any() else 1.0)
     mu_aff = ((x + ap * dx) @ (z + ad * dz) + (s[U] + ap * ds[U]) @ (w[U] + ad * dw[U])) / (n + int(U.sum()))
