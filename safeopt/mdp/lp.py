@@ -55,10 +55,11 @@ from safeopt.solvers.status import Status
 __all__ = ["MDPLPResult", "dual_lp", "primal_lp", "solve_dual_lp", "solve_flow_lp_structured", "solve_primal_lp"]
 
 STRUCTURED = "structured"
-#: the structured backend stops policy iteration at a Bellman residual of ``1e-9 (1 + ||V||)``
-#: (:func:`~safeopt.mdp.planning.solved_policy_iteration`): far below the certificate's tolerance, and
-#: where near-ties would otherwise cost many more iterations for no measurable gain
-_STOP_RTOL = 1e-9
+#: the structured backend stops policy iteration at a Bellman residual of ``1e-8 (1 + ||R||)``
+#: (:func:`~safeopt.mdp.planning.solved_policy_iteration`): a dual residual of about 5e-9, below the
+#: certificate's 1e-7, where near-ties would otherwise cost many more iterations for no measurable gain (at
+#: ``1e-9`` the least-length problem at N = 500 never got there: 128 iterations chasing round-off)
+_STOP_RTOL = 1e-8
 #: backends whose variables must be bounded below: they solve the primal LP through the dual LP
 BOUNDED_BACKENDS = ("ipm",)
 
