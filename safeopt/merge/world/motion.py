@@ -3,8 +3,9 @@
 - ``replay``: every vehicle takes its planned state (:meth:`~safeopt.merge.world.traffic.EpisodeWorld.planned`).
 - ``closed``: a vehicle takes its planned state until it is **driven**, and from then on it drives by
   IDM (:mod:`safeopt.merge.world.idm`) with lane keeping. A vehicle becomes driven when its records
-  are over, or when it **reacts**: its leader (the nearest vehicle ahead whose box overlaps its own
-  laterally, :func:`~safeopt.merge.world.nearby.leaders`) is the ego or a driven vehicle, closer than
+  are over, or when it **reacts**: its leader (the nearest vehicle ahead in its lane by lane occupancy:
+  its box overlaps the car's laterally or reaches into the car's lane strip,
+  :func:`~safeopt.merge.world.nearby.leaders`) is the ego or a driven vehicle, closer than
   IDM's desired gap. Lane keeping: a driven vehicle moves towards the centre of the lane it is in
   (:func:`~safeopt.merge.world.traffic.lane_centre`) by at most
   :data:`~safeopt.merge.world.traffic.LANE_KEEP_STEP_FT` per frame, so a merging car whose records

@@ -11,17 +11,38 @@ import numpy as np
 
 from safeopt.merge.geometry import box_distance
 from safeopt.merge.scene import VehicleBatch
+from safeopt.merge.world.traffic import LANE_WIDTH_FT
 
-__all__ = ["TARGET_LANE_X_FT", "LEADER_LOOKAHEAD", "ego_roles", "select_nearby", "leaders"]
+__all__ = ["TARGET_LANE_X_FT", "LEADER_LOOKAHEAD", "LANE_INTRUSION_FT", "same_lane",
+           "ego_roles", "select_nearby", "leaders"]
 
 #: Lateral band of the target lane's cars (the data's definition of the front and back cars), ft.
 TARGET_LANE_X_FT = (50.0, 59.0)
 #: How many vehicles ahead (in order of Local_Y) :func:`leaders` looks at for one in the same lane.
 LEADER_LOOKAHEAD = 8
+#: A vehicle occupies another car's lane when its box reaches more than this far into that car's lane
+#: strip, ft. One foot: a car keeping its 12 ft lane with a 6-7 ft box has 2.5-3 ft of room on each
+#: side, so its box crosses the line by more than 1 ft only when its centre is over 3.5 ft off the
+#: lane centre, i.e. when it is changing lanes; below 1 ft it is lateral jitter of the recording.
+LANE_INTRUSION_FT = 1.0
 
 
 def _lateral_overlap(ax, aw, bx, bw) -> np.ndarray:
     return np.abs(ax - bx) < 0.5 * (aw + bw)
+
+
+def same_lane(fx, fw, lx, lw) -> np.ndarray:
+    """Whether a vehicle at lateral position ``lx`` (ft, box width ``lw``) is in the lane of a car at
+    ``fx`` (width ``fw``), i.e. a candidate leader (or, the other way round, follower) of it: their
+    boxes overlap laterally, or the first's box reaches more than :data:`LANE_INTRUSION_FT` into the
+    12 ft strip of the lane the car's centre is in (``LANE_WIDTH_FT`` of
+    :mod:`~safeopt.merge.world.traffic`, the grid of its ``lane_centre``; lane 5: 48-60 ft, its right
+    edge the lane line at 60 ft) (lane occupancy: a driver yields to
+    any vehicle that occupies part of their lane, e.g. a merging car straddling the lane line).
+    Arrays of one shape (or broadcastable), ft; returns bool."""
+    lo = np.floor(fx / LANE_WIDTH_FT) * LANE_WIDTH_FT
+    intrusion = np.minimum(lx + 0.5 * lw, lo + LANE_WIDTH_FT) - np.maximum(lx - 0.5 * lw, lo)
+    return _lateral_overlap(fx, fw, lx, lw) | (intrusion > LANE_INTRUSION_FT)
 
 
 def _best_per_row(n: int, i: np.ndarray, j: np.ndarray, score: np.ndarray) -> np.ndarray:
@@ -46,14 +67,17 @@ def ego_roles(ego: VehicleBatch, veh: VehicleBatch) -> dict[str, np.ndarray]:
 
     ``front``/``back``: the target-lane car (x in :data:`TARGET_LANE_X_FT`) with the smallest front
     position at or ahead of the ego's front / the largest one behind it (as the data defines the front
-    and yielding cars); ``leader``/``follower``: the nearest vehicle ahead / behind whose box overlaps
-    the ego's laterally (the ego's own lane). Equal positions: the first column.
+    and yielding cars); ``leader``/``follower``: the nearest vehicle ahead / behind in the ego's own
+    lane by lane occupancy, the same relation as :func:`leaders` (:func:`same_lane`): the leader is a
+    vehicle ahead whose box overlaps the ego's or occupies the ego's lane, the follower a vehicle
+    behind that the ego's box overlaps or whose lane the ego occupies (the car that sees the ego as
+    its leader). Equal positions: the first column.
     """
     n = veh.n
     i, j = _present_pairs(veh)
     x, y, w, ey = veh.x[i, j], veh.y[i, j], veh.width[i, j], ego.y[i]
     band = (x > TARGET_LANE_X_FT[0]) & (x < TARGET_LANE_X_FT[1])
-    lane = _lateral_overlap(ego.x[i], ego.width[i], x, w)
+    ex, ew = ego.x[i], ego.width[i]
 
     def best(mask, score):
         return _best_per_row(n, i[mask], j[mask], score[mask])
@@ -61,8 +85,8 @@ def ego_roles(ego: VehicleBatch, veh: VehicleBatch) -> dict[str, np.ndarray]:
     return {
         "front": best(band & (y >= ey), y),
         "back": best(band & (y < ey), -y),
-        "leader": best(lane & (y > ey), y),
-        "follower": best(lane & (y <= ey), -y),
+        "leader": best(same_lane(ex, ew, x, w) & (y > ey), y),
+        "follower": best(same_lane(x, w, ex, ew) & (y <= ey), -y),
     }
 
 
@@ -103,9 +127,10 @@ def _first_k(score: np.ndarray, k: int) -> np.ndarray:
 
 
 def leaders(x, y, length, width, present) -> tuple[np.ndarray, np.ndarray]:
-    """Each vehicle's leader among (n, M) vehicles: the nearest one ahead (larger front position) whose
-    box overlaps its own laterally, among the next :data:`LEADER_LOOKAHEAD` in order of Local_Y
-    (equal positions in column order).
+    """Each vehicle's leader among (n, M) vehicles: the nearest one ahead (larger front position) in its
+    lane by lane occupancy (:func:`same_lane`: its box overlaps the vehicle's laterally or reaches more
+    than :data:`LANE_INTRUSION_FT` into the vehicle's lane strip), among the next
+    :data:`LEADER_LOOKAHEAD` in order of Local_Y (equal positions in column order).
 
     Returns ``(leader (n, M) column, -1 where none; gap (n, M) = leader's rear - own front, ft, inf
     where none)``. Only the present vehicles are sorted and compared (a few of the n x M).
@@ -125,7 +150,7 @@ def leaders(x, y, length, width, present) -> tuple[np.ndarray, np.ndarray]:
         q = np.arange(i.size - step)
         c = q + step
         hit = ((i[c] == i[q]) & ~found[q] & (sy[c] > sy[q])
-               & (np.abs(sx[q] - sx[c]) < 0.5 * (sw[q] + sw[c])))
+               & same_lane(sx[q], sw[q], sx[c], sw[c]))
         pick[q[hit]] = c[hit]
         found[q[hit]] = True
     f = np.flatnonzero(found)
