@@ -40,8 +40,8 @@ THESIS_REFERENCE = {
 #: The long table's columns (summary.csv holds them and more; summary.md shows :data:`MAIN_COLUMNS`).
 SUMMARY_COLUMNS = (
     "policy", "traffic", "episodes", "merged", "failed", "unresolved", "collided", "collided_from_behind",
-    "collided_created", "unsafe_distance", "unsafe_distance_created", "unsafe_ttc", "min_ttc_p5_s",
-    "saturated_steps", "activations", "mean_correction", "filter_ms_per_step",
+    "rear_ended_by_replay", "collided_created", "unsafe_distance", "unsafe_distance_created", "unsafe_ttc",
+    "min_ttc_p5_s", "saturated_steps", "activations", "mean_correction", "filter_ms_per_step",
 )
 def md_table(df: pd.DataFrame) -> str:
     """A markdown table of ``df`` (numbers to 3 significant digits: :func:`safeopt.tables.markdown_table`,
@@ -82,7 +82,8 @@ def _thesis_side_by_side(summary: pd.DataFrame) -> list[str]:
 #: summary.md's main table: summary.csv column -> its heading (summary.csv and episodes.csv hold the rest).
 MAIN_COLUMNS = {
     "policy": "policy", "traffic": "traffic", "episodes": "merges", "merged": "merged", "failed": "failed at gore",
-    "unresolved": "unresolved", "collided": "collided", "unsafe_distance": "unsafe", "activations": "interventions",
+    "unresolved": "unresolved", "collided": "collided", "rear_ended_by_replay": "of which rear-ended by replay",
+    "unsafe_distance": "unsafe", "activations": "interventions",
     "mean_correction": "mean correction (ft/frame)",
 }
 #: The definitions at the top of summary.md, one per heading of the main table.
@@ -92,6 +93,9 @@ DEFINITIONS = (
     "unresolved: the episode ended first (replay: the recording stops; closed: the time limit); never counted "
     "as failed.",
     "collided: the ego's box met another vehicle's at some instant of a frame (continuous check).",
+    "of which rear-ended by replay: collisions in replayed traffic where a car behind, driving its recording "
+    "and unable to react, ran into the ego; the rest of the collisions are the ones a filter could have "
+    "prevented (always 0 in closed traffic, where the car behind reacts, and for the recorded humans).",
     "unsafe: the ego came closer than 3.3 ft (closest points of the boxes) to some vehicle at some frame.",
     "interventions: merges on which the safety filter changed the policy's action at least once.",
     "mean correction: over those merges, the mean size of the filter's change, ||filter - policy|| in ft/frame "

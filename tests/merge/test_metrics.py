@@ -90,3 +90,23 @@ def test_summary_counts_per_policy_and_subset():
     assert row.loc[("all", "fast"), "unsafe_distance"] == 3 and row.loc[("all", "fast"), "activations"] == 0
     assert row.loc[("all", "fast"), "vehicles_per_episode"] == pytest.approx(0.5)
     assert UNSAFE_DISTANCE_FT == 3.3
+
+
+def test_a_replayed_car_running_into_a_slow_ego_is_rear_ended_by_replay():
+    # a recorded car 25 ft behind the ego (its front 10 ft behind the ego's rear), 2 ft/frame faster
+    # than the ego the policy drives: replayed, it cannot react and runs into the ego from behind
+    ego = recorded_car("syn:1", 1, T=60, x0=66.0, y0=600.0, step_y=4.0)
+    behind = recorded_car("syn:2", 2, T=60, x0=66.0, y0=575.0, step_y=4.0)
+    slow = constant(0.0, 2.0)
+    rep = episode_metrics(run([ego, behind], slow)).iloc[0]
+    assert rep.collided and rep.collided_from_behind and rep.rear_ended_by_replay
+    assert rep.collided_track >= 0
+    # the same car ahead of a faster ego is a collision the ego caused: not a replay rear-end
+    lead = recorded_car("syn:3", 3, T=60, x0=66.0, y0=630.0, step_y=4.0)
+    ahead = episode_metrics(run([ego, lead], constant(0.0, 5.0))).iloc[0]
+    assert ahead.collided and not ahead.rear_ended_by_replay
+    # closed traffic: the car behind reacts to the ego (IDM), and a hit would not be the replay's
+    closed = episode_metrics(run([ego, behind], slow, traffic="closed")).iloc[0]
+    assert not closed.rear_ended_by_replay
+    s = summarize(episode_metrics(run([ego, behind], slow))).iloc[0]
+    assert s.rear_ended_by_replay == 1 == s.collided
