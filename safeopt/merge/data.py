@@ -72,10 +72,16 @@ __all__ = [
 MERGE_X_FT = 57.15
 #: The Cahuenga off-ramp gore: a merge must complete before the ego's front reaches it, ft.
 GORE_Y_FT = 1344.5
-#: Length and width assumed for the front/back/leader vehicles, whose sizes the processed files lack
-#: (ft; the median NGSIM car is 14.5 ft long and 6.4 ft wide in these files).
+#: Length and width of a vehicle whose size no record measures (the front/back/leader records carry
+#: no size), ft. The rule: the median of the sizes the data does measure, for the same kind of vehicle
+#: where it can. Lengths: front/back pairs measure 104 of the 679 target-lane tracks
+#: (:mod:`safeopt.merge.world.tracks`), median 15.0 ft (the 280 merging cars' own rows: 14.5 ft).
+#: Widths: no record of a target-lane car measures one (a pair gives a length only), so the only
+#: measured widths are the 280 merging cars' own rows (``v_Width``, one median per car): median
+#: 6.4 ft (quartiles 5.5 and 6.9 ft, 275 of them cars, ``v_Class`` 2, median 6.4 ft too).
+#: ``tests/merge/test_data.py`` recomputes both medians from the shared data.
 DEFAULT_OTHER_LENGTH_FT = 15.0
-DEFAULT_OTHER_WIDTH_FT = 6.0
+DEFAULT_OTHER_WIDTH_FT = 6.4
 #: Placeholders the processed files use where no front / back vehicle was recorded (x, y).
 FRONT_PLACEHOLDER = (55.0, 1383.0)
 BACK_PLACEHOLDER = (55.0, 200.0)

@@ -10,6 +10,7 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
+from safeopt.merge.data import DEFAULT_OTHER_WIDTH_FT
 from safeopt.merge.report import md_table
 from safeopt.merge.rollout import Rollout
 from safeopt.merge.world.lane5 import REGION_FT
@@ -158,7 +159,8 @@ def _recorded_motion(r: Rollout, i: int, trk: int, t: int, span: int = 3) -> tup
 def human_collisions(rollout: Rollout, tracks) -> pd.DataFrame:
     """The recorded human row's overlaps, one row per episode: the track, its kind, the step, and by
     how much the boxes overlap laterally and longitudinally there (ft); where the other's width comes
-    from (measured: a merging car's own rows; default: the 6 ft of every target-lane car); and which
+    from (measured: a merging car's own rows; default: the
+    :data:`~safeopt.merge.data.DEFAULT_OTHER_WIDTH_FT` of every target-lane car); and which
     vehicle limits the other's recorded motion exceeds within 3 frames of it, with its largest lateral
     acceleration there (ft/s^2; :func:`_recorded_motion`): a recorded track beyond the limits is video
     tracking, not a motion a car can make."""
@@ -192,9 +194,11 @@ def human_collisions_markdown(table: pd.DataFrame) -> str:
     lines += [
         "Each is the recording as it is: side by side, the two boxes overlap laterally by a fraction of a foot "
         "while the human drives on or next to the lane line, so the recorded positions and the widths (the "
-        "merging cars' from NGSIM, the target-lane cars' the 6 ft default) decide it; no car ran into another.",
-        "`other_width_source`: measured (a merging car's own rows) or the 6 ft default of a target-lane car, "
-        "which no record measures; `other_beyond_limits`: the vehicle limits that the other's recorded motion "
+        f"merging cars' from NGSIM, the target-lane cars' the {DEFAULT_OTHER_WIDTH_FT:g} ft default) decide it; no "
+        "car ran into another.",
+        f"`other_width_source`: measured (a merging car's own rows) or the {DEFAULT_OTHER_WIDTH_FT:g} ft default of a "
+        "target-lane car, which no record measures (the median width of the merging cars, the only widths "
+        "measured); `other_beyond_limits`: the vehicle limits that the other's recorded motion "
         "exceeds within 3 frames of the overlap (docs/merging.md, \"Vehicle limits\"; a lateral acceleration of "
         "several g is video tracking, not a motion a car makes), with its largest lateral acceleration there.",
         "", md_table(table), "",

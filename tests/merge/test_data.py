@@ -8,12 +8,15 @@ import pytest
 
 from safeopt.errors import DataError
 from safeopt.merge.data import (
+    DEFAULT_OTHER_LENGTH_FT,
+    DEFAULT_OTHER_WIDTH_FT,
     MERGE_X_FT,
     load_merges,
     locate_data,
     read_processed_csv,
     verify_checksums,
 )
+from safeopt.merge.world.tracks import KIND_LANE5, build_tracks
 from tests.support.paths import DATA_DIR
 
 #: The real data, beside the clone (../shared, as in CI); never copied into the repository.
@@ -43,6 +46,18 @@ def test_all_280_merges_load_with_one_frame_steps(merges):
     assert sum(int((~m.front_present).sum()) for m in merges) == 99
     assert all(m.front_rear_y[~m.front_present].tolist() == [1383.0] * int((~m.front_present).sum())
                for m in merges)
+
+
+def test_default_sizes_are_the_medians_of_the_measured_ones(merges):
+    # the rule of data.DEFAULT_OTHER_*: the median of what the data measures, the same kind of vehicle
+    # where it can (widths: only the merging cars' own rows measure any)
+    widths = np.array([m.width for m in merges])
+    assert np.median(widths) == pytest.approx(DEFAULT_OTHER_WIDTH_FT)
+    t = build_tracks(merges)
+    measured = (t.kind == KIND_LANE5) & t.length_measured
+    assert measured.sum() == 104
+    assert np.median(t.length[measured]) == pytest.approx(DEFAULT_OTHER_LENGTH_FT)
+    assert np.all(t.width[t.kind == KIND_LANE5] == DEFAULT_OTHER_WIDTH_FT)
 
 
 def test_leader_comes_from_space_headway(merges):

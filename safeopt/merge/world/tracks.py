@@ -17,8 +17,10 @@ of 0.1 s. The tracks are built once, per file, in these steps (``docs/merging.md
    track is a merging car, the later one is that car after its own rows stopped: the **ego's own
    car after its recording** (a "ghost" to the merge it belongs to), which becomes part of its track.
 6. **Sizes**: one length per track, the median of its measured lengths where a front/back pair gives
-   them, else :data:`~safeopt.merge.data.DEFAULT_OTHER_LENGTH_FT`; lane-5 widths are
-   :data:`~safeopt.merge.data.DEFAULT_OTHER_WIDTH_FT` (no record gives them).
+   them, else :data:`~safeopt.merge.data.DEFAULT_OTHER_LENGTH_FT` (15.0 ft, the median of the lengths
+   the pairs measure); lane-5 widths are :data:`~safeopt.merge.data.DEFAULT_OTHER_WIDTH_FT` (6.4 ft,
+   the median width of the 280 merging cars, the only widths the files measure: no lane-5 record
+   gives one).
 
 At a frame where a track has several records, the front-known ones give its front; a front record
 gives ``rear + length``. Pure: no files are read here.
