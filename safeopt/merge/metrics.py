@@ -18,12 +18,13 @@ filter's scene at that state: every world vehicle within the scene radius):
   any world vehicle; a pair overlapping from state 0 on counts only after it first separated);
   ``collided_from_behind``: the vehicle hit was behind the ego (a rear-end by a follower). For the
   recorded human row it reports the recording as it is, without ending the episode.
-- ``rear_ended_by_replay``: a collision from behind in replayed traffic, where the car behind drives
-  its recording and cannot react to the ego (a subset of ``collided``, which keeps counting it): no
-  braking or steering of the ego's filter avoids it once the car closes, only not having been slower
-  than the human in front of it. ``collided - rear_ended_by_replay`` are the collisions a filter could
-  have prevented. Always False in closed traffic (the car behind drives by IDM where it reacts) and
-  for the recorded human row.
+- ``rear_ended_by_replay``: a created collision from behind in replayed traffic (the car behind was
+  in the world, at 3.3 ft or more, before it closed in): it drives its recording and cannot react to
+  the ego, so the filter could only have avoided it by not being slower than the human the car
+  followed, or by leaving its path. A subset of ``collided``, which keeps counting it; an appeared
+  collision (a car whose first record lies on the ego, ``collided_appeared``) is not a rear-end.
+  Always False in closed traffic (the car behind drives by IDM where it reacts) and for the recorded
+  human row.
 - appeared vs created: every vehicle has an identity (its track), so a conflict (distance < 3.3 ft,
   TTC < 1.5 s, or a collision) is **appeared** when its vehicle came into the world already below
   the same threshold (its distance or TTC when it was first present), else **created**.
@@ -154,7 +155,8 @@ def _conflicts(r: Rollout, pw: dict) -> dict[str, np.ndarray]:
     H1 = d.shape[2]
     return {
         "collided": collided, "collided_from_behind": collided & r.collided_from_behind,
-        "rear_ended_by_replay": collided & r.collided_from_behind & (r.traffic == "replay") & (r.policy != "human"),
+        "rear_ended_by_replay": (created_c & r.collided_from_behind & (r.traffic == "replay")
+                                 & (r.policy != "human")),
         "collided_track": np.where(collided, r.collided_track, -1),
         "min_distance_ft": d_min, **{f"min_dist_{ro}_ft": _role_min(r, d, ro) for ro in ROLES},
         "start_distance_ft": d0, "min_ttc_s": t_min, "start_ttc_s": t0,

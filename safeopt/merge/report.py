@@ -94,8 +94,9 @@ DEFINITIONS = (
     "as failed.",
     "collided: the ego's box met another vehicle's at some instant of a frame (continuous check).",
     "of which rear-ended by replay: collisions in replayed traffic where a car behind, driving its recording "
-    "and unable to react, ran into the ego; the rest of the collisions are the ones a filter could have "
-    "prevented (always 0 in closed traffic, where the car behind reacts, and for the recorded humans).",
+    "and unable to react, closed in on the ego and ran into it (always 0 in closed traffic, where the car "
+    "behind reacts, and for the recorded humans); summary.csv's collided_appeared counts the cars whose first "
+    "record lies on the ego.",
     "unsafe: the ego came closer than 3.3 ft (closest points of the boxes) to some vehicle at some frame.",
     "interventions: merges on which the safety filter changed the policy's action at least once.",
     "mean correction: over those merges, the mean size of the filter's change, ||filter - policy|| in ft/frame "

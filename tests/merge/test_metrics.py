@@ -110,3 +110,12 @@ def test_a_replayed_car_running_into_a_slow_ego_is_rear_ended_by_replay():
     assert not closed.rear_ended_by_replay
     s = summarize(episode_metrics(run([ego, behind], slow))).iloc[0]
     assert s.rear_ended_by_replay == 1 == s.collided
+
+
+def test_a_car_appearing_behind_on_the_ego_is_not_a_replay_rear_end():
+    # a recorded car whose first record (frame 130) has its front 5 ft behind the ego's front, beside it
+    ego = recorded_car("syn:1", 1, T=60, x0=66.0, y0=600.0, step_y=4.0)
+    late = recorded_car("syn:2", 2, T=30, x0=66.0, y0=715.0, step_y=4.0, frame0=130)
+    ep = episode_metrics(run([ego, late], constant(0.0, 4.0))).iloc[0]
+    assert ep.collided and ep.collided_from_behind and ep.collided_appeared
+    assert not ep.rear_ended_by_replay
