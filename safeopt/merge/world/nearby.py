@@ -147,10 +147,11 @@ def leaders(x, y, length, width, present) -> tuple[np.ndarray, np.ndarray]:
     found = np.zeros(i.size, bool)
     pick = np.zeros(i.size, int)
     for step in range(1, LEADER_LOOKAHEAD + 1):  # the L next vehicles of the same row, nearest first
-        q = np.arange(i.size - step)
+        q = np.flatnonzero(~found[:-step])
         c = q + step
-        hit = ((i[c] == i[q]) & ~found[q] & (sy[c] > sy[q])
-               & same_lane(sx[q], sw[q], sx[c], sw[c]))
+        keep = (i[c] == i[q]) & (sy[c] > sy[q])  # cheap tests first, the lane test on the few left
+        q, c = q[keep], c[keep]
+        hit = same_lane(sx[q], sw[q], sx[c], sw[c])
         pick[q[hit]] = c[hit]
         found[q[hit]] = True
     f = np.flatnonzero(found)
