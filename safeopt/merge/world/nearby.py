@@ -22,8 +22,8 @@ TARGET_LANE_X_FT = (50.0, 59.0)
 LEADER_LOOKAHEAD = 8
 #: A vehicle occupies another car's lane when its box reaches more than this far into that car's lane
 #: strip, ft. One foot: a car keeping its 12 ft lane with a 6-7 ft box has 2.5-3 ft of room on each
-#: side, so its box crosses the line by more than 1 ft only when its centre is over 3.5 ft off the
-#: lane centre, i.e. when it is changing lanes; below 1 ft it is lateral jitter of the recording.
+#: side, so its box crosses the line by more than 1 ft only when its centre is 3.5-4 ft off the
+#: lane centre, i.e. when it is changing lanes. Chosen from that geometry, before any run.
 LANE_INTRUSION_FT = 1.0
 
 
@@ -32,14 +32,13 @@ def _lateral_overlap(ax, aw, bx, bw) -> np.ndarray:
 
 
 def same_lane(fx, fw, lx, lw) -> np.ndarray:
-    """Whether a vehicle at lateral position ``lx`` (ft, box width ``lw``) is in the lane of a car at
-    ``fx`` (width ``fw``), i.e. a candidate leader (or, the other way round, follower) of it: their
-    boxes overlap laterally, or the first's box reaches more than :data:`LANE_INTRUSION_FT` into the
-    12 ft strip of the lane the car's centre is in (``LANE_WIDTH_FT`` of
-    :mod:`~safeopt.merge.world.traffic`, the grid of its ``lane_centre``; lane 5: 48-60 ft, its right
-    edge the lane line at 60 ft) (lane occupancy: a driver yields to
-    any vehicle that occupies part of their lane, e.g. a merging car straddling the lane line).
-    Arrays of one shape (or broadcastable), ft; returns bool."""
+    """Lane occupancy: whether a vehicle at lateral position ``lx`` (box width ``lw``) is in the lane of
+    a car at ``fx`` (width ``fw``), i.e. a candidate leader of that car (and the car a candidate
+    follower of it). True where the boxes overlap laterally, or where the vehicle's box reaches more
+    than :data:`LANE_INTRUSION_FT` into the 12 ft strip of the lane the car's centre is in (the grid of
+    :func:`~safeopt.merge.world.traffic.lane_centre`; lane 5: 48-60 ft, its right edge the lane line
+    at 60 ft): a driver yields to any vehicle that occupies part of their lane, e.g. a merging car
+    straddling the line. Broadcastable arrays, ft; returns bool."""
     lo = np.floor(fx / LANE_WIDTH_FT) * LANE_WIDTH_FT
     intrusion = np.minimum(lx + 0.5 * lw, lo + LANE_WIDTH_FT) - np.maximum(lx - 0.5 * lw, lo)
     return _lateral_overlap(fx, fw, lx, lw) | (intrusion > LANE_INTRUSION_FT)
