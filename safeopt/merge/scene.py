@@ -13,7 +13,8 @@ QP filters (:mod:`safeopt.merge.filters.qp`); nothing here reads files or knows 
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field
+from functools import cached_property
 from typing import Protocol, runtime_checkable
 
 import numpy as np
@@ -35,6 +36,8 @@ __all__ = [
 STATUS_PASSED, STATUS_CORRECTED, STATUS_FALLBACK = 0, 1, 2
 
 _FLOAT_FIELDS = ("x", "y", "vx", "vy", "length", "width")
+_FIELDS = (*_FLOAT_FIELDS, "present")
+_SCENE_INDEX = ("front_index", "back_index", "leader_index", "follower_index", "lane", "frame")
 
 
 def _take(arr: np.ndarray, idx) -> np.ndarray:
@@ -95,13 +98,24 @@ class VehicleBatch:
         """Longitudinal position of the rear bumper, ft (y - length), shaped like ``y``."""
         return self.y - self.length
 
+    @classmethod
+    def _of(cls, arrays: dict) -> VehicleBatch:
+        """A batch from ``arrays`` taken out of checked batches by indexing (float fields float, present
+        bool, one common shape): built without checking again (the simulator's hot path)."""
+        out = object.__new__(cls)
+        for name in _FIELDS:
+            object.__setattr__(out, name, arrays[name])
+        return out
+
     def take(self, idx) -> VehicleBatch:
         """The sub-batch of the merges at integer indices or a boolean mask (axis 0)."""
-        return VehicleBatch(**{f.name: _take(getattr(self, f.name), idx) for f in fields(self)})
+        if isinstance(idx, np.ndarray) and idx.dtype.kind in "biu" and idx.ndim == 1:
+            return VehicleBatch._of({name: getattr(self, name)[idx] for name in _FIELDS})
+        return VehicleBatch(**{name: _take(getattr(self, name), idx) for name in _FIELDS})
 
     def column(self, j: int) -> VehicleBatch:
         """Vehicle j of each merge, an (n,) batch (of an (n, k) batch)."""
-        return VehicleBatch(**{f.name: getattr(self, f.name)[:, j] for f in fields(self)})
+        return VehicleBatch._of({name: getattr(self, name)[:, j] for name in _FIELDS})
 
     def gather(self, index: np.ndarray) -> VehicleBatch:
         """(n,) batch: vehicle ``index[i]`` of merge i (of an (n, k) batch); absent where index < 0."""
@@ -110,18 +124,21 @@ class VehicleBatch:
         j = np.clip(index, 0, max(self.x.shape[1] - 1, 0))
         if self.x.shape[1] == 0:
             return VehicleBatch.absent(self.n)
-        out = {f.name: getattr(self, f.name)[rows, j] for f in fields(self)}
+        out = {name: getattr(self, name)[rows, j] for name in _FIELDS}
         out["present"] = out["present"] & (index >= 0)
-        return VehicleBatch(**out)
+        return VehicleBatch._of(out) if index.shape == (self.n,) else VehicleBatch(**out)
 
     def at(self, i: np.ndarray, j: np.ndarray) -> VehicleBatch:
         """The (m,) batch of the vehicles ``(i[q], j[q])`` of an (n, k) batch (merge i, column j): the
         few pairs a simulator step needs, instead of all n x k."""
-        return VehicleBatch(**{f.name: getattr(self, f.name)[i, j] for f in fields(self)})
+        i, j = np.asarray(i), np.asarray(j)
+        if i.ndim != 1 or i.shape != j.shape:
+            return VehicleBatch(**{name: getattr(self, name)[i, j] for name in _FIELDS})
+        return VehicleBatch._of({name: getattr(self, name)[i, j] for name in _FIELDS})
 
     def as_column(self) -> VehicleBatch:
         """An (n,) batch as (n, 1), to broadcast against an (n, k) one."""
-        return VehicleBatch(**{f.name: getattr(self, f.name)[:, None] for f in fields(self)})
+        return VehicleBatch._of({name: getattr(self, name)[:, None] for name in _FIELDS})
 
     @staticmethod
     def absent(n: int, k: int | None = None) -> VehicleBatch:
@@ -135,8 +152,7 @@ class VehicleBatch:
         """The (n,) batches side by side as one (n, k) batch (k = len(batches))."""
         if not batches:
             return VehicleBatch.absent(n, 0)
-        return VehicleBatch(**{f.name: np.stack([getattr(b, f.name) for b in batches], axis=1)
-                               for f in fields(VehicleBatch)})
+        return VehicleBatch(**{name: np.stack([getattr(b, name) for b in batches], axis=1) for name in _FIELDS})
 
 
 @dataclass(frozen=True)
@@ -183,7 +199,7 @@ class Scene:
         if track.shape != (n, k):
             raise ModelError(f"Scene.track must have shape ({n}, {k}), got {track.shape}")
         object.__setattr__(self, "track", track)
-        for name in ("front_index", "back_index", "leader_index", "follower_index", "lane", "frame"):
+        for name in _SCENE_INDEX:
             arr = np.asarray(getattr(self, name), dtype=int)
             if arr.shape != (n,):
                 raise ModelError(f"Scene.{name} must have shape ({n},), got {arr.shape}")
@@ -226,34 +242,44 @@ class Scene:
         """Width of ``nearby`` (vehicles per merge, padding included)."""
         return int(self.nearby.x.shape[1])
 
-    @property
+    @cached_property
     def front(self) -> VehicleBatch:
         """(n,) the target-lane front car (absent where none)."""
         return self.nearby.gather(self.front_index)
 
-    @property
+    @cached_property
     def back(self) -> VehicleBatch:
         """(n,) the target-lane back (yielding) car (absent where none)."""
         return self.nearby.gather(self.back_index)
 
-    @property
+    @cached_property
     def leader(self) -> VehicleBatch:
         """(n,) the vehicle ahead in the ego's own lane (absent where none)."""
         return self.nearby.gather(self.leader_index)
 
-    @property
+    @cached_property
     def follower(self) -> VehicleBatch:
         """(n,) the vehicle behind in the ego's own lane (absent where none)."""
         return self.nearby.gather(self.follower_index)
 
     def take(self, idx) -> Scene:
         """The sub-batch at integer indices or a boolean mask."""
+        if isinstance(idx, np.ndarray) and idx.dtype.kind in "biu" and idx.ndim == 1:
+            out = object.__new__(Scene)  # a sub-batch of a checked scene: nothing to check again
+            object.__setattr__(out, "ego", self.ego.take(idx))
+            object.__setattr__(out, "nearby", self.nearby.take(idx))
+            for name in ("track", *_SCENE_INDEX):
+                object.__setattr__(out, name, getattr(self, name)[idx])
+            return out
         return Scene(ego=self.ego.take(idx), nearby=self.nearby.take(idx), track=_take(self.track, idx),
-                     **{name: _take(getattr(self, name), idx) for name in
-                        ("front_index", "back_index", "leader_index", "follower_index", "lane", "frame")})
+                     **{name: _take(getattr(self, name), idx) for name in _SCENE_INDEX})
 
     def vehicles(self) -> tuple[VehicleBatch, ...]:
         """Every column of ``nearby`` as an (n,) batch (k of them; absent ones included)."""
+        return self._columns
+
+    @cached_property
+    def _columns(self) -> tuple[VehicleBatch, ...]:
         return tuple(self.nearby.column(j) for j in range(self.k))
 
 
