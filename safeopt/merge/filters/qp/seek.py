@@ -42,12 +42,11 @@ def _ttc_ok(scene: Scene, a_ref: np.ndarray, a_bc: np.ndarray, ttc_min: float, w
     def moving(a: np.ndarray) -> VehicleBatch:
         return VehicleBatch(x=e.x, y=e.y, vx=a[:, 0], vy=a[:, 1], length=e.length, width=e.width, present=e.present)
 
-    ref, bc = moving(a_ref[idx]), moving(a_bc[idx])
-    good = np.ones(idx.size, bool)
+    # every nearby vehicle at once: the ego as an (m, 1) column against the (m, k) nearby batch
+    ref, bc = moving(a_ref[idx]).as_column(), moving(a_bc[idx]).as_column()
     with np.errstate(over="ignore"):  # a tiny relative speed overflows a contact time to inf: no contact
-        for o in sub.vehicles():
-            t_ref = time_to_collision(ref, o)
-            good &= (t_ref >= ttc_min) | (t_ref >= time_to_collision(bc, o))
+        t_ref = time_to_collision(ref, sub.nearby)
+        good = ((t_ref >= ttc_min) | (t_ref >= time_to_collision(bc, sub.nearby))).all(axis=1)
     ok[idx] = good
     return ok
 
