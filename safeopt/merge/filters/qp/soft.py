@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 
@@ -23,10 +24,13 @@ __all__ = ["SoftQPResult", "soft_qp", "N_HARD"]
 N_HARD = 5
 
 
+@lru_cache(maxsize=16)
 def _patterns(m: int) -> np.ndarray:
-    """(2^m, m) bool: every pattern of violated distance rows, fewest first."""
+    """(2^m, m) bool: every pattern of violated distance rows, fewest first (built once per m; read-only)."""
     pat = np.array([[(k >> i) & 1 for i in range(m)] for k in range(2**m)], bool)
-    return pat[np.argsort(pat.sum(axis=1), kind="stable")]
+    pat = pat[np.argsort(pat.sum(axis=1), kind="stable")]
+    pat.flags.writeable = False
+    return pat
 
 
 @dataclass(frozen=True)
