@@ -81,80 +81,69 @@ class QPConstraints:
 
 
 def _minkowski_box(ego: VehicleBatch, o: VehicleBatch, dx, dy):
-    """(n, 4) the box [x_lo, x_hi, y_lo, y_hi] of ego front-centre positions whose box meets o's box
+    """(..., 4) the box [x_lo, x_hi, y_lo, y_hi] of ego front-centre positions whose box meets o's box
     shifted by (dx, dy): the closest-point distance of the two boxes is the distance from the ego's
-    front centre to this box (docs/qp_filter.md)."""
+    front centre to this box (docs/qp_filter.md). ``ego`` (n,) or (n, 1) against ``o`` (n,) or (n, k)."""
     half = 0.5 * (o.width + ego.width)
     X, Y = o.x + dx, o.y + dy
-    return np.stack([X - half, X + half, Y - o.length, Y + ego.length], axis=1)
+    return np.stack([X - half, X + half, Y - o.length, Y + ego.length], axis=-1)
 
 
 def _point_box_distance(px, py, B) -> np.ndarray:
-    return np.hypot(np.maximum(0.0, np.maximum(B[:, 0] - px, px - B[:, 1])),
-                    np.maximum(0.0, np.maximum(B[:, 2] - py, py - B[:, 3])))
+    return np.hypot(np.maximum(0.0, np.maximum(B[..., 0] - px, px - B[..., 1])),
+                    np.maximum(0.0, np.maximum(B[..., 2] - py, py - B[..., 3])))
 
 
 def _distance_rows(scene: Scene, a_bc: np.ndarray, config: QPFilterConfig):
     """The q distance rows ``(G (n, q, 2), h (n, q))`` and what they mean (``normal``, ``offset``, ``side``,
-    ``distance_now``, ``required``, ``present``; see :class:`QPConstraints`)."""
-    n = scene.n
-    ego = scene.ego
+    ``distance_now``, ``required``, ``present``; see :class:`QPConstraints`). Every vehicle of
+    ``scene.nearby`` at once: the ego's arrays as (n, 1) columns against the (n, q) nearby ones."""
+    o = scene.nearby
+    ego = scene.ego.as_column()
     d, g = config.d_safe, config.gamma
-    vehicles = scene.vehicles()
-    k = len(vehicles)
-    G = np.zeros((n, k, 2))
-    h = np.ones((n, k))
-    normal = np.zeros((n, k, 2))
-    offset = np.full((n, k), np.inf)
-    side = np.full((n, k), -1)
-    dist_now = np.full((n, k), np.inf)
-    req = np.full((n, k), d)
-    present = np.zeros((n, k), bool)
-    rows = np.arange(n)
+    p = o.present
     px, py = ego.x, ego.y
-    rx, ry = px + a_bc[:, 0], py + a_bc[:, 1]  # p_ref, the ego's next position under a_bc
-    tangent = config.halfplane == "tangent"
-    for r, o in enumerate(vehicles):
-        p = o.present
-        B_now = _minkowski_box(ego, o, 0.0, 0.0)
-        B = _minkowski_box(ego, o, o.vx, o.vy)  # at the predicted next position
-        now = _point_box_distance(px, py, B_now)
-        # face half-planes: separation of the ego's front centre from each face of B (now and next)
-        face_now = np.stack([B_now[:, 0] - px, px - B_now[:, 1], B_now[:, 2] - py, py - B_now[:, 3]], axis=1)
-        face_nxt = np.stack([B[:, 0] - px, px - B[:, 1], B[:, 2] - py, py - B[:, 3]], axis=1)
-        face_req = d + np.maximum(0.0, (1.0 - g) * (face_now - d))
-        s = np.argmax(face_nxt + a_bc @ _SIGMA.T - face_req, axis=1)  # the face a_bc meets best
-        nx, ny = _SIGMA[s, 0], _SIGMA[s, 1]
-        off, required, kind = face_nxt[rows, s], face_req[rows, s], s
-        if tangent:  # Euclidean tangent at the projection of p_ref onto B, where p_ref is outside B
-            qx, qy = np.clip(rx, B[:, 0], B[:, 1]), np.clip(ry, B[:, 2], B[:, 3])
-            dxr, dyr = rx - qx, ry - qy
-            dref = np.hypot(dxr, dyr)
-            outside = dref > 1e-9
-            safe_d = np.where(outside, dref, 1.0)
-            tx, ty = dxr / safe_d, dyr / safe_d
-            nx, ny = np.where(outside, tx, nx), np.where(outside, ty, ny)
-            off = np.where(outside, tx * (px - qx) + ty * (py - qy), off)
-            required = np.where(outside, d + np.maximum(0.0, (1.0 - g) * (now - d)), required)
-            corner = outside & (np.abs(tx) > 1e-12) & (np.abs(ty) > 1e-12)
-            axis_side = np.select([tx < -0.5, tx > 0.5, ty < -0.5], [0, 1, 2], 3)
-            kind = np.where(corner, 4, np.where(outside, axis_side, kind))
-        m_lat, m_lon = _robust_margin(nx, ny, config)
-        off = off - m_lat - m_lon  # the worst case over the others' admissible motions (0: constant velocity)
-        # the worst case keeps d_safe and, per axis, the share robust_rate of the barrier's rate (1: the
-        # whole rate, which holds the ego d_safe + margin / gamma away from a car at its speed)
-        rho_lat, rho_lon = config.robust_rates
-        required = np.maximum(d, required - (1.0 - rho_lat) * m_lat - (1.0 - rho_lon) * m_lon)
-        normal[:, r] = np.where(p[:, None], np.stack([nx, ny], axis=1), 0.0)
-        offset[:, r] = np.where(p, off, np.inf)
-        side[:, r] = np.where(p, kind, -1)
-        dist_now[:, r] = np.where(p, now, np.inf)
-        req[:, r] = np.where(p, required, d)
-        present[:, r] = p
-        # normal . a >= required - off   <=>   -normal . a <= off - required
-        G[:, r] = -normal[:, r]
-        h[:, r] = np.where(p, off - required, 1.0)
-    return G, h, normal, offset, side, dist_now, req, present
+    rx, ry = px + a_bc[:, :1], py + a_bc[:, 1:]  # p_ref, the ego's next position under a_bc
+    B_now = _minkowski_box(ego, o, 0.0, 0.0)
+    B = _minkowski_box(ego, o, o.vx, o.vy)  # at the predicted next position
+    now = _point_box_distance(px, py, B_now)
+    # face half-planes: separation of the ego's front centre from each face of B (now and next)
+    face_now = np.stack([B_now[..., 0] - px, px - B_now[..., 1], B_now[..., 2] - py, py - B_now[..., 3]], axis=-1)
+    face_nxt = np.stack([B[..., 0] - px, px - B[..., 1], B[..., 2] - py, py - B[..., 3]], axis=-1)
+    face_req = d + np.maximum(0.0, (1.0 - g) * (face_now - d))
+    s = np.argmax(face_nxt + (a_bc @ _SIGMA.T)[:, None, :] - face_req, axis=-1)  # the face a_bc meets best
+    nx, ny = _SIGMA[s, 0], _SIGMA[s, 1]
+    off = np.take_along_axis(face_nxt, s[..., None], axis=-1)[..., 0]
+    required = np.take_along_axis(face_req, s[..., None], axis=-1)[..., 0]
+    kind = s
+    if config.halfplane == "tangent":  # Euclidean tangent at the projection of p_ref onto B, p_ref outside B
+        qx, qy = np.clip(rx, B[..., 0], B[..., 1]), np.clip(ry, B[..., 2], B[..., 3])
+        dxr, dyr = rx - qx, ry - qy
+        dref = np.hypot(dxr, dyr)
+        outside = dref > 1e-9
+        safe_d = np.where(outside, dref, 1.0)
+        tx, ty = dxr / safe_d, dyr / safe_d
+        nx, ny = np.where(outside, tx, nx), np.where(outside, ty, ny)
+        off = np.where(outside, tx * (px - qx) + ty * (py - qy), off)
+        required = np.where(outside, d + np.maximum(0.0, (1.0 - g) * (now - d)), required)
+        corner = outside & (np.abs(tx) > 1e-12) & (np.abs(ty) > 1e-12)
+        axis_side = np.select([tx < -0.5, tx > 0.5, ty < -0.5], [0, 1, 2], 3)
+        kind = np.where(corner, 4, np.where(outside, axis_side, kind))
+    m_lat, m_lon = _robust_margin(nx, ny, config)
+    off = off - m_lat - m_lon  # the worst case over the others' admissible motions (0: constant velocity)
+    # the worst case keeps d_safe and, per axis, the share robust_rate of the barrier's rate (1: the
+    # whole rate, which holds the ego d_safe + margin / gamma away from a car at its speed)
+    rho_lat, rho_lon = config.robust_rates
+    required = np.maximum(d, required - (1.0 - rho_lat) * m_lat - (1.0 - rho_lon) * m_lon)
+    normal = np.where(p[..., None], np.stack([nx, ny], axis=-1), 0.0)
+    offset = np.where(p, off, np.inf)
+    side = np.where(p, kind, -1)
+    dist_now = np.where(p, now, np.inf)
+    req = np.where(p, required, d)
+    # normal . a >= required - off   <=>   -normal . a <= off - required
+    G = -normal
+    h = np.where(p, off - required, 1.0)
+    return G, h, normal, offset, side, dist_now, req, p.copy()
 
 
 def _robust_margin(nx: np.ndarray, ny: np.ndarray, config: QPFilterConfig):
