@@ -1,8 +1,8 @@
 """The chapter-5 comparison: human drivers, a policy alone and the policy + each safety filter, in each
 traffic mode.
 
-Pure (no files): takes the merges and a policy, builds the world's tracks once, and returns every
-rollout and the per-episode metrics. :mod:`safeopt.experiments.merge` runs it as the ``safeopt merge``
+Pure (no files): takes the merges and a policy, builds the world's tracks once (or takes them), and
+returns every rollout and the per-episode metrics. :mod:`safeopt.experiments.merge` runs it as the ``safeopt merge``
 experiment; the sweep (:mod:`safeopt.sweep`) runs it once per trial.
 """
 
@@ -59,6 +59,8 @@ def run_comparison(
     simulate_ids: Sequence[str] | None = None,
     progress: bool = False,
     policy_name: str = "bc",
+    tracks: Tracks | None = None,
+    human: bool = True,
 ) -> ComparisonResult:
     """Run the human row, ``policy`` alone and ``policy`` + each filter in each traffic mode.
 
@@ -70,25 +72,34 @@ def run_comparison(
     Every filter reports its statistics: one without ``statistics()`` (a user's own, not derived from
     :class:`~safeopt.merge.filters.base.FilterBase`) is run inside a
     :class:`~safeopt.merge.filters.base.TimedFilter`, which times its calls.
+
+    ``tracks``: the tracks already built from these ``merges`` (a second comparison on the same merges,
+    e.g. :func:`fill_comparison`), else built here. ``human`` False: no human row (nor, without
+    "replay" in ``traffics``, the replayed world it needs).
     """
     world = world or WorldConfig()
     sim = sim or SimConfig()
-    if progress:
-        print(f"world: building the tracks of {len(merges)} merges", flush=True)
     ids = [m.merge_id for m in merges]
     chosen = ids if simulate_ids is None else [i for i in ids if i in set(simulate_ids)]
     index = [ids.index(i) for i in chosen]
-    with heartbeat("world: building the tracks", enabled=progress):
-        tracks = build_tracks(merges)
+    if tracks is None:
+        if progress:
+            print(f"world: building the tracks of {len(merges)} merges", flush=True)
+        with heartbeat("world: building the tracks", enabled=progress):
+            tracks = build_tracks(merges)
     if "closed" in traffics and world.fill != "none":  # the synthetic lane-5 traffic, built once (cached)
         with heartbeat("world: the lane-5 fill", enabled=progress):
             cached_fill(tracks, merges, world.fill, seed=world.fill_seed, idm=world.idm, progress=progress)
-    with heartbeat("world: the replayed world", enabled=progress):
-        replay = episode_world(tracks, merges, replace(world, traffic="replay"), merge_index=index)
-    if progress:
-        print(f"human: replaying {len(index)} recorded merges", flush=True)
-    with heartbeat("human: replaying", enabled=progress):
-        rollouts: dict[tuple[str, str], Rollout] = {("human", "recorded"): human_rollout(replay, config=sim)}
+    rollouts: dict[tuple[str, str], Rollout] = {}
+    replay = None
+    if human or "replay" in traffics:
+        with heartbeat("world: the replayed world", enabled=progress):
+            replay = episode_world(tracks, merges, replace(world, traffic="replay"), merge_index=index)
+    if human:
+        if progress:
+            print(f"human: replaying {len(index)} recorded merges", flush=True)
+        with heartbeat("human: replaying", enabled=progress):
+            rollouts[("human", "recorded")] = human_rollout(replay, config=sim)
     seconds = {}
     stats = {}
     overlaps = {}
@@ -127,11 +138,13 @@ def run_comparison(
 def fill_comparison(merges: Sequence[Merge], policy: Callable, *, test_ids: Sequence[str],
                     filters: Mapping[str, SafetyFilter], world: WorldConfig, seeds: Sequence[int],
                     simulate_ids: Sequence[str] | None = None, done: ComparisonResult | None = None,
-                    progress: bool = False) -> pd.DataFrame:
+                    tracks: Tracks | None = None, progress: bool = False) -> pd.DataFrame:
     """Closed traffic with the synthetic lane-5 traffic off (``fill`` "none") and on ("measured",
     each fill seed of ``seeds``): the "all" rows of the summary, with columns ``fill`` and ``seed``
     (0 with the fill off). ``done``, a comparison already run with ``world``, stands for its own
-    setting instead of running it again."""
+    setting instead of running it again, and lends its tracks (or ``tracks``, built from ``merges``);
+    the other settings run the policy rows only (no human row: it is no closed-traffic row)."""
+    tracks = tracks if tracks is not None else (done.tracks if done is not None else None)
     rows = []
     for fill, seed in [("none", 0)] + [("measured", int(s)) for s in seeds]:
         if done is not None and (fill, seed) == (world.fill, int(world.fill_seed) if world.fill != "none" else 0):
@@ -139,7 +152,7 @@ def fill_comparison(merges: Sequence[Merge], policy: Callable, *, test_ids: Sequ
         else:
             summary = run_comparison(merges, policy, test_ids=test_ids, filters=filters, traffics=("closed",),
                                      world=replace(world, fill=fill, fill_seed=seed), simulate_ids=simulate_ids,
-                                     progress=progress).summary
+                                     progress=progress, tracks=tracks, human=False).summary
         part = summary[(summary.subset == "all") & (summary.traffic == "closed")]
         rows.append(part.assign(fill=fill, seed=seed))
     return pd.concat(rows, ignore_index=True)
