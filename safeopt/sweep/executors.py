@@ -5,7 +5,8 @@ Each has ``map(fn, context, tasks)``: it sends ``context`` once to every worker 
 task)`` for each task as the tasks finish (in any order; the store sorts them). A trial's result
 depends only on its task and the context, so every executor gives the same results. Each worker runs
 one thread for BLAS, OpenMP and torch (:func:`pin_threads`): with as many workers as cores, a
-library's own threads would only contend with the other workers.
+library's own threads would only contend with the other workers. A worker pays its one-time costs
+(imports, compiled kernels) when it starts (:func:`warm_up`), not in its first task.
 """
 
 from __future__ import annotations
@@ -17,7 +18,7 @@ from pathlib import Path
 from safeopt.errors import ModelError
 
 __all__ = ["SerialExecutor", "ProcessExecutor", "RayExecutor", "TrialWorker", "make_executor", "pin_threads",
-           "start_local_ray", "EXECUTORS", "THREAD_VARS"]
+           "start_local_ray", "warm_up", "EXECUTORS", "THREAD_VARS"]
 
 EXECUTORS = ("serial", "process", "ray")
 
@@ -56,9 +57,18 @@ def pin_threads() -> None:
         sys.modules["torch"].set_num_threads(1)
 
 
+def warm_up(context) -> None:
+    """The context's own ``warm_up()`` where it has one (a worker's one-time imports and compiled kernels,
+    paid at its start rather than in its first task)."""
+    warm = getattr(context, "warm_up", None)
+    if callable(warm):
+        warm()
+
+
 def _init(context) -> None:
     global _CONTEXT
     pin_threads()
+    warm_up(context)
     _CONTEXT = context
 
 
@@ -95,6 +105,7 @@ class TrialWorker:
 
     def __init__(self, context) -> None:
         pin_threads()
+        warm_up(context)
         self.context = context
 
     def run(self, fn, task):

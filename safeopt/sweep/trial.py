@@ -42,6 +42,21 @@ class TrialContext:
     selection: PreparedWorlds
     test: PreparedWorlds
 
+    def warm_up(self) -> None:
+        """Pay a worker's one-time costs before its first trial, so that no trial's ``cpu_s`` holds them:
+        the simulator's and the filter's imports and the solver's compiled kernels (loaded from numba's
+        cache, or compiled). One closed-loop step of the defaults on the first selection world; the
+        shared worlds are only read, and nothing of the step is kept."""
+        from safeopt.merge.sim import ClosedLoop
+        from safeopt.sweep.space import build
+
+        flt, sim, _ = build(self.filter, {})
+        world = next(iter(self.selection.worlds.values()))
+        loop = ClosedLoop(world, config=sim, idm=world.config.idm, human=False)
+        scene, features, _ = loop.observe()
+        flt.reset(world.n)
+        flt(scene, np.asarray(self.policy(features), dtype=float))
+
 
 def make_context(config, merges: Sequence, policy: Callable, split) -> TrialContext:
     """The context of ``config``: selection merges = the split's training and validation merges (at most
