@@ -66,7 +66,7 @@ def run(args) -> int:
     from safeopt.sweep.store import Store
     from safeopt.sweep.trial import make_context, run_sweep
 
-    started = time.time()
+    started, t_start = time.time(), time.perf_counter()
     config = load_config(args.config)
     show = not args.no_progress
     print(f"sweep: starting the {args.executor} executor", flush=True)
@@ -94,8 +94,10 @@ def run(args) -> int:
         context = make_context(config, merges, bc, split)
     print(f"sweep {config.hash}: {len(context.train_ids)} selection merges, {len(context.test_ids)} test merges")
     # the trials line comes once per finished trial; off a terminal a plain line fills the seconds between
+    t_trials = time.perf_counter()
     with heartbeat("sweep: trials", every_s=1.9, enabled=show and not sys.stderr.isatty()):
         frame = run_sweep(config, context, store, executor, progress=show)
+    t_trials = time.perf_counter() - t_trials
     chosen = select.select(frame, config.objective, config.traffic)
     folds = select.kfold(frame, config.objective, config.traffic, config.folds) if config.folds > 1 else None
     front = select.front(frame, config.traffic)
@@ -117,4 +119,8 @@ def run(args) -> int:
     write_text_atomic(out / MANIFEST, json.dumps(manifest, indent=2) + "\n")
     print(f"selected trial {chosen} on the selection merges: {json.dumps(overrides, sort_keys=True)}")
     print(f"results in {out}/ (report.md, trials.csv, front.png, test.csv)")
+    total = time.perf_counter() - t_start
+    print(f"sweep: {total:.0f} s wall in all = {total / 60:.1f} min ({len(frame)} trials in the store; "
+          f"{t_trials:.0f} s in the trials, {total - t_trials:.0f} s before and after them: data, BC, the shared "
+          "worlds, the held-out report)")
     return 0
