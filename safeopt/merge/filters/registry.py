@@ -20,6 +20,7 @@ FILTERS = {
     "rule": "safeopt.merge.filters.rule:RuleBasedFilter",
     "qp": "safeopt.merge.filters.qp:qp_filter_factory",
     "qp-assist": "safeopt.merge.filters.qp:qp_assist_filter_factory",
+    "qp-merge": "safeopt.merge.filters.qp:qp_merge_filter_factory",
     "predictive": "safeopt.merge.filters.predictive:predictive_filter_factory",
 }
 #: The filters compared by default (``safeopt merge`` and the merge stage of ``safeopt reproduce``).

@@ -131,7 +131,7 @@ def test_the_comparison_reports_a_users_filter_instead_of_nan():
 def test_the_registry_builds_every_filter_and_names_the_known_ones():
     from safeopt.merge.filters.registry import FILTERS, make_filter
 
-    assert set(FILTERS) == {"rule", "qp", "qp-assist", "predictive"}
+    assert set(FILTERS) == {"rule", "qp", "qp-assist", "qp-merge", "predictive"}
     for name in FILTERS:
         flt = make_filter(name)
         assert isinstance(flt, SafetyFilter) and flt.statistics().calls == 0

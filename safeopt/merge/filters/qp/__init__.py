@@ -4,7 +4,9 @@
 - :mod:`.constraints`: :func:`build_constraints`, the rows ``G a <= h`` (distance, gap, bounds);
 - :mod:`.soft`: :func:`soft_qp`, the exact soft QP of the first fallback;
 - :mod:`.seek`: :func:`gap_seek_reference`, the modified reference of a stalled merge;
-- :mod:`.filter`: :class:`QPSafetyFilter` and its factories (``safeopt merge --filters qp / qp-assist``).
+- :mod:`.plan`: :class:`MergePlan`, :func:`plan_reference`, the lane change planned before the gore;
+- :mod:`.filter`: :class:`QPSafetyFilter` and its factories (``safeopt merge --filters qp / qp-assist /
+  qp-merge``).
 
 docs/qp_filter.md derives every row and states every guarantee.
 """
@@ -13,6 +15,7 @@ from safeopt.merge.filters.qp.config import QPFilterConfig
 from safeopt.merge.filters.qp.constraints import OTHERS, ROW_NAMES, SIDES, QPConstraints, build_constraints, row_names
 from safeopt.merge.filters.qp.filter import (
     ASSIST_HOLD,
+    MERGE_PLAN,
     MODE_CORRECTED,
     MODE_EMERGENCY,
     MODE_PASSED,
@@ -21,7 +24,9 @@ from safeopt.merge.filters.qp.filter import (
     QPStep,
     qp_assist_filter_factory,
     qp_filter_factory,
+    qp_merge_filter_factory,
 )
+from safeopt.merge.filters.qp.plan import MergePlan, plan_reference
 from safeopt.merge.filters.qp.seek import SEEK_TARGETS, gap_seek_reference, lateral_hold
 from safeopt.merge.filters.qp.soft import SoftQPResult, soft_qp
 
@@ -30,7 +35,9 @@ __all__ = [
     "MODE_CORRECTED",
     "MODE_EMERGENCY",
     "MODE_PASSED",
+    "MERGE_PLAN",
     "MODE_SOFT",
+    "MergePlan",
     "OTHERS",
     "ROW_NAMES",
     "SEEK_TARGETS",
@@ -43,8 +50,10 @@ __all__ = [
     "build_constraints",
     "gap_seek_reference",
     "lateral_hold",
+    "plan_reference",
     "qp_assist_filter_factory",
     "qp_filter_factory",
+    "qp_merge_filter_factory",
     "row_names",
     "soft_qp",
 ]

@@ -7,6 +7,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from safeopt.errors import ModelError
+from safeopt.merge.filters.qp.plan import MergePlan
 from safeopt.merge.world.limits import VehicleLimits
 
 __all__ = ["QPFilterConfig"]
@@ -113,6 +114,12 @@ class QPFilterConfig:
         A lateral reference is used only where the target-lane gap is at least ``gap_min`` (or open)
         and the ego's longitudinal speed is within ``seek_dv`` ft/frame of the present target-lane
         front and back cars' (2.5 ft/frame = 25 ft/s).
+    plan:
+        None (default), or the :class:`~safeopt.merge.filters.qp.plan.MergePlan` of the lane-change
+        planner (``safeopt merge --filters qp-merge``): where BC's own lateral rate would not get the
+        ego across before the gore, the QP is solved around the planned lateral reference, and gap
+        seeking treats that reference as the one to keep (docs/qp_filter.md, section 9b). A safe a_bc is
+        then changed on purpose.
     halfplane:
         ``"face"``: each distance row is a face of the vehicle's inflated box (the face that a_bc's next
         position meets best), its barrier margin h the separation from that face; ``"tangent"``: the
@@ -146,6 +153,7 @@ class QPFilterConfig:
     seek_hold: int = 0
     seek_ttc: float = 1.5
     seek_dv: float = 2.5
+    plan: MergePlan | None = None
 
     def __post_init__(self) -> None:
         def positive(name: str, v: float) -> None:
@@ -184,6 +192,9 @@ class QPFilterConfig:
                                   np.floating)) or not (0.0 <= r <= 1.0) for r in rates):
             raise ModelError("QPFilterConfig.robust_rate must be a number in [0, 1] or a pair of them (lateral, "
                              f"longitudinal), got {self.robust_rate!r}")
+        if self.plan is not None and not isinstance(self.plan, MergePlan):
+            raise ModelError("QPFilterConfig.plan must be a MergePlan or None (no lane-change plan), got "
+                             f"{type(self.plan).__name__}")
         if self.limits is not None and not isinstance(self.limits, VehicleLimits):
             raise ModelError("QPFilterConfig.limits must be a VehicleLimits or None (no vehicle limits), got "
                              f"{type(self.limits).__name__}")

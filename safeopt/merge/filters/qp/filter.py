@@ -26,7 +26,8 @@ import numpy as np
 from safeopt.merge.filters.base import Decision, FilterBase
 from safeopt.merge.filters.qp.config import QPFilterConfig
 from safeopt.merge.filters.qp.constraints import QPConstraints, build_constraints
-from safeopt.merge.filters.qp.seek import SEEK_TARGETS, gap_seek_reference, lateral_hold
+from safeopt.merge.filters.qp.plan import MergePlan, plan_reference
+from safeopt.merge.filters.qp.seek import SEEK_TARGETS, _ttc_ok, gap_seek_reference, lateral_hold
 from safeopt.merge.filters.qp.soft import SoftQPResult, soft_qp
 from safeopt.merge.scene import STATUS_CORRECTED, STATUS_FALLBACK, STATUS_PASSED, Scene
 from safeopt.solvers.qp2 import solve_qp2_batch
@@ -38,7 +39,9 @@ __all__ = [
     "QPStep",
     "qp_filter_factory",
     "qp_assist_filter_factory",
+    "qp_merge_filter_factory",
     "ASSIST_HOLD",
+    "MERGE_PLAN",
     "MODE_PASSED",
     "MODE_CORRECTED",
     "MODE_SOFT",
@@ -116,7 +119,7 @@ class QPSafetyFilter(FilterBase):
     name = "BC + QP filter"
     MODES = ("passed", "corrected", "soft", "emergency")
     MODE_STATUS = (STATUS_PASSED, STATUS_CORRECTED, STATUS_FALLBACK, STATUS_FALLBACK)
-    EXTRA_COUNTS = ("seek", "hold")
+    EXTRA_COUNTS = ("seek", "hold", "plan")
 
     def __init__(self, config: QPFilterConfig | None = None) -> None:
         super().__init__()
@@ -174,10 +177,13 @@ class QPSafetyFilter(FilterBase):
             prev = np.where((scene.frame == 0)[:, None], np.nan, prev)
         return prev, prev2
 
-    def _seek(self, scene: Scene, a_bc: np.ndarray, r: QPStep, prev, prev2):
+    def _seek(self, scene: Scene, a_bc: np.ndarray, r: QPStep, prev, prev2, a_policy: np.ndarray | None = None):
         """Solve the stalled (and held) merges around their modified reference and take over the certified
-        answers into ``r``; returns ``(reference (n, 2), seek_target (n,), seek_shift (n,))``."""
+        answers into ``r``; ``a_bc`` (n, 2) is the reference the QP of ``r`` was solved around (the planned
+        one where the plan applied), ``a_policy`` the policy's action (default ``a_bc``: a step whose
+        action equals it passed); returns ``(reference (n, 2), seek_target (n,), seek_shift (n,))``."""
         n, cfg = scene.n, self.config
+        a_policy = a_bc if a_policy is None else a_policy
         reference, seek_target, seek_shift = a_bc.copy(), np.zeros(n, np.int8), np.zeros(n)
         acc_prev = None
         if prev is not None and prev2 is not None:
@@ -199,17 +205,42 @@ class QPSafetyFilter(FilterBase):
             k = idx[use]
             r.take_over(r2, k, use)
             r.mode[k] = np.where(r2.mode[use] == MODE_SOFT, MODE_SOFT,
-                                 np.where(np.all(r2.action[use] == a_bc[k], axis=1), MODE_PASSED, MODE_CORRECTED))
+                                 np.where(np.all(r2.action[use] == a_policy[k], axis=1), MODE_PASSED,
+                                          MODE_CORRECTED))
             reference[k], seek_target[k], seek_shift[k] = a_ref[k], target[k], shift[k]
         return reference, seek_target, seek_shift
+
+    def _plan(self, scene: Scene, a_bc: np.ndarray, r: QPStep, prev) -> tuple[np.ndarray, np.ndarray]:
+        """Solve the merges that BC would leave on the ramp around the planned reference
+        (:func:`~safeopt.merge.filters.qp.plan.plan_reference`) and take over the certified answers into
+        ``r``; returns ``(base (n, 2), planned (n,) bool)``: the reference that gap seeking then keeps
+        (the planned one where it was used, else a_bc). A planned reference that fails the
+        time-to-collision check of gap seeking (``seek_ttc``) is not used."""
+        base, urgent, _ = plan_reference(scene, a_bc, self.config.plan, self.config.lane_line_x)
+        # as for gap seeking: no planned reference that closes in on a vehicle faster than seek_ttc allows
+        urgent = _ttc_ok(scene, base, a_bc, self.config.seek_ttc, urgent)
+        idx = np.flatnonzero(urgent)
+        planned = np.zeros(scene.n, bool)
+        if idx.size:
+            r2 = self.solve(scene.take(idx), base[idx], None if prev is None else prev[idx])
+            use = r2.mode != MODE_EMERGENCY
+            k = idx[use]
+            r.take_over(r2, k, use)
+            r.mode[k] = np.where(r2.mode[use] == MODE_SOFT, MODE_SOFT,
+                                 np.where(np.all(r2.action[use] == a_bc[k], axis=1), MODE_PASSED, MODE_CORRECTED))
+            planned[k] = True
+        return np.where(planned[:, None], base, a_bc), planned
 
     def decide(self, scene: Scene, a_bc: np.ndarray) -> Decision:
         prev, prev2 = self._memory(scene)
         r = self.solve(scene, a_bc, prev)
+        base, planned = a_bc, np.zeros(scene.n, bool)
+        if self.config.plan is not None:
+            base, planned = self._plan(scene, a_bc, r, prev)
         if self.config.gap_seek:
-            reference, seek_target, seek_shift = self._seek(scene, a_bc, r, prev, prev2)
+            reference, seek_target, seek_shift = self._seek(scene, base, r, prev, prev2, a_bc)
         else:
-            reference, seek_target, seek_shift = a_bc.copy(), np.zeros(scene.n, np.int8), np.zeros(scene.n)
+            reference, seek_target, seek_shift = base.copy(), np.zeros(scene.n, np.int8), np.zeros(scene.n)
         cons = r.cons
         if self.config.limits is not None:
             # certified to within ACCEPT_TOL of its bounds; put exactly inside them, so that the simulator's
@@ -232,8 +263,10 @@ class QPSafetyFilter(FilterBase):
             "reference": reference,
             "seek_target": seek_target,
             "seek_shift": seek_shift,
+            "planned": planned,
         }
-        counts = {"seek": int(np.sum(seek_target > 0)), "hold": int(np.sum(seek_target == _HOLD))}
+        counts = {"seek": int(np.sum(seek_target > 0)), "hold": int(np.sum(seek_target == _HOLD)),
+                  "plan": int(planned.sum())}
         return Decision(action=r.action, mode=r.mode, info=info, counts=counts)
 
 
@@ -247,3 +280,16 @@ def qp_assist_filter_factory(config: QPFilterConfig | None = None) -> QPSafetyFi
     a stall (``safeopt merge --filters qp-assist``). Within a hold a safe a_bc may be replaced; every
     applied action is still the certified optimum of the same QP (docs/qp_filter.md section 9)."""
     return QPSafetyFilter(replace(config or QPFilterConfig(), seek_hold=ASSIST_HOLD))
+
+
+#: The lane-change plan of the merge filter (``safeopt merge --filters qp-merge``).
+MERGE_PLAN = MergePlan()
+
+
+def qp_merge_filter_factory(config: QPFilterConfig | None = None) -> QPSafetyFilter:
+    """The QP filter that plans the lane change (``safeopt merge --filters qp-merge``): the merge assist
+    (:func:`qp_assist_filter_factory`) plus :data:`MERGE_PLAN`, the lateral reference of a merge that BC
+    would leave on the ramp before the gore (docs/qp_filter.md section 9b). A safe a_bc is replaced where
+    the plan applies; every applied action is still the certified optimum of the same QP."""
+    cfg = config or QPFilterConfig()
+    return QPSafetyFilter(replace(cfg, seek_hold=ASSIST_HOLD, plan=cfg.plan or MERGE_PLAN))

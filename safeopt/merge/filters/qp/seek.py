@@ -83,8 +83,12 @@ def gap_seek_reference(scene: Scene, a_bc: np.ndarray, cons: QPConstraints, a_qp
     d = config.d_safe + config.seek_margin
     margins = cons.margins(a_qp)
     lateral = np.zeros(n, bool)
-    for r in (0, 1):  # front, back: the ego right of the car's box, that row binding
-        lateral |= cons.present[:, r] & (cons.side[:, r] == 1) & (margins[:, r] <= cons.required[:, r] + 1e-9)
+    rows = np.arange(n)
+    if cons.n_distance_rows:
+        for index in (scene.front_index, scene.back_index):  # the ego right of the car's box, that row binding
+            r = np.clip(index, 0, cons.n_distance_rows - 1)  # the distance rows follow the columns of nearby
+            lateral |= ((index >= 0) & cons.present[rows, r] & (cons.side[rows, r] == 1)
+                        & (margins[rows, r] <= cons.required[rows, r] + 1e-9))
     stalled = ((a_bc[:, 0] < -1e-9) & (a_qp[:, 0] > a_bc[:, 0] + 1e-9) & (scene.lane != 5)
                & (cons.gap_active | lateral))
     gap = np.where(F.present & B.present, F.rear - B.y, np.inf)
@@ -96,7 +100,6 @@ def gap_seek_reference(scene: Scene, a_bc: np.ndarray, cons: QPConstraints, a_qp
     cand[:, 3] = np.where(B.present & gap_ok & (ego.rear < B.y + d), B.y + d + ego.length - ego.y, np.nan)
     has = stalled & np.isfinite(cand).any(axis=1)
     pick = np.argmin(np.where(np.isfinite(cand), np.abs(cand), np.inf), axis=1)
-    rows = np.arange(n)
     shift = np.where(has, cand[rows, np.minimum(pick, 3)], 0.0)
     v_car = np.where(np.isin(pick, (0, 3)), B.vy, F.vy)
     v_target = v_car + shift / config.seek_horizon

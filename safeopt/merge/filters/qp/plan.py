@@ -1,0 +1,93 @@
+"""Lane-change planning: the reference of a merge that BC would leave on the ramp (docs/qp_filter.md, 9b).
+
+The gore (Local_Y 1344.5 ft) ends the ramp. From the ego's position and speed the filter knows how
+much time is left before it gets there, and how far it still has to move laterally. Where BC's own
+lateral rate would not get it across in that time, the reference moves across at the rate the
+remaining time asks for (times a safety factor, within the lateral bound): a merge urgency that grows
+as the time to the gore shrinks. The QP is then solved around that reference, so that its rows still
+certify every step's safety; a reference the QP blocks beside a target-lane car is handed on to gap
+seeking (:func:`~safeopt.merge.filters.qp.seek.gap_seek_reference`), which adjusts the speed towards a
+gap (drop behind the back car, match the front car).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from safeopt.errors import ModelError
+from safeopt.merge.data import GORE_Y_FT
+from safeopt.merge.scene import Scene
+
+__all__ = ["MergePlan", "plan_reference"]
+
+
+@dataclass(frozen=True)
+class MergePlan:
+    """Parameters of the lane-change plan (feet, frames of 0.1 s); chosen on the BC split's 196 training
+    merges (docs/qp_filter.md, section 9b).
+
+    Attributes
+    ----------
+    gore_y:
+        Local_Y of the gore, ft: a merge must be complete before the ego's front reaches it.
+    target_x:
+        Lateral position the plan moves the ego's front centre towards, ft (54: the centre of lane 5;
+        the merge itself completes at the lane line, 57.15).
+    reserve:
+        Frames kept in hand before the gore: the plan asks to be across ``reserve`` frames before the
+        ego would reach it at its present speed.
+    gain:
+        Safety factor on the required lateral rate: the reference moves ``gain`` times faster than the
+        rate that would arrive exactly at the deadline (so a gap that closes on the way leaves time).
+    min_speed:
+        Speed floor of the time-to-gore estimate, ft/frame (a nearly stopped ego is not given unlimited
+        time).
+    lateral_rate:
+        Largest lateral speed the reference asks for, ft/frame (the QP's own bounds and the vehicle
+        limits' lateral speed and acceleration are applied on top: the action is always admissible).
+    """
+
+    gore_y: float = GORE_Y_FT
+    target_x: float = 54.0
+    reserve: float = 20.0
+    gain: float = 2.0
+    min_speed: float = 1.0
+    lateral_rate: float = 1.0
+
+    def __post_init__(self) -> None:
+        for name in ("gore_y", "target_x", "reserve", "gain", "min_speed", "lateral_rate"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)) or not np.isfinite(v):
+                raise ModelError(f"MergePlan.{name} must be a finite number, got {v!r}")
+        for name in ("gain", "min_speed", "lateral_rate"):
+            if getattr(self, name) <= 0.0:
+                raise ModelError(f"MergePlan.{name} must be > 0, got {getattr(self, name)!r}")
+        if self.reserve < 0.0:
+            raise ModelError(f"MergePlan.reserve must be >= 0 frames, got {self.reserve!r}")
+
+
+def plan_reference(scene: Scene, a_bc: np.ndarray, plan: MergePlan, lane_line_x: float):
+    """The planned reference of the n merges of ``scene``.
+
+    For an ego not yet in lane 5 (``scene.lane != 5`` and front centre ``x >= lane_line_x``), with
+    ``dx = x - target_x`` ft still to go and ``T = (gore_y - y) / max(vy, min_speed)`` frames to the
+    gore at its present speed (``vy = scene.ego.vy``, its last displacement), the rate that arrives
+    ``reserve`` frames early is ``r = dx / max(T - reserve, 1)`` ft/frame. Where BC moves left more
+    slowly than that (``-a_bc_x < r``), the reference is ``(-min(gain r, lateral_rate), a_bc_y)``
+    (never slower than BC's own lateral rate).
+
+    Returns ``(a_ref (n, 2), urgent (n,) bool, rate (n,) ft/frame)``: ``urgent`` where the reference
+    differs from ``a_bc``, ``rate`` the required rate ``r`` (0 in lane 5 or past the gore).
+    """
+    e = scene.ego
+    on_ramp = (scene.lane != 5) & (e.x >= lane_line_x) & (e.y < plan.gore_y)
+    dx = np.maximum(e.x - plan.target_x, 0.0)
+    frames = (plan.gore_y - e.y) / np.maximum(e.vy, plan.min_speed)
+    rate = np.where(on_ramp, dx / np.maximum(frames - plan.reserve, 1.0), 0.0)
+    want = np.minimum(plan.gain * rate, plan.lateral_rate)
+    urgent = on_ramp & (-a_bc[:, 0] < rate) & (want > 0.0)
+    a_ref = a_bc.copy()
+    a_ref[:, 0] = np.where(urgent, np.minimum(a_bc[:, 0], -want), a_bc[:, 0])
+    return a_ref, urgent, rate
