@@ -3,8 +3,9 @@
 Trains the thesis's BC network (or, re-run with --force into the same --out, reuses the network saved
 there when its config, its checksum and the data match), then runs all merges for the recorded human
 drivers, BC alone, BC + the rule-based safety filter (thesis eqs. 5.3-5.5), BC + the QP safety filter
-(qp: never changes a safe BC action) and BC + the QP filter with the merge assist (qp-assist: after a
-stall, 4 s of lateral reference), by default; --filters chooses, and adds the predictive filter; in
+(qp: never changes a safe BC action), BC + the QP filter with the merge assist (qp-assist: after a
+stall, 4 s of lateral reference) and BC + the QP filter that plans the lane change before the gore
+(qp-merge), by default; --filters chooses, and adds the predictive filter; in
 replayed traffic (every vehicle where it was recorded) and in closed traffic (vehicles enter at the
 upstream edge and drive by IDM past their recording and where they react; an episode runs until the
 ego merges, collides or reaches the gore). Every vehicle of the files is in the world as one track
@@ -13,10 +14,11 @@ ego merges, collides or reaches the gore). Every vehicle of the files is in the 
 Writes into --out: episodes.csv, summary.csv, summary.md (every aggregate over all merges and over the
 held-out test merges alone, beside the thesis's figures), bc_state.pt + bc_config.json (the network),
 figures (activation_bars.png, comparison_bars_all.png, comparison_bars_test.png, scene_<merge>.png,
-scene_<merge>.gif); with --filters including qp or qp-assist: goals.csv and goal_misses.csv (the QP
+scene_<merge>.gif); with --filters including qp, qp-assist or qp-merge: goals.csv and goal_misses.csv (the QP
 filters' goals against the rule-based filter and every merge that misses one, per QP filter, also in
 summary.md), missed_<merge>.png (one merge that misses a goal) and, with rule too,
-paired_rule_qp_<traffic>.png and paired_rule_qp_assist_<traffic>.png; with --traffic-fill measured:
+paired_rule_qp_<traffic>.png, paired_rule_qp_assist_<traffic>.png and paired_rule_qp_merge_<traffic>.png;
+with --traffic-fill measured:
 traffic_fill.csv, lane5_density.csv and lane5_density.png; with --save-trajectories, trajectories.csv;
 and the run manifest run.json (version, commit, command line, seeds, data checksums, time). A folder
 that holds files is replaced only with --force, and only when the run ends.
@@ -57,8 +59,9 @@ def register(sub) -> None:
                    "the ego merges, collides or reaches the gore (default: replay closed)")
     p.add_argument("--filters", nargs="+", choices=tuple(FILTERS), default=list(DEFAULT_FILTERS),
                    help="safety filters to compare: qp never changes a safe BC action, qp-assist keeps a lateral "
-                   "reference for 4 s after a stall; predictive, the casadi/IPOPT filter, takes minutes per traffic "
-                   "mode (default: rule qp qp-assist)")
+                   "reference for 4 s after a stall, qp-merge plans the lane change before the gore (moves across "
+                   "where BC would not make it in time, towards a gap); predictive, the casadi/IPOPT filter, takes "
+                   "minutes per traffic mode (default: rule qp qp-assist qp-merge)")
     p.add_argument("--filter", action="append", default=[], metavar="SPEC", dest="user_filters",
                    help="one more safety filter, a registered name or your own as 'package.module:Factory' (a "
                    "class or function of no argument returning a filter: name, reset(n), __call__(scene, a_bc)); "

@@ -158,7 +158,7 @@ def _figures(config: MergeConfig, data, choice, res, filters, missed, checked, f
         figures[f"missed_{missed.replace(':', '_')}.png"] = Figure(
             lambda: scene_figures.scene_snapshot(ro_q, ro_q.merge_ids.index(missed)), dpi=110, tight=False)
     if "rule" in config.filters:
-        for f in (f for f in ("qp", "qp-assist") if f in config.filters):
+        for f in (f for f in steps.QP_FILTERS if f in config.filters):
             for traffic in config.traffic:
                 figures[f"paired_rule_{f.replace('-', '_')}_{traffic}.png"] = Figure(
                     lambda f=f, traffic=traffic: report.paired_filter_figure(

@@ -22,7 +22,7 @@ __all__ = ["MergeData", "PolicyChoice", "load_data", "train_or_load", "bc_artefa
            "make_filters", "user_policy", "goal_tables", "fill_tables", "merge_notes", "QP_FILTERS"]
 
 #: The QP filters whose goals summary.md and goals.csv check (against the rule-based filter where it runs).
-QP_FILTERS = ("qp", "qp-assist")
+QP_FILTERS = ("qp", "qp-assist", "qp-merge")
 
 Log = Callable[[str], None]
 

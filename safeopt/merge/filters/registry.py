@@ -24,7 +24,7 @@ FILTERS = {
     "predictive": "safeopt.merge.filters.predictive:predictive_filter_factory",
 }
 #: The filters compared by default (``safeopt merge`` and the merge stage of ``safeopt reproduce``).
-DEFAULT_FILTERS = ("rule", "qp", "qp-assist")
+DEFAULT_FILTERS = ("rule", "qp", "qp-assist", "qp-merge")
 
 
 def resolve(spec: str, *, what: str = "object"):

@@ -20,7 +20,7 @@ from safeopt.errors import ModelError
 from safeopt.merge.data import GORE_Y_FT
 from safeopt.merge.scene import Scene
 
-__all__ = ["MergePlan", "plan_reference"]
+__all__ = ["MergePlan", "nearest_gap", "plan_reference"]
 
 
 @dataclass(frozen=True)
@@ -91,3 +91,37 @@ def plan_reference(scene: Scene, a_bc: np.ndarray, plan: MergePlan, lane_line_x:
     a_ref = a_bc.copy()
     a_ref[:, 0] = np.where(urgent, np.minimum(a_bc[:, 0], -want), a_bc[:, 0])
     return a_ref, urgent, rate
+
+
+def nearest_gap(scene: Scene, clearance: float, gap_min: float, lane_line_x: float):
+    """The nearest admissible gap between two consecutive target-lane cars of each merge's scene.
+
+    Target-lane cars: the present vehicles of ``scene.nearby`` whose front centre is left of
+    ``lane_line_x``. A gap (rear of the car ahead minus front of the car behind, ft) is admissible when
+    it is at least ``max(gap_min, L_e + 2 clearance)`` long (``L_e`` the ego's length): the ego fits with
+    ``clearance`` ft to either car. The ego's front is aimed at the nearest point of
+    ``[behind.y + clearance + L_e, ahead.rear - clearance]``. Open ends (beyond the first or last car
+    seen) are not counted: the scene does not show what lies past them.
+
+    Returns ``(found (n,) bool, shift (n,) ft, v_gap (n,) ft/frame)``: ``shift`` the move of the ego's
+    front (0 inside the gap), ``v_gap`` the speed of the car ahead of the gap; 0 where none is found.
+    """
+    nb, e = scene.nearby, scene.ego
+    n, k = nb.x.shape
+    if k < 2:
+        return np.zeros(n, bool), np.zeros(n), np.zeros(n)
+    lane5 = nb.present & (nb.x < lane_line_x)
+    order = np.argsort(np.where(lane5, nb.y, np.inf), axis=1)  # lane-5 cars first, from the back
+    take = lambda a: np.take_along_axis(a, order, axis=1)  # noqa: E731
+    ok, y, rear, vy = take(lane5), take(nb.y), take(nb.rear), take(nb.vy)
+    pair = ok[:, :-1] & ok[:, 1:]  # (behind j, ahead j + 1)
+    gap = rear[:, 1:] - y[:, :-1]
+    fits = pair & (gap >= np.maximum(gap_min, e.length + 2.0 * clearance)[:, None])
+    lo = y[:, :-1] + clearance + e.length[:, None]
+    hi = rear[:, 1:] - clearance
+    target = np.clip(e.y[:, None], lo, np.maximum(lo, hi))
+    shift = np.where(fits, target - e.y[:, None], np.inf)
+    best = np.argmin(np.abs(shift), axis=1)
+    rows = np.arange(n)
+    found = fits[rows, best]
+    return found, np.where(found, shift[rows, best], 0.0), np.where(found, vy[:, 1:][rows, best], 0.0)

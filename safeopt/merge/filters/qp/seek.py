@@ -11,6 +11,7 @@ import numpy as np
 
 from safeopt.merge.filters.qp.config import QPFilterConfig
 from safeopt.merge.filters.qp.constraints import QPConstraints
+from safeopt.merge.filters.qp.plan import nearest_gap
 from safeopt.merge.geometry import time_to_collision
 from safeopt.merge.scene import Scene, VehicleBatch
 
@@ -53,7 +54,8 @@ def _ttc_ok(scene: Scene, a_ref: np.ndarray, a_bc: np.ndarray, ttc_min: float, w
 
 
 #: ``info["seek_target"]`` codes of :func:`gap_seek_reference` (0: no modification).
-SEEK_TARGETS = ("none", "behind_back", "ahead_of_front", "behind_front", "ahead_of_back", "lateral_hold")
+SEEK_TARGETS = ("none", "behind_back", "ahead_of_front", "behind_front", "ahead_of_back", "lateral_hold",
+                "planned_gap")
 
 
 def gap_seek_reference(scene: Scene, a_bc: np.ndarray, cons: QPConstraints, a_qp: np.ndarray,
@@ -102,6 +104,13 @@ def gap_seek_reference(scene: Scene, a_bc: np.ndarray, cons: QPConstraints, a_qp
     pick = np.argmin(np.where(np.isfinite(cand), np.abs(cand), np.inf), axis=1)
     shift = np.where(has, cand[rows, np.minimum(pick, 3)], 0.0)
     v_car = np.where(np.isin(pick, (0, 3)), B.vy, F.vy)
+    target = np.where(has, pick + 1, 0)
+    if config.plan is not None:  # the lane-change plan aims at the nearest admissible gap of the whole scene
+        found, g_shift, g_v = nearest_gap(scene, d, config.gap_min, config.lane_line_x)
+        found &= stalled
+        has |= found
+        shift, v_car = np.where(found, g_shift, shift), np.where(found, g_v, v_car)
+        target = np.where(found, SEEK_TARGETS.index("planned_gap"), target)
     v_target = v_car + shift / config.seek_horizon
     base = ego.vy
     lo = np.full(n, -config.seek_decel)
@@ -121,8 +130,19 @@ def gap_seek_reference(scene: Scene, a_bc: np.ndarray, cons: QPConstraints, a_qp
         lat[:, 0] = np.minimum(a_bc[:, 0], -config.seek_lateral)
         use = _ttc_ok(scene, lat, a_bc, config.seek_ttc, has & _lateral_ok(scene, config))
         a_ref[use, 0] = lat[use, 0]
-    target = np.where(has, pick + 1, 0)
-    return a_ref, has, target, np.where(has, shift, 0.0)
+    if config.plan is not None:
+        # a planned merge that must first pass a car (behind the back car, ahead of the front car, or a gap
+        # further on) keeps its lane meanwhile: a lateral reference would make the QP pick the car's
+        # longitudinal face and hold the ego beside it at the barrier's distance
+        # (and moves back out to d_safe + seek_margin of lateral clearance, at most seek_lateral per frame,
+        # where it is closer beside them: there only the longitudinal faces hold and they box it in)
+        passing = has & (np.isin(target, (1, 2)) | (np.abs(shift) > config.seek_margin))
+        edge = ego.x - 0.5 * ego.width
+        sep = np.minimum(np.where(F.present, edge - (F.x + 0.5 * F.width), np.inf),
+                         np.where(B.present, edge - (B.x + 0.5 * B.width), np.inf))
+        out = np.clip(d - sep, 0.0, config.seek_lateral)
+        a_ref[passing, 0] = np.maximum(a_ref[passing, 0], out[passing])
+    return a_ref, has, np.where(has, target, 0), np.where(has, shift, 0.0)
 
 def lateral_hold(scene: Scene, a_bc: np.ndarray, seek: np.ndarray, last_stall: np.ndarray,
                  config: QPFilterConfig) -> np.ndarray:
