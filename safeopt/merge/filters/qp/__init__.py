@@ -26,7 +26,7 @@ from safeopt.merge.filters.qp.filter import (
     qp_filter_factory,
     qp_merge_filter_factory,
 )
-from safeopt.merge.filters.qp.plan import MergePlan, plan_reference
+from safeopt.merge.filters.qp.plan import MergePlan, nearest_gap, plan_reference
 from safeopt.merge.filters.qp.seek import SEEK_TARGETS, gap_seek_reference, lateral_hold
 from safeopt.merge.filters.qp.soft import SoftQPResult, soft_qp
 
@@ -50,6 +50,7 @@ __all__ = [
     "build_constraints",
     "gap_seek_reference",
     "lateral_hold",
+    "nearest_gap",
     "plan_reference",
     "qp_assist_filter_factory",
     "qp_filter_factory",

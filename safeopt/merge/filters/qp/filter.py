@@ -287,9 +287,10 @@ MERGE_PLAN = MergePlan()
 
 
 def qp_merge_filter_factory(config: QPFilterConfig | None = None) -> QPSafetyFilter:
-    """The QP filter that plans the lane change (``safeopt merge --filters qp-merge``): the merge assist
-    (:func:`qp_assist_filter_factory`) plus :data:`MERGE_PLAN`, the lateral reference of a merge that BC
-    would leave on the ramp before the gore (docs/qp_filter.md section 9b). A safe a_bc is replaced where
-    the plan applies; every applied action is still the certified optimum of the same QP."""
+    """The QP filter that plans the lane change (``safeopt merge --filters qp-merge``): the QP filter with
+    gap seeking plus :data:`MERGE_PLAN`, the lateral reference of a merge that BC would leave on the ramp
+    before the gore (docs/qp_filter.md section 9b); ``config``'s ``seek_hold`` is kept (default 0: the
+    plan takes the merge assist's place, and the two references alternated). A safe a_bc is replaced
+    where the plan applies; every applied action is still the certified optimum of the same QP."""
     cfg = config or QPFilterConfig()
-    return QPSafetyFilter(replace(cfg, seek_hold=ASSIST_HOLD, plan=cfg.plan or MERGE_PLAN))
+    return QPSafetyFilter(replace(cfg, plan=cfg.plan or MERGE_PLAN))

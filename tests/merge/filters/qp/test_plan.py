@@ -14,6 +14,7 @@ from safeopt.merge.filters.qp import (
     MergePlan,
     QPFilterConfig,
     QPSafetyFilter,
+    nearest_gap,
     plan_reference,
     qp_filter_factory,
     qp_merge_filter_factory,
@@ -96,14 +97,29 @@ def test_an_ego_that_bc_leaves_on_the_ramp_gets_across_before_the_gore():
 
 
 def test_the_plan_never_steers_into_a_present_car():
-    """A target-lane car beside the ego at the ego's speed: the QP rows still bind, the distance never drops
-    below d_safe, and the ego drops behind the car (gap seeking) before it crosses the lane line."""
+    """A target-lane car beside the ego at the ego's speed, all the way to the gore: the plan asks to move
+    across, the QP rows still bind, and the distance never drops below d_safe."""
     filt = qp_merge_filter_factory()
     merged, ys, dists, outs = drive(filt, (-0.02, 4.0), ego_xy=(64.5, 900.0), lane5_car=(54.0, 0.0))
-    d_safe = filt.config.d_safe
-    assert dists.min() >= d_safe - 1e-6
-    assert merged
-    assert any(o.info["seek_target"][0] > 0 for o in outs)  # it slowed down towards the gap behind the car
+    assert dists.min() >= filt.config.d_safe - 1e-6
+    assert not merged  # beside the car there is no admissible place to merge into
+    planned = [o for o in outs if o.info["planned"][0]]
+    assert planned and any(o.info["seek_target"][0] > 0 for o in outs)  # planned, blocked, then seeking a gap
+    for o in outs:
+        assert o.info["max_violation"][0] <= ACCEPT_TOL and o.info["mode"][0] in (0, 1)
+
+
+def test_nearest_gap_is_the_closest_gap_the_ego_fits_into():
+    # target-lane cars (15 ft long) with fronts at 700, 735 (a 20 ft gap behind it) and 810 (a 60 ft gap)
+    ego = car(62.0, 720.0)
+    cars = [car(54.0, 700.0), car(54.0, 735.0), car(54.0, 810.0), car(66.0, 760.0)]  # the last: not lane 5
+    scene = Scene(ego=ego, nearby=VehicleBatch.stack(cars, 1), track=np.arange(4)[None, :],
+                  front_index=np.array([1]), back_index=np.array([0]), leader_index=np.array([3]),
+                  follower_index=np.array([-1]), lane=np.array([6]), frame=np.array([1]))
+    found, shift, v = nearest_gap(scene, 7.0, 37.0, MERGE_X_FT)
+    # the 20 ft gap is too short; in the 60 ft one the ego's front goes to 735 + 7 + 15 = 757 at the earliest
+    assert found[0] and shift[0] == pytest.approx(757.0 - 720.0) and v[0] == pytest.approx(4.0)
+    assert not nearest_gap(scene, 7.0, 70.0, MERGE_X_FT)[0][0]  # no gap of 70 ft: none (open ends not counted)
 
 
 def test_a_safe_action_far_from_the_gore_is_unchanged():
@@ -138,7 +154,8 @@ def test_gap_seeking_finds_the_target_lane_cars_in_any_column():
 
 def test_the_merge_filter_is_registered_and_its_plan_validated():
     flt = make_filter("qp-merge")
-    assert flt.config.plan == MERGE_PLAN and flt.config.seek_hold == ASSIST_HOLD
+    assert flt.config.plan == MERGE_PLAN and flt.config.seek_hold == 0
+    assert qp_merge_filter_factory(QPFilterConfig(seek_hold=ASSIST_HOLD)).config.seek_hold == ASSIST_HOLD
     assert make_filter("qp").config.plan is None and make_filter("qp-assist").config.plan is None
     custom = MergePlan(gain=3.0)
     assert qp_merge_filter_factory(QPFilterConfig(plan=custom)).config.plan == custom
