@@ -188,15 +188,15 @@ class QPSafetyFilter(FilterBase):
         acc_prev = None
         if prev is not None and prev2 is not None:
             acc_prev = np.where(scene.frame >= 2, prev[:, 1] - prev2[:, 1], np.nan)
+        last = self._last_stall if (self._last_stall is not None and self._last_stall.shape[0] == n) \
+            else np.full(n, -np.inf)
+        last = np.where(scene.frame == 0, -np.inf, last)
         a_ref, seek, target, shift = gap_seek_reference(scene, a_bc, r.cons, r.action, cfg, acc_prev)
+        self._last_stall = np.where(seek, scene.frame.astype(float), last)
         if cfg.seek_hold > 0 and cfg.seek_lateral > 0.0:
-            last = self._last_stall if (self._last_stall is not None and self._last_stall.shape[0] == n) \
-                else np.full(n, -np.inf)
-            last = np.where(scene.frame == 0, -np.inf, last)
             hold = lateral_hold(scene, a_bc, seek, last, cfg)
             a_ref[hold, 0] = -cfg.seek_lateral
             target = np.where(hold, _HOLD, target)
-            self._last_stall = np.where(seek, scene.frame.astype(float), last)
             seek = seek | hold
         idx = np.flatnonzero(seek)
         if idx.size:

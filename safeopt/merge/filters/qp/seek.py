@@ -131,12 +131,16 @@ def gap_seek_reference(scene: Scene, a_bc: np.ndarray, cons: QPConstraints, a_qp
         use = _ttc_ok(scene, lat, a_bc, config.seek_ttc, has & _lateral_ok(scene, config))
         a_ref[use, 0] = lat[use, 0]
     if config.plan is not None:
-        # a planned merge that must first pass a car (behind the back car, ahead of the front car, or a gap
-        # further on) keeps its lane meanwhile: a lateral reference would make the QP pick the car's
-        # longitudinal face and hold the ego beside it at the barrier's distance
-        # (and moves back out to d_safe + seek_margin of lateral clearance, at most seek_lateral per frame,
-        # where it is closer beside them: there only the longitudinal faces hold and they box it in)
-        passing = has & (np.isin(target, (1, 2)) | (np.abs(shift) > config.seek_margin))
+        # a planned merge that must first pass a car beside it (longitudinally within d_safe of the front or
+        # back car, its target more than seek_margin away) keeps its lane meanwhile: a lateral reference
+        # would make the QP pick the car's longitudinal face and hold the ego beside it at the barrier's
+        # distance; and it moves back out to d_safe + seek_margin of lateral clearance (at most seek_lateral
+        # per frame) where it is closer beside them: there only the longitudinal faces hold and box it in
+        beside = np.zeros(n, bool)
+        for car in (F, B):  # longitudinally closer than d_safe to the car: it must be passed first
+            lon = np.maximum(car.rear - ego.y, ego.rear - car.y)
+            beside |= car.present & (lon < config.d_safe)
+        passing = has & beside & (np.abs(shift) > config.seek_margin)
         edge = ego.x - 0.5 * ego.width
         sep = np.minimum(np.where(F.present, edge - (F.x + 0.5 * F.width), np.inf),
                          np.where(B.present, edge - (B.x + 0.5 * B.width), np.inf))

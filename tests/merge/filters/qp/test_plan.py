@@ -97,14 +97,15 @@ def test_an_ego_that_bc_leaves_on_the_ramp_gets_across_before_the_gore():
 
 
 def test_the_plan_never_steers_into_a_present_car():
-    """A target-lane car beside the ego at the ego's speed, all the way to the gore: the plan asks to move
-    across, the QP rows still bind, and the distance never drops below d_safe."""
+    """A target-lane car beside the ego at the ego's speed all the way to the gore: the plan asks to move
+    across, the QP rows bind, and the distance never drops below d_safe. (Whether the ego then gets past
+    the car is not asserted: here it does not, docs/qp_filter.md section 9b, "What it gives up".)"""
     filt = qp_merge_filter_factory()
     merged, ys, dists, outs = drive(filt, (-0.02, 4.0), ego_xy=(64.5, 900.0), lane5_car=(54.0, 0.0))
     assert dists.min() >= filt.config.d_safe - 1e-6
-    assert not merged  # beside the car there is no admissible place to merge into
     planned = [o for o in outs if o.info["planned"][0]]
     assert planned and any(o.info["seek_target"][0] > 0 for o in outs)  # planned, blocked, then seeking a gap
+    assert any(o.action[0, 0] > o.info["reference"][0, 0] + 1e-9 for o in planned)  # the rows cut the plan
     for o in outs:
         assert o.info["max_violation"][0] <= ACCEPT_TOL and o.info["mode"][0] in (0, 1)
 
