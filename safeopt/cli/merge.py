@@ -3,13 +3,12 @@
 Trains the thesis's BC network (or, re-run with --force into the same --out, reuses the network saved
 there when its config, its checksum and the data match), then runs all merges for the recorded human
 drivers, BC alone, BC + the rule-based safety filter (thesis eqs. 5.3-5.5), BC + the QP safety filter
-(qp: never changes a safe BC action), BC + the QP filter with the merge assist (qp-assist: after a
-stall, 4 s of lateral reference) and BC + the QP filter that plans the lane change before the gore
-(qp-merge), by default; --filters chooses, and adds the predictive filter; in
-replayed traffic (every vehicle where it was recorded) and in closed traffic (vehicles enter at the
-upstream edge and drive by IDM past their recording and where they react; an episode runs until the
-ego merges, collides or reaches the gore). Every vehicle of the files is in the world as one track
-(docs/merging.md).
+(qp: never changes a safe BC action) and BC + the QP filter that plans the lane change before the gore
+(qp-merge), by default; --filters chooses, and adds the merge assist (qp-assist: after a stall, 4 s of
+lateral reference) or the predictive filter; in replayed traffic (every vehicle where it was recorded)
+and in closed traffic (vehicles enter at the upstream edge and drive by IDM past their recording and
+where they react; an episode runs until the ego merges, collides or reaches the gore). Every vehicle of
+the files is in the world as one track (docs/merging.md).
 
 Writes into --out: episodes.csv, summary.csv, summary.md (every aggregate over all merges and over the
 held-out test merges alone, beside the thesis's figures), bc_state.pt + bc_config.json (the network),
@@ -61,7 +60,7 @@ def register(sub) -> None:
                    help="safety filters to compare: qp never changes a safe BC action, qp-assist keeps a lateral "
                    "reference for 4 s after a stall, qp-merge plans the lane change before the gore (moves across "
                    "where BC would not make it in time, towards a gap); predictive, the casadi/IPOPT filter, takes "
-                   "minutes per traffic mode (default: rule qp qp-assist qp-merge)")
+                   "minutes per traffic mode (default: rule qp qp-merge)")
     p.add_argument("--filter", action="append", default=[], metavar="SPEC", dest="user_filters",
                    help="one more safety filter, a registered name or your own as 'package.module:Factory' (a "
                    "class or function of no argument returning a filter: name, reset(n), __call__(scene, a_bc)); "

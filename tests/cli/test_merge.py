@@ -147,6 +147,6 @@ def test_every_filter_choice_builds_a_safety_filter():
 def test_the_default_comparison_has_the_minimal_qp_filter_and_the_merge_assist():
     from safeopt.merge.filters.registry import make_filter
 
-    assert parse(["merge"]).filters == ["rule", "qp", "qp-assist", "qp-merge"]
+    assert parse(["merge"]).filters == ["rule", "qp", "qp-merge"]
     assert make_filter("qp").config.seek_hold == 0  # never changes a safe BC action
     assert make_filter("qp-assist").config.seek_hold == 40

@@ -24,7 +24,9 @@ FILTERS = {
     "predictive": "safeopt.merge.filters.predictive:predictive_filter_factory",
 }
 #: The filters compared by default (``safeopt merge`` and the merge stage of ``safeopt reproduce``).
-DEFAULT_FILTERS = ("rule", "qp", "qp-assist", "qp-merge")
+#: qp-merge took qp-assist's place (``--filters qp-assist`` runs it): with both, the default run exceeded two
+#: minutes of CPU (docs/qp_filter.md section 9b).
+DEFAULT_FILTERS = ("rule", "qp", "qp-merge")
 
 
 def resolve(spec: str, *, what: str = "object"):
