@@ -28,13 +28,15 @@ def test_merge_command_writes_every_output(tmp_path, capsys):
     out = tmp_path / "m"
     args = parse(["merge", "--out", str(out), "--data", str(DATA_DIR), "--epochs", "2", "--max-merges", "9",
                   "--traffic", "replay", "closed", "--save-trajectories", "--no-progress", "--filters", "rule", "qp",
-                  "--traffic-fill", "measured", "--fill-seeds", "0"])
+                  "qp-merge", "--traffic-fill", "measured", "--fill-seeds", "0"])
     assert args.func(args) == 0
     for name in ("lane5_density.png", "lane5_density.csv", "traffic_fill.csv",
                  "episodes.csv", "summary.csv", "summary.md", "trajectories.csv", "bc_state.pt", "bc_config.json",
                  "activation_bars.png", "comparison_bars_all.png", "comparison_bars_test.png", "goals.csv",
-                 "goal_misses.csv", "paired_rule_qp_replay.png", "paired_rule_qp_closed.png"):
+                 "goal_misses.csv", "paired_rule_qp_replay.png", "paired_rule_qp_closed.png",
+                 "paired_rule_qp_merge_replay.png", "paired_rule_qp_merge_closed.png"):
         assert (out / name).is_file(), name
+        assert (out / name).stat().st_size > 0, name
     assert list(out.glob("scene_*.gif")) and list(out.glob("scene_*.png"))
     umask = os.umask(0)
     os.umask(umask)
@@ -44,8 +46,8 @@ def test_merge_command_writes_every_output(tmp_path, capsys):
               "filter_steps", "mean_correction", "saturated_steps", "vehicles", "boundary_entries", "ghost_frames"}
     assert needed <= set(ep.columns)
     assert set(zip(ep.policy, ep.traffic)) == {("human", "recorded")} | {
-        (p, t) for p in ("bc", "bc+rule", "bc+qp") for t in ("replay", "closed")}
-    assert ep.groupby("policy").size().tolist() == [18, 18, 18, 9]
+        (p, t) for p in ("bc", "bc+rule", "bc+qp", "bc+qp-merge") for t in ("replay", "closed")}
+    assert ep.groupby("policy").size().tolist() == [18, 18, 18, 18, 9]
     assert set(ep.outcome) <= {"merged", "failed", "collided", "unresolved"}
     assert (ep[ep.traffic == "closed"].reason != "recording_end").all()
     summary = pd.read_csv(out / "summary.csv")
