@@ -21,7 +21,7 @@ from safeopt.merge.rollout import Rollout
 from safeopt.merge.sim import SimConfig, human_rollout
 from safeopt.merge.world.fill import cached_fill
 from safeopt.merge.world.tracks import Tracks, build_tracks
-from safeopt.merge.world.traffic import WorldConfig, episode_world, overlapping_pairs
+from safeopt.merge.world.traffic import WorldConfig, episode_world, overlapping_pairs, past_start_counts
 from safeopt.progress import heartbeat
 
 __all__ = ["ComparisonResult", "run_comparison", "fill_comparison"]
@@ -35,7 +35,8 @@ class ComparisonResult:
     at once, ms; NaN for unfiltered rows); ``sim_seconds`` and ``filter_seconds``: (policy, traffic) ->
     s and -> (total filter seconds, filter calls); ``filter_statistics``: (policy, traffic) -> the
     filter's :class:`~safeopt.merge.filters.base.FilterStatistics` of that run; ``world_overlaps``:
-    traffic -> :func:`~safeopt.merge.world.traffic.overlapping_pairs` at the first state (n,) x 2."""
+    traffic -> :func:`~safeopt.merge.world.traffic.overlapping_pairs` at the first state (n,) x 2 and
+    :func:`~safeopt.merge.world.traffic.past_start_counts`."""
 
     rollouts: dict
     tracks: Tracks
@@ -100,7 +101,7 @@ def run_comparison(
                 print(f"world: {traffic} traffic (every vehicle's lead-in from the upstream edge)", flush=True)
             with heartbeat(f"world: {traffic} traffic", enabled=progress):
                 w = episode_world(tracks, merges, replace(world, traffic=traffic), merge_index=index)
-        overlaps[traffic] = overlapping_pairs(w, 0)
+        overlaps[traffic] = (*overlapping_pairs(w, 0), past_start_counts(w))
         one = PreparedWorlds(tracks=tracks, merge_ids=tuple(chosen), world=world, worlds={traffic: w})
         runs = run_policies(one, policy, filters=filters, sim=sim, policy_name=policy_name, unfiltered=True,
                             progress=progress)

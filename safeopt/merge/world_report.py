@@ -34,18 +34,31 @@ AUDIT_COLUMNS = (
 )
 
 
+def _past_line(counts: dict) -> str:
+    """The closed world's vehicles past their records at the first state
+    (:func:`~safeopt.merge.world.traffic.past_start_counts`)."""
+    if not any(counts.values()):
+        return ""
+    return (f" Vehicles whose records ended before the first state: {counts['placed']} placed on their lead-outs "
+            "(their last record moved on at its last speed with lane keeping, never closer than s0 behind the "
+            "vehicle ahead; driven by IDM from the first state, safeopt.merge.world.past), "
+            f"{counts['dropped']} left out where no admissible place was left (their lead-out was dropped) and "
+            f"{counts['dropped_ego']} that would have started within 3.3 ft of the ego (vehicle-episode pairs).")
+
+
 def world_audit_markdown(summary: pd.DataFrame, audit, overlaps: dict | None = None) -> str:
     """The world audit of summary.md: how the tracks were built (``audit``: a
     :class:`~safeopt.merge.world.tracks.TrackAudit`), the world's own consistency (``overlaps``:
-    traffic -> (pairs (n,), of them with an extrapolated vehicle (n,)) at the first state, from
+    traffic -> (pairs (n,), of them with an extrapolated vehicle (n,)[, the vehicles past their records
+    at the first state, :func:`~safeopt.merge.world.traffic.past_start_counts`]) at the first state, from
     :func:`~safeopt.merge.world.traffic.overlapping_pairs`) and, per traffic mode and policy, the
     world's vehicles, boundary entries, ghosts, saturated steps and the created/appeared split."""
     a = audit
     consistency = [
-        f"- {traffic}: at the first state {int(p.sum())} pairs of other vehicles overlap each other "
-        f"({int((p > 0).sum())} of {p.shape[0]} episodes), {int(e.sum())} of them involving a car placed before "
-        "its first record (closed: on its lead-in from the upstream edge, safeopt.merge.world.entry)."
-        for traffic, (p, e) in (overlaps or {}).items()]
+        f"- {traffic}: at the first state {int(o[0].sum())} pairs of other vehicles overlap each other "
+        f"({int((o[0] > 0).sum())} of {o[0].shape[0]} episodes), {int(o[1].sum())} of them involving a car placed "
+        "before its first record (closed: on its lead-in from the upstream edge, safeopt.merge.world.entry)."
+        + (_past_line(o[2]) if len(o) > 2 else "") for traffic, o in (overlaps or {}).items()]
     lines = [
         "## World audit", "",
         f"- tracks: {a.lane5_tracks} target-lane cars from {a.lane5_records} yielding/front records "

@@ -8,7 +8,7 @@ import numpy as np
 from safeopt.merge.kinematics import smoothed_velocity
 from safeopt.merge.world.tracks import Tracks
 
-__all__ = ["dense_track"]
+__all__ = ["dense_track", "track_plans"]
 
 
 def dense_track(tracks: Tracks, t: int):
@@ -23,3 +23,24 @@ def dense_track(tracks: Tracks, t: int):
     vy = smoothed_velocity(y)
     vy = np.where(np.isnan(vy), 0.1 * float(tracks.speed[s][0]), vy)
     return f, grid, x, y, vy
+
+
+def track_plans(tracks: Tracks, ids: np.ndarray, lead):
+    """Per recorded track of ``ids``, its closed-world plan up to its last record: its lead-in
+    (``lead``, a :class:`~safeopt.merge.world.entry.LeadIns`), then its records (:func:`dense_track`).
+    Returns ``(first, last, offset, (x, y, vy))``: (M,) first planned frame (NGSIM), last record's
+    frame, offset into the flat x, y (ft) and vy (ft/frame) arrays (one trailing zero each)."""
+    first, last, off, xs, ys, vs = [], [], [], [], [], []
+    pos = 0
+    for t in ids:
+        f, grid, x, y, vy = dense_track(tracks, t)
+        o, n = lead.offset[t], lead.length[t]
+        xs.append(np.concatenate([np.full(n, x[0]), x]))
+        ys.append(np.concatenate([lead.y[o:o + n], y]))
+        vs.append(np.concatenate([lead.vy[o:o + n], vy]))
+        first.append(int(f[0]) - n)
+        last.append(int(f[-1]))
+        off.append(pos)
+        pos += n + grid.size
+    cat = [np.concatenate(a + [np.zeros(1)]) for a in (xs, ys, vs)]
+    return np.array(first, int), np.array(last, int), np.array(off, int), cat

@@ -55,7 +55,8 @@ def density_table(off: Fill, merges: Sequence[Merge], on: Fill | None = None, *,
     closed run of the recorded tracks (``recorded_``, from ``off``: with the mean counts on lead-ins,
     records and past them) and, given ``on``, with the fill (``filled_``, with ``synthetic_mean``);
     given :func:`episode_density` frames, as the closed episodes realise it without and with the fill
-    (``episodes_recorded_``, ``episodes_filled_``: median, mean, speed); the recorded lane-5 speed
+    (``episodes_recorded_``, ``episodes_filled_``: median, mean, speed, and ``file_run_mean``: the
+    file run's mean count at the same frames, the ground the episodes start from); the recorded lane-5 speed
     (median), the merge spacing, the implied density and the ratios to it (``*_vs_implied``)."""
     rows = []
     length = REGION_FT[1] - REGION_FT[0]
@@ -82,9 +83,11 @@ def density_table(off: Fill, merges: Sequence[Merge], on: Fill | None = None, *,
         row["recorded_vs_implied"] = row["recorded_median"] / row["implied"] - 1.0
         if on is not None:
             row["filled_vs_implied"] = row["filled_median"] / row["implied"] - 1.0
-        for name, ep in (("recorded", episodes_off), ("filled", episodes_on)):
-            if ep is not None:
+        for name, ep, r in (("recorded", episodes_off, run), ("filled", episodes_on, on.runs[source] if on else None)):
+            if ep is not None and r is not None:
                 g = ep[ep.file == source]
+                k = np.clip(g.frame.to_numpy() - r.frames[0], 0, r.frames.size - 1)
+                row[f"episodes_{name}_file_run_mean"] = float(r.count[k].mean())
                 row[f"episodes_{name}_median"] = float(g["count"].median())
                 row[f"episodes_{name}_mean"] = float(g["count"].mean())
                 row[f"episodes_{name}_speed_ft_s"] = float(g.speed_ft_s.median())

@@ -6,11 +6,13 @@ of synthetic lane-5 arrivals (:class:`Arrivals`):
 
 - a **recorded** track exists from the first state of its lead-in (:mod:`~safeopt.merge.world.entry`,
   the same lead-ins the episodes use), follows the lead-in and its records (linear across holes)
-  and, past its records, keeps its last speed (at least 1 ft/s) with lane keeping until its rear
-  passes :data:`~safeopt.merge.world.traffic.EXIT_Y_FT`. (In an episode it is driven by IDM from
-  there; a whole file run by IDM from its first frame is no episode's world: a car that reacts
-  while crawling keeps that speed as its desired speed, and jams that no episode starts with build
-  up over the 15 minutes.) A recorded vehicle never reacts to a synthetic one;
+  and, past its records, its **lead-out** (:mod:`~safeopt.merge.world.past`: its last speed with
+  lane keeping, never closer than s0 behind the recorded vehicle ahead in its lane) until its rear
+  passes :data:`~safeopt.merge.world.traffic.EXIT_Y_FT` or its lead-out is dropped. (An episode
+  starts a vehicle past its records where its lead-out is at the episode's first frame, and drives
+  it by IDM from there; a whole file run by IDM from its first frame is no episode's world: a car
+  that reacts while crawling keeps that speed as its desired speed, and jams that no episode starts
+  with build up over the 15 minutes.) A recorded vehicle never reacts to a synthetic one;
 - a **synthetic** vehicle enters lane 5 at the upstream edge (front at
   :data:`~safeopt.merge.world.traffic.ENTRY_Y_FT`, x = 54 ft) at its drawn speed, at the first
   frame from its arrival on at which there is **room**: IDM's desired gap to the vehicle ahead in
@@ -22,7 +24,7 @@ of synthetic lane-5 arrivals (:class:`Arrivals`):
   episode it follows this path as its plan until it reacts, so the fill never moves a recorded track.
 
 Every state of every vehicle is kept, so the same run gives the fill's paths, the overlaps of a
-synthetic vehicle with any recorded one (where its plan, lead-in or records, puts it) and the
+synthetic vehicle with any recorded one (where its plan, lead-in, records or lead-out, puts it) and the
 lane-5 count per frame of this ground. Vectorised over the vehicles of a frame; one loop over frames.
 """
 
@@ -33,9 +35,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from safeopt.merge.data import DEFAULT_OTHER_LENGTH_FT, DEFAULT_OTHER_WIDTH_FT
-from safeopt.merge.world.dense import dense_track
+from safeopt.merge.world.dense import track_plans
 from safeopt.merge.world.entry import LeadIns
 from safeopt.merge.world.idm import IDMParams, idm_acceleration
+from safeopt.merge.world.past import LeadOuts, lead_outs
 from safeopt.merge.world.tracks import Tracks
 from safeopt.merge.world.traffic import ENTRY_Y_FT, EXIT_Y_FT, LANE_KEEP_STEP_FT, lane_centre
 
@@ -66,10 +69,10 @@ class FileRun:
     Synthetic paths, flat (S,): ``syn_arrival`` (index into the arrivals), ``syn_frame``, ``syn_y``
     (front, ft), ``syn_v`` (ft/s), sorted by arrival then frame; ``entered`` (A,) bool (dropped
     arrivals False); ``overlaps`` (A,) frames at which synthetic vehicle a's box overlapped a recorded
-    vehicle's (where it is, and where its plan, lead-in or records, puts it); ``overlaps_synthetic``:
+    vehicle's (where its plan puts it: lead-in, records or lead-out); ``overlaps_synthetic``:
     another synthetic one's. Per frame (F,) ``frames``, and the lane-5 vehicles in
     :data:`REGION_FT`: ``count_lead_in`` (recorded ones on their lead-ins), ``count_records`` (on
-    their records), ``count_past`` (recorded ones past their records), ``count_synthetic``,
+    their records), ``count_past`` (recorded ones past their records, on their lead-outs), ``count_synthetic``,
     ``speed_sum`` (ft/s, of all of them); ``count_recorded`` is the sum of the first three.
     """
 
@@ -98,24 +101,22 @@ class FileRun:
         return self.count_recorded + self.count_synthetic
 
 
-def _plans(tracks: Tracks, ids: np.ndarray, lead: LeadIns):
-    """Per recorded track of ``ids``: first and last planned frame, offset into flat x, y, vy
-    (ft, ft/frame): its lead-in, then its records (linear across holes, smoothed velocities)."""
-    first, last, off, xs, ys, vs = [], [], [], [], [], []
-    pos = 0
-    for t in ids:
-        f, grid, x, y, vy = dense_track(tracks, t)
-        o, n = lead.offset[t], lead.length[t]
-        ly, lv = lead.y[o:o + n], lead.vy[o:o + n]
-        xs.append(np.concatenate([np.full(n, x[0]), x]))
-        ys.append(np.concatenate([ly, y]))
-        vs.append(np.concatenate([lv, vy]))
-        first.append(int(f[0]) - n)
-        last.append(int(f[-1]))
-        off.append(pos)
-        pos += n + grid.size
+def _plans(tracks: Tracks, ids: np.ndarray, lead: LeadIns, out: LeadOuts):
+    """Per recorded track of ``ids``: first planned frame, last record's frame, last planned frame,
+    offset into the flat x, y, vy (ft, ft/frame): its lead-in, its records, then its lead-out."""
+    pf, pl, poff, (px, py, pv) = track_plans(tracks, ids, lead)
+    n_plan = pl - pf + 1
+    n_out = out.length[ids]
+    xs, ys, vs = [], [], []
+    for c, t in enumerate(ids):
+        o, k = out.offset[t], n_out[c]
+        part = slice(poff[c], poff[c] + n_plan[c])
+        xs.append(np.concatenate([px[part], out.x[o:o + k]]))
+        ys.append(np.concatenate([py[part], out.y[o:o + k]]))
+        vs.append(np.concatenate([pv[part], out.vy[o:o + k]]))
+    off = np.concatenate([[0], np.cumsum(n_plan + n_out)[:-1]]).astype(int)
     cat = [np.concatenate(a + [np.zeros(1)]) for a in (xs, ys, vs)]
-    return np.array(first, int), np.array(last, int), np.array(off, int), cat
+    return pf, pl, pl + n_out, off, cat
 
 
 def _room(idm: IDMParams, v: float, ahead_y, ahead_rear, ahead_v, next_entry_dt: float, next_entry_v: float) -> bool:
@@ -134,26 +135,27 @@ def _room(idm: IDMParams, v: float, ahead_y, ahead_rear, ahead_v, next_entry_dt:
 
 
 def simulate_file(tracks: Tracks, ids: np.ndarray, lead: LeadIns, arrivals: Arrivals, frames: np.ndarray,
-                  idm: IDMParams, banned: np.ndarray | None = None) -> FileRun:
-    """Run one file's recorded tracks ``ids`` (their lead-ins ``lead``) and the synthetic ``arrivals``
-    over ``frames`` (consecutive NGSIM frames), see the module docstring; arrivals marked ``banned``
-    (A,) are left out. Returns a :class:`FileRun`."""
+                  idm: IDMParams, banned: np.ndarray | None = None, out: LeadOuts | None = None) -> FileRun:
+    """Run one file's recorded tracks ``ids`` (their lead-ins ``lead`` and lead-outs ``out``, by
+    default :func:`~safeopt.merge.world.past.lead_outs`) and the synthetic ``arrivals`` over
+    ``frames`` (consecutive NGSIM frames), see the module docstring; arrivals marked ``banned`` (A,)
+    are left out. Returns a :class:`FileRun`."""
     M, A = ids.size, arrivals.frame.size
     banned = np.zeros(A, bool) if banned is None else banned
-    pf, pl, poff, (px, py, pv) = _plans(tracks, ids, lead)
+    pf, pl, pe, poff, (px, py, pv) = _plans(tracks, ids, lead, lead_outs(tracks, idm, lead) if out is None else out)
     V = M + A
     L = np.concatenate([tracks.length[ids], np.full(A, DEFAULT_OTHER_LENGTH_FT)])
     W = np.concatenate([tracks.width[ids], np.full(A, DEFAULT_OTHER_WIDTH_FT)])
     syn = np.arange(V) >= M
     x, y, v, v0 = np.zeros(V), np.zeros(V), np.zeros(V), np.zeros(V)
     v0[M:] = arrivals.speed
-    alive, driven, gone = np.zeros(V, bool), np.zeros(V, bool), np.zeros(V, bool)
+    alive, gone = np.zeros(V, bool), np.zeros(V, bool)
     entered, overlaps, over_syn = np.zeros(A, bool), np.zeros(A, int), np.zeros(A, int)
     in_lane5 = np.abs(px[poff] - LANE5_X_FT) < 0.5 * (W[:M] + DEFAULT_OTHER_WIDTH_FT)
     entry_frames = np.sort(pf[in_lane5])
     entry_v = 10.0 * pv[poff][in_lane5][np.argsort(pf[in_lane5])]
     nf = frames.size
-    counts = np.zeros((4, nf))  # lead-in, records, driven, synthetic
+    counts = np.zeros((4, nf))  # lead-in, records, lead-out, synthetic
     v_sum = np.zeros(nf)
     rf = pf + lead.length[ids]  # first record
     out_a, out_f, out_y, out_v = [], [], [], []
@@ -176,15 +178,18 @@ def simulate_file(tracks: Tracks, ids: np.ndarray, lead: LeadIns, arrivals: Arri
                 x[i], y[i], v[i] = LANE5_X_FT, ENTRY_Y_FT, arrivals.speed[nxt]
                 nxt += 1
         act = np.flatnonzero(alive)
-        phase = np.where(syn[act], 3, np.where(driven[act], 2, (f >= np.append(rf, 0)[np.where(syn[act], M, act)])))
+        rec_act = np.where(syn[act], M, act)
+        phase = np.where(syn[act], 3, np.where(f > np.append(pl, 0)[rec_act], 2, f >= np.append(rf, 0)[rec_act]))
         _audit(k, act, phase, x, y, v, L, W, syn, M, overlaps, over_syn, counts, v_sum)
         s_act = act[syn[act]]
         out_a.append(s_act - M)
         out_f.append(np.full(s_act.size, f))
         out_y.append(y[s_act])
         out_v.append(v[s_act])
-        _step(act, f, x, y, v, v0, L, W, syn, driven, M, pf, pl, poff, px, py, pv, idm)
-        leave = alive & (y - L >= EXIT_Y_FT)
+        _step(act, f, x, y, v, v0, L, W, syn, M, pf, pe, poff, px, py, pv, idm)
+        ended = np.zeros(V, bool)
+        ended[:M] = f + 1 > pe  # a recorded vehicle whose lead-out ends (it left, or was dropped)
+        leave = alive & ((y - L >= EXIT_Y_FT) | ended)
         alive &= ~leave
         gone |= leave
     a, fr, yy, vv = (np.concatenate(p) if p else np.zeros(0) for p in (out_a, out_f, out_y, out_v))
@@ -193,17 +198,6 @@ def simulate_file(tracks: Tracks, ids: np.ndarray, lead: LeadIns, arrivals: Arri
                    syn_v=vv[order], entered=entered, overlaps=overlaps, overlaps_synthetic=over_syn,
                    frames=frames, count_lead_in=counts[0], count_records=counts[1], count_past=counts[2],
                    count_synthetic=counts[3], speed_sum=v_sum)
-
-
-def _plan_overlaps(s, planned, at, x, y, L, W, px, py, M, overlaps) -> None:
-    """Count, for the synthetic vehicles ``s``, an overlap with a recorded vehicle's planned box
-    (its lead-in or records at this frame, ``at`` into the flat plans), wherever that vehicle is."""
-    if s.size == 0 or planned.size == 0:
-        return
-    bx, by, bl, bw = px[at], py[at], L[planned], W[planned]
-    lat = np.abs(x[s][:, None] - bx[None, :]) < 0.5 * (W[s][:, None] + bw[None, :])
-    lon = (y[s][:, None] - L[s][:, None] < by[None, :]) & (by[None, :] - bl[None, :] < y[s][:, None])
-    overlaps[s - M] += (lat & lon).any(axis=1)
 
 
 def _audit(k, act, phase, x, y, v, L, W, syn, M, overlaps, over_syn, counts, v_sum) -> None:
@@ -230,26 +224,25 @@ def _leaders(x, y, length, width) -> tuple[np.ndarray, np.ndarray]:
     return np.where(has, j, -1), np.where(has, y[j] - length[j] - y, np.inf)
 
 
-def _step(act, f, x, y, v, v0, L, W, syn, driven, M, pf, pl, poff, px, py, pv, idm) -> None:
-    """Move the vehicles ``act`` from frame f to f + 1 in place (see the module docstring)."""
+def _step(act, f, x, y, v, v0, L, W, syn, M, pf, pe, poff, px, py, pv, idm) -> None:
+    """Move the vehicles ``act`` from frame f to f + 1 in place (see the module docstring): the
+    recorded ones along their plans (those whose plan ends at f stay and leave), the synthetic ones
+    by IDM behind the nearest vehicle ahead in their lane."""
     if act.size == 0:
         return
     lead, gap = _leaders(x[act], y[act], L[act], W[act])
     has = lead >= 0
     lj = act[np.maximum(lead, 0)]
     v_lead = np.where(has, v[lj], v[act])
-    rec = ~syn[act]
-    on_plan = rec & (f + 1 <= np.append(pl, -1)[np.where(rec, act, M)])
-    ends = act[rec & ~on_plan & ~driven[act]]
-    driven[ends], v[ends] = True, np.maximum(v[ends], 1.0)  # past its records: its last speed, lane keeping
-    moves = syn[act] | driven[act]
+    s_act = syn[act]
     acc = idm_acceleration(idm, v[act], v0[act], np.where(has, gap, np.inf), v_lead)
-    v_new = np.where(syn[act], np.maximum(v[act] + acc * _DT, 0.0), v[act])
-    ia = act[moves]
-    y[ia] = y[ia] + 0.5 * (v[ia] + v_new[moves]) * _DT
+    v_new = np.maximum(v[act] + acc * _DT, 0.0)
+    ia = act[s_act]
+    y[ia] = y[ia] + 0.5 * (v[ia] + v_new[s_act]) * _DT
     x[ia] = x[ia] + np.clip(lane_centre(x[ia]) - x[ia], -LANE_KEEP_STEP_FT, LANE_KEEP_STEP_FT)
-    v[ia] = v_new[moves]
-    ip = act[~moves]
+    v[ia] = v_new[s_act]
+    ip = act[~s_act]
+    ip = ip[f + 1 <= pe[ip]]
     if ip.size:
         o = poff[ip] + (f + 1 - pf[ip])
         x[ip], y[ip], v[ip] = px[o], py[o], 10.0 * pv[o]

@@ -3,9 +3,11 @@
 - ``replay``: every vehicle takes its planned state (:meth:`~safeopt.merge.world.traffic.EpisodeWorld.planned`).
 - ``closed``: a vehicle takes its planned state until it is **driven**, and from then on it drives by
   IDM (:mod:`safeopt.merge.world.idm`) with lane keeping. A vehicle becomes driven when its records
-  are over, or when it **reacts**: its leader (the nearest vehicle ahead whose box overlaps its own
-  laterally, :func:`~safeopt.merge.world.nearby.leaders`) is the ego or a driven vehicle, closer than
-  IDM's desired gap. Lane keeping: a driven vehicle moves towards the centre of the lane it is in
+  are over (one past its records at state 0 is driven from state 0, on its lead-out,
+  :mod:`safeopt.merge.world.past`), or when it **reacts**: its leader (the nearest vehicle ahead
+  whose box overlaps its own laterally, :func:`~safeopt.merge.world.nearby.leaders`) is the ego or a
+  driven vehicle, closer than IDM's desired gap. Lane keeping: a driven vehicle moves towards the
+  centre of the lane it is in
   (:func:`~safeopt.merge.world.traffic.lane_centre`) by at most
   :data:`~safeopt.merge.world.traffic.LANE_KEEP_STEP_FT` per frame, so a merging car whose records
   stop on the lane line completes its lane change. The ego is a leader like any other vehicle, so a
@@ -30,12 +32,14 @@ _DT = 0.1
 
 
 def initial_state(world: EpisodeWorld, plan: dict | None = None) -> dict[str, np.ndarray]:
-    """The vehicles at state 0, with ``driven`` (n, K) all False and ``v0`` (n, K) desired speeds;
-    ``plan``: ``world.planned(0)`` if the caller has it already (it is not modified)."""
+    """The vehicles at state 0, with ``driven`` (n, K) and ``v0`` (n, K) desired speeds (ft/s): in
+    closed traffic the vehicles past their records at state 0 (``world.start_past``, on their
+    lead-outs) are driven from state 0 at their last recorded speed, every other one follows its
+    plan; ``plan``: ``world.planned(0)`` if the caller has it already (it is not modified)."""
     p = world.planned(0) if plan is None else plan
     state = {k: p[k] for k in ("x", "y", "vx", "vy", "present")}
-    state["driven"] = np.zeros(p["x"].shape, bool)
-    state["v0"] = np.zeros(p["x"].shape)
+    state["driven"] = world.start_past.copy()
+    state["v0"] = np.where(world.start_past, world.start_v0, 0.0)
     state["saturated"] = np.zeros(p["x"].shape, int)
     return state
 

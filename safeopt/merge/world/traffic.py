@@ -15,7 +15,13 @@ obstacle). What each vehicle does between its records depends on the traffic mod
   (:mod:`safeopt.merge.world.entry`: back from its first record at its first recorded speed, but
   never closer than IDM's spacing to the car ahead in its lane nor onto a recorded car behind);
   it follows its records and, past its last record and wherever it reacts, drives by
-  IDM with lane keeping (:mod:`safeopt.merge.sim`). The episode runs until the ego merges, collides
+  IDM with lane keeping (:mod:`safeopt.merge.sim`). A vehicle whose records ended before the
+  episode's first frame, and that has not left, starts at state 0 where its **lead-out** puts it
+  then (:mod:`safeopt.merge.world.past`: its last record moved on at its last speed with lane
+  keeping, never closer than s0 behind the vehicle ahead in its lane), driven by IDM from state 0
+  (desired speed: its last recorded speed); one whose lead-out was dropped (no admissible place),
+  or that would start within :data:`START_CLEARANCE_FT` of the ego, is left out and counted
+  (``past_dropped``, ``past_dropped_ego``). The episode runs until the ego merges, collides
   or reaches the gore (at most ``closed_extra_frames`` past the human's recording).
 
 Every array of :class:`EpisodeWorld` is padded: n episodes, K vehicles (the largest count of any
@@ -37,9 +43,9 @@ from safeopt.merge.world.entry import LeadIns, lead_ins
 from safeopt.merge.world.idm import IDMParams
 from safeopt.merge.world.tracks import Tracks
 
-__all__ = ["TRAFFIC_MODES", "ENTRY_Y_FT", "EXIT_Y_FT", "REPLAY_HOLD_FRAMES", "LANE_KEEP_STEP_FT", "lane_centre",
-           "WorldConfig", "EpisodeWorld", "episode_world",
-           "overlapping_pairs"]
+__all__ = ["TRAFFIC_MODES", "ENTRY_Y_FT", "EXIT_Y_FT", "REPLAY_HOLD_FRAMES", "LANE_KEEP_STEP_FT",
+           "START_CLEARANCE_FT", "lane_centre", "WorldConfig", "EpisodeWorld", "episode_world", "overlapping_pairs",
+           "past_start_counts"]
 
 TRAFFIC_MODES: tuple[str, ...] = ("replay", "closed")
 #: Upstream edge of the NGSIM US-101 study area (Local_Y origin), where closed-world vehicles enter, ft.
@@ -54,6 +60,9 @@ LANE_WIDTH_FT = 12.0
 #: Replay: frames a vehicle is kept past its last record (at its last speed, in its lane); after
 #: that the data cannot tell where it is and it leaves the replayed world.
 REPLAY_HOLD_FRAMES = 20
+#: Closed: a vehicle past its records at state 0 starts only if its box is at least this far from the
+#: ego's (the unsafe distance of :mod:`safeopt.merge.metrics`: no start conflict), ft.
+START_CLEARANCE_FT = 3.3
 #: Slowest speed used to estimate when a vehicle leaves past its records, ft/frame.
 _MIN_ENTRY_STEP = 0.1
 
@@ -109,6 +118,12 @@ class EpisodeWorld:
     ``dense_len`` (n, K) into the flat (D,) arrays ``dx``, ``dy``, ``dvx``, ``dvy`` (ft, ft/frame) and
     ``drecorded``; closed-world lead-ins (:mod:`~safeopt.merge.world.entry`): ``lead_offset``,
     ``lead_len`` (n, K) into the flat ``ly``, ``lvy`` (ft, ft/frame), the states before the first record.
+    Closed: vehicles past their records at state 0 (:mod:`~safeopt.merge.world.past`), (n, K):
+    ``start_past`` (it starts on its lead-out, driven by IDM), ``start_x``, ``start_y``, ``start_vx``,
+    ``start_vy`` (its lead-out's state at state 0, ft, ft/frame), ``start_v0`` (IDM's desired speed:
+    its last recorded speed unless :class:`IDMParams` fixes one, ft/s); (n,) ``past_dropped`` (its lead-out ended without leaving: no
+    admissible place) and ``past_dropped_ego`` (it would start within :data:`START_CLEARANCE_FT` of
+    the ego); both never present.
     """
 
     config: WorldConfig
@@ -143,6 +158,14 @@ class EpisodeWorld:
     dvx: np.ndarray
     dvy: np.ndarray
     drecorded: np.ndarray
+    start_past: np.ndarray
+    start_x: np.ndarray
+    start_y: np.ndarray
+    start_vx: np.ndarray
+    start_vy: np.ndarray
+    start_v0: np.ndarray
+    past_dropped: np.ndarray
+    past_dropped_ego: np.ndarray
 
     @property
     def n(self) -> int:
@@ -179,6 +202,11 @@ class EpisodeWorld:
             vx = np.where(before, 0.0, vx)
             present = inside | lead
             in_plan = present
+            if s == 0:  # past its records at state 0: on its lead-out, IDM's from the start (not in_plan)
+                sp = self.start_past
+                x, y = np.where(sp, self.start_x, x), np.where(sp, self.start_y, y)
+                vx, vy = np.where(sp, self.start_vx, vx), np.where(sp, self.start_vy, vy)
+                present = present | sp
         else:  # past the records: the last speed, lane keeping, for at most REPLAY_HOLD_FRAMES
             m = k - span + 1
             y = np.where(after, y + vy * m, y)
@@ -213,13 +241,18 @@ def _dense_tracks(tracks: Tracks, wanted: np.ndarray):
 
 
 def _candidates(tracks: Tracks, merges: Sequence[Merge], merge_index: np.ndarray, last: np.ndarray,
-                lead: LeadIns | None):
-    """Per episode, the tracks of its file that can exist during it (never the ego's own)."""
+                lead: LeadIns | None, out=None):
+    """Per episode, the tracks of its file that can exist during it (never the ego's own); closed
+    (``lead``, ``out``: the lead-ins and lead-outs): from a lead-in's first state to a lead-out's last."""
     first, final = tracks.first_frame(), tracks.last_frame()
     y_last = tracks.y[tracks.offsets[1:] - 1]
     v_last = np.maximum(0.1 * tracks.speed[tracks.offsets[1:] - 1], _MIN_ENTRY_STEP)
     start = first if lead is None else lead.first
     end = final + np.maximum(EXIT_Y_FT - y_last, 0.0) / v_last + 1
+    if out is not None:  # a dropped lead-out stays a candidate as long as its last speed would carry it
+        from safeopt.merge.world.past import ENDED_DROPPED
+
+        end = np.where(out.end == ENDED_DROPPED, np.maximum(end, final + out.length), final + out.length)
     out = []
     for i, mi in enumerate(merge_index):
         m = merges[mi]
@@ -245,7 +278,8 @@ def episode_world(tracks: Tracks, merges: Sequence[Merge], config: WorldConfig =
     T = np.array([merges[i].n_frames for i in idx])
     last = T - 1 + (config.closed_extra_frames if config.closed else config.extra_frames)
     lead = _lead_ins(tracks, config.idm) if config.closed else None
-    cand = _candidates(tracks, merges, idx, last, lead)
+    out = _lead_outs(tracks, config.idm, lead) if config.closed else None
+    cand = _candidates(tracks, merges, idx, last, lead, out)
     n, K = idx.size, max(max(len(c) for c in cand), 1)
     track = np.full((n, K), -1)
     for i, c in enumerate(cand):
@@ -264,6 +298,12 @@ def episode_world(tracks: Tracks, merges: Sequence[Merge], config: WorldConfig =
     else:
         lead_len, lead_off, ly, lvy = np.zeros((n, K), int), np.zeros((n, K), int), np.zeros(1), np.zeros(1)
         entry = np.maximum(dense_first - frame0[:, None], 0)
+    ego0 = [np.array([getattr(merges[i], a)[0] for i in idx]) for a in ("x", "y")]
+    ego_size = [np.array([getattr(merges[i], a) for i in idx]) for a in ("length", "width")]
+    start = _past_starts(tracks, config, out, track, frame0, dense_first + dense_len - 1,
+                         (*ego0, *ego_size)) if config.closed else _no_past_starts(n, K)
+    past0 = real & (frame0[:, None] > dense_first + dense_len - 1)  # past its records at state 0
+    entry = np.where(past0 & config.closed, np.where(start["start_past"], 0, -1), entry)
     entry = np.where(real & (entry <= last[:, None]), entry, -1).astype(int)
     hx, hy = np.full((n, int(last.max()) + 1), np.nan), np.full((n, int(last.max()) + 1), np.nan)
     for i, mi in enumerate(idx):
@@ -279,8 +319,53 @@ def episode_world(tracks: Tracks, merges: Sequence[Merge], config: WorldConfig =
         plan_end=np.where(real, dense_first + dense_len - 1 - frame0[:, None], -1),
         dense_offset=np.where(real, offs[pos] if wanted.size else 0, 0), dense_first=dense_first,
         dense_len=dense_len, lead_offset=lead_off, lead_len=lead_len, ly=ly, lvy=lvy,
-        dx=dx, dy=dy, dvx=dvx, dvy=dvy, drecorded=drec.astype(bool),
+        dx=dx, dy=dy, dvx=dvx, dvy=dvy, drecorded=drec.astype(bool), **start,
     )
+
+
+def _no_past_starts(n: int, K: int) -> dict[str, np.ndarray]:
+    z = np.zeros((n, K))
+    return {"start_past": np.zeros((n, K), bool), "start_x": z, "start_y": z, "start_vx": z, "start_vy": z,
+            "start_v0": z, "past_dropped": np.zeros(n, int), "past_dropped_ego": np.zeros(n, int)}
+
+
+def _past_starts(tracks: Tracks, config: WorldConfig, out, track: np.ndarray, frame0: np.ndarray,
+                 last_record: np.ndarray, ego: tuple) -> dict[str, np.ndarray]:
+    """The closed world's vehicles past their records at state 0 (``last_record`` (n, K), the NGSIM
+    frame of each one's last record): each starts on its lead-out (``out``,
+    :func:`~safeopt.merge.world.past.lead_outs`) where it is at the episode's first frame, unless
+    that lead-out ended before it without leaving (dropped) or it would start within
+    :data:`START_CLEARANCE_FT` of the ego (``ego``: (n,) x, y, length, width at state 0, ft)."""
+    from safeopt.merge.world.past import ENDED_DROPPED
+
+    real = track >= 0
+    t0 = np.maximum(track, 0)
+    m = frame0[:, None] - last_record - 1  # the state of its lead-out at the episode's first frame
+    past = real & (m >= 0)
+    on = past & (m < out.length[t0])
+    at = out.offset[t0] + np.clip(m, 0, np.maximum(out.length[t0] - 1, 0))
+    x, y, vx, vy = (np.where(on, a[at], 0.0) for a in (out.x, out.y, out.vx, out.vy))
+    ex, ey, el, ew = (a[:, None] for a in ego)
+    w, length = tracks.width[t0], tracks.length[t0]
+    lat = np.maximum(0.0, np.abs(x - ex) - 0.5 * (w + ew))
+    lon = np.maximum(0.0, np.maximum((ey - el) - y, (y - length) - ey))
+    near_ego = on & (np.hypot(lat, lon) < START_CLEARANCE_FT)
+    dropped = past & ~on & (out.end[t0] == ENDED_DROPPED)
+    v0 = 10.0 * out.speed[t0] if config.idm.desired_speed_ft_s is None else np.full(track.shape,
+                                                                                   config.idm.desired_speed_ft_s)
+    v0 = np.minimum(v0, np.inf if config.idm.limits is None else config.idm.limits.max_speed)
+    sp = on & ~near_ego
+    return {"start_past": sp, "start_x": x, "start_y": y, "start_vx": vx, "start_vy": vy,
+            "start_v0": np.where(sp, np.maximum(v0, 1.0), 0.0), "past_dropped": dropped.sum(axis=1),
+            "past_dropped_ego": near_ego.sum(axis=1)}
+
+
+def past_start_counts(world: EpisodeWorld) -> dict[str, int]:
+    """The closed world's vehicles past their records at state 0, over all episodes: ``placed`` (on
+    their lead-outs), ``dropped`` (no admissible place left), ``dropped_ego`` (within
+    :data:`START_CLEARANCE_FT` of the ego)."""
+    return {"placed": int(world.start_past.sum()), "dropped": int(world.past_dropped.sum()),
+            "dropped_ego": int(world.past_dropped_ego.sum())}
 
 
 _LEAD_CACHE: dict = {}
@@ -293,6 +378,13 @@ def _lead_ins(tracks: Tracks, idm: IDMParams) -> LeadIns:
         _LEAD_CACHE.clear()
         _LEAD_CACHE[key] = (tracks, lead_ins(tracks, idm, ENTRY_Y_FT))
     return _LEAD_CACHE[key][1]
+
+
+def _lead_outs(tracks: Tracks, idm: IDMParams, lead: LeadIns):
+    """:func:`~safeopt.merge.world.past.lead_outs` of ``tracks`` (cached there)."""
+    from safeopt.merge.world.past import lead_outs  # past.py builds on this module's constants
+
+    return lead_outs(tracks, idm, lead)
 
 
 def overlapping_pairs(world: EpisodeWorld, s: int = 0) -> tuple[np.ndarray, np.ndarray]:

@@ -1,5 +1,6 @@
 """The closed world's synthetic lane-5 traffic: measured inflow, placed against the recorded tracks as
-the closed world moves them (lead-ins included), seeded, and as dense as the merge spacing implies."""
+the closed world moves them (lead-ins and lead-outs included), seeded; the episodes as dense as the
+planned ground they start from."""
 
 import numpy as np
 import pytest
@@ -19,6 +20,7 @@ from safeopt.merge.world.fill import (
     world_tracks,
 )
 from safeopt.merge.world.idm import IDMParams
+from safeopt.merge.world.past import lead_outs
 from safeopt.merge.world.tracks import build_tracks
 from safeopt.merge.world.traffic import ENTRY_Y_FT, WorldConfig, episode_world
 from safeopt.merge.world_report import lane5_density_markdown
@@ -41,17 +43,19 @@ def _syn_merges():
 
 def _recorded_plans(tracks, source):
     """Flat (frame, x, y, length, width) of every recorded track of ``source`` where the closed world
-    plans it: its lead-in (at its first record's x), then its records (linear across holes)."""
+    plans it: its lead-in (at its first record's x), its records (linear across holes), its lead-out."""
     lead = lead_ins(tracks, IDMParams(), ENTRY_Y_FT)
+    past = lead_outs(tracks, IDMParams(), lead)
     out = []
     for t in np.flatnonzero((tracks.source == source) & ~is_synthetic(tracks.kind)):
         s = slice(tracks.offsets[t], tracks.offsets[t + 1])
         f = tracks.frame[s]
         grid = np.arange(f[0], f[-1] + 1)
         o, n = lead.offset[t], lead.length[t]
-        fr = np.concatenate([np.arange(f[0] - n, f[0]), grid])
-        x = np.concatenate([np.full(n, tracks.x[s][0]), np.interp(grid, f, tracks.x[s])])
-        y = np.concatenate([lead.y[o:o + n], np.interp(grid, f, tracks.y[s])])
+        q, k = past.offset[t], past.length[t]
+        fr = np.concatenate([np.arange(f[0] - n, f[0]), grid, f[-1] + 1 + np.arange(k)])
+        x = np.concatenate([np.full(n, tracks.x[s][0]), np.interp(grid, f, tracks.x[s]), past.x[q:q + k]])
+        y = np.concatenate([lead.y[o:o + n], np.interp(grid, f, tracks.y[s]), past.y[q:q + k]])
         out.append(np.stack([fr, x, y, np.full(fr.size, tracks.length[t]), np.full(fr.size, tracks.width[t])]))
     return np.concatenate(out, axis=1)
 
@@ -70,7 +74,7 @@ def test_fill_adds_synthetic_tracks_after_the_recorded_ones(real):
     assert np.all(filled.x[rows] == 54.0)
 
 
-def test_no_synthetic_vehicle_overlaps_a_recorded_track_or_its_lead_in(real):
+def test_no_synthetic_vehicle_overlaps_a_recorded_track_its_lead_in_or_lead_out(real):
     merges, tracks, fill = real
     filled, L, W = fill.tracks, DEFAULT_OTHER_LENGTH_FT, 6.0
     checked = 0
@@ -109,9 +113,12 @@ def test_synthetic_vehicles_never_overlap_each_other(real):
     assert same.any() and np.all(gaps[same] > 0.0)
 
 
-def test_density_in_the_episodes_is_the_implied_one(real):
-    """The goal: the median lane-5 density of the merge region, as the closed episodes realise it, is
-    within +-15 % of the density the merge spacing implies, in each file; off, it is lower."""
+def test_density_in_the_episodes_is_the_planned_one(real):
+    """The lane-5 density of the merge region as the closed episodes realise it is the one of the
+    planned file run at the same frames (within 15 % in each file, fill off and on): an episode starts
+    every recorded car the closed world has on the road then, those past their records included.
+    (Before, it started only the cars on a lead-in or on their records: 7.7 / 9.1 / 14.7 against
+    12.1 / 14.7 / 33.3.) Measured: above the density the merge spacing implies (docs/merging.md)."""
     merges, tracks, fill = real
     off = cached_fill(tracks, merges, "none")
     ep_off = episode_density(episode_world(tracks, merges, WorldConfig(traffic="closed")))
@@ -119,7 +126,10 @@ def test_density_in_the_episodes_is_the_implied_one(real):
     table = density_table(off, merges, fill, episodes_off=ep_off, episodes_on=ep_on).set_index("file")
     assert list(table.index) == ["df1.csv", "df2.csv", "df3.csv"]
     assert np.all(table.records_median < 0.5 * table.implied)  # the records alone hold a fraction of it
-    assert np.all(np.abs(table.episodes_filled_vs_implied) <= 0.15)
+    for name in ("recorded", "filled"):
+        ratio = table[f"episodes_{name}_mean"] / table[f"episodes_{name}_file_run_mean"] - 1.0
+        assert np.all(np.abs(ratio) <= 0.15), ratio
+    assert np.all(table.episodes_recorded_vs_implied > 0.0)  # measured +33 % to +71 %
     assert np.all(table.episodes_filled_median >= table.episodes_recorded_median)
     assert np.all(table.episodes_filled_mean > table.episodes_recorded_mean)
     assert (ep_on.synthetic > 0).any() and not (ep_off.synthetic > 0).any()

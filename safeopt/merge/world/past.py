@@ -1,0 +1,207 @@
+"""Where a closed-world vehicle is after its last record: its **lead-out**, the plan past the records.
+
+A recorded track whose records end inside the study area drove on; the data cannot tell how. The
+closed world plans it, once per file, forward in time from its last record (frame F, position
+(x_F, y_F), smoothed speed v_F ft/frame, at least :data:`MIN_LEAD_OUT_STEP_FT`), every track of the
+file together, frame by frame:
+
+- unconstrained it keeps v_F, with lane keeping (towards the centre of the 12 ft lane it is in, at
+  most :data:`~safeopt.merge.world.traffic.LANE_KEEP_STEP_FT` per frame): its last record moved on
+  at its last speed;
+- it keeps, where it can, **IDM's equilibrium spacing** s0 + T v behind the vehicle ahead of it in
+  its lane (boxes overlapping laterally; s0, T of :class:`~safeopt.merge.world.idm.IDMParams`, v its
+  own speed over the frame): every recorded vehicle's plan (its lead-in,
+  :mod:`~safeopt.merge.world.entry`, and its records) and the other lead-outs, resolved front to
+  back. As on the lead-ins, a gap recorded below that opens at
+  :data:`~safeopt.merge.world.entry.LEAD_IN_CLOSING_FT` per frame (a gap of at least
+  min(s0 + T v, gap(f - 1) + closing)), and a gap **never closes below s0** (at least
+  min(s0, gap(f - 1)): never closer than it was, up to s0). Keeping s0 alone would stop the cars
+  behind a slow one at jam spacing (s0, 21.6 ft front to front), a queue no recording shows;
+- it never moves backwards nor faster than the vehicle limits' top speed; a recorded vehicle behind
+  it in its lane (on its plan) pushes it on: its rear stays ahead of that car's front;
+- it **ends** when its rear passes :data:`~safeopt.merge.world.traffic.EXIT_Y_FT` (``left``), where
+  the bounds leave it no admissible place (``dropped``: a recorded car came across into its lane
+  beside it, say), or :data:`LEAD_OUT_FRAMES` after the file's last record (``open``).
+
+The lead-outs are the ground of everything the closed world plans past the records: the planned
+file run and the lane-5 fill placed on it (:mod:`~safeopt.merge.world.lane5`), and an episode's
+state 0: a vehicle whose records ended before the episode's first frame starts there on its
+lead-out, driven by IDM from state 0 (:mod:`~safeopt.merge.world.traffic`). Only recorded tracks get
+one (synthetic ones, :data:`~safeopt.merge.world.entry.KIND_SYNTHETIC`, end at the edge of the run
+that made them); like the lead-ins, they are the same with the fill on and off, and the last result
+is kept. Vectorised over the vehicles of a frame; one loop over frames.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from safeopt.merge.world.dense import track_plans
+from safeopt.merge.world.entry import KIND_SYNTHETIC, LEAD_IN_CLOSING_FT, LeadIns, _recorded_key, lead_ins
+from safeopt.merge.world.idm import IDMParams
+from safeopt.merge.world.tracks import Tracks
+from safeopt.merge.world.traffic import ENTRY_Y_FT, EXIT_Y_FT, LANE_KEEP_STEP_FT, lane_centre
+
+__all__ = ["LEAD_OUT_FRAMES", "MIN_LEAD_OUT_STEP_FT", "ENDED_OPEN", "ENDED_LEFT", "ENDED_DROPPED", "LeadOuts",
+           "lead_outs"]
+
+#: Lead-outs are planned up to this many frames past the file's last record (2 min).
+LEAD_OUT_FRAMES = 1200
+#: Slowest unconstrained lead-out speed, ft/frame (1 ft/s, as IDM's smallest desired speed).
+MIN_LEAD_OUT_STEP_FT = 0.1
+#: ``LeadOuts.end`` codes: still on the road at the last planned frame, left past EXIT_Y_FT, dropped.
+ENDED_OPEN, ENDED_LEFT, ENDED_DROPPED = 0, 1, 2
+_DT = 0.1
+#: A pushed lead-out keeps this much clear of the car behind (a touch, not an overlap, in floating point), ft.
+_CLEAR_FT = 1e-6
+
+
+@dataclass(frozen=True)
+class LeadOuts:
+    """Per track (T,): ``offset`` and ``length`` (states, from the frame after its last record) into
+    the flat ``x``, ``y``, ``vx``, ``vy`` (ft, ft/frame: the displacement into each state), ``end``
+    (an ``ENDED_*`` code: why it stops there) and ``speed`` (ft/frame, its last recorded speed, at
+    least :data:`MIN_LEAD_OUT_STEP_FT`: the unconstrained lead-out's speed and, in an episode, IDM's
+    desired speed)."""
+
+    offset: np.ndarray
+    length: np.ndarray
+    end: np.ndarray
+    speed: np.ndarray
+    x: np.ndarray
+    y: np.ndarray
+    vx: np.ndarray
+    vy: np.ndarray
+
+
+def _soft_upper(rear, yp, gp, s0, h):
+    """The soft bound on a lead-out's front behind a rear ``rear`` (ft): a gap of at least
+    min(s0 + T v, gap(f - 1) + closing), v = (y - ``yp``) / dt its speed over the frame, ``h`` = T / dt
+    (IDM's time headway in frames), ``gp`` the gap at f - 1: solved for y, the larger of the two
+    bounds."""
+    return np.maximum((rear - s0 + h * yp) / (1.0 + h), rear - gp - LEAD_IN_CLOSING_FT)
+
+
+def _fixed_bounds(f, xn, yp, Li, Wi, plan, fixed, L, W, s0, h):
+    """Bounds on the lead-out fronts at frame f from the recorded plans ``fixed`` present at f:
+    (soft upper, hard upper, lower) (P,) each, ft (module docstring)."""
+    pf, poff, px, py = plan
+    o = poff[fixed] + f - pf[fixed]
+    fx, fy, lj = px[o], py[o], L[fixed]
+    had = pf[fixed] <= f - 1
+    fyp = np.where(had, py[np.maximum(o - 1, 0)], fy)
+    lat = np.abs(xn[:, None] - fx[None, :]) < 0.5 * (Wi[:, None] + W[fixed][None, :])
+    ahead = lat & (fyp[None, :] > yp[:, None])
+    gp = np.maximum(np.where(had[None, :], fyp[None, :] - lj[None, :] - yp[:, None], s0), 0.0)
+    rear = (fy - lj)[None, :]
+    soft = np.min(np.where(ahead, _soft_upper(rear, yp[:, None], gp, s0, h), np.inf), axis=1)
+    hard = np.min(np.where(ahead, rear - np.minimum(s0, gp), np.inf), axis=1)
+    lo = np.max(np.where(lat & ~ahead, fy[None, :] + Li[:, None] + _CLEAR_FT, -np.inf), axis=1)
+    return soft, hard, lo
+
+
+def _resolve(want, push, soft, hard, xn, yp, Li, Wi, s0, h):
+    """The lead-outs of one frame front to back: (y (P,) ft, dropped (P,) bool). Each keeps its
+    bounds from the recorded plans (``push``: the lower bound of a recorded car behind, ``soft``,
+    ``hard``: the upper ones of those ahead) and the same blend behind the lead-outs ahead of it
+    (ordered at f - 1, ``yp``), as they are placed; never backwards."""
+    P = yp.size
+    idx = np.arange(P)
+    lat = np.abs(xn[:, None] - xn[None, :]) < 0.5 * (Wi[:, None] + Wi[None, :])
+    ahead = lat & ((yp[None, :] > yp[:, None]) | ((yp[None, :] == yp[:, None]) & (idx[None, :] < idx[:, None])))
+    gp = np.maximum(yp[None, :] - Li[None, :] - yp[:, None], 0.0)
+    hard_m = np.minimum(s0, gp)
+    # a push from a recorded car behind passes on to the lead-outs ahead (back to front)
+    for _ in range(P + 2 if ahead.any() else 0):
+        behind = np.where(ahead.T, push[None, :] + Li[:, None] + hard_m.T + _CLEAR_FT, -np.inf)
+        new = np.maximum(push, np.max(behind, axis=1))
+        if np.array_equal(new, push):
+            break
+        push = new
+    lo = np.maximum(push, yp)
+    y = np.maximum(np.minimum(want, soft), lo)
+    drop = y > hard + 1e-9
+    if not ahead.any():
+        return y, drop
+    for _ in range(P + 2):
+        a = ahead & ~drop[None, :]
+        rear = (y - Li)[None, :]
+        hs = np.min(np.where(a, _soft_upper(rear, yp[:, None], gp, s0, h), np.inf), axis=1)
+        hh = np.min(np.where(a, rear - hard_m, np.inf), axis=1)
+        new = np.maximum(np.minimum(np.minimum(want, soft), hs), lo)
+        new_drop = drop | (new > np.minimum(hard, hh) + 1e-9)
+        if np.array_equal(new, y) and np.array_equal(new_drop, drop):
+            break
+        y, drop = new, new_drop
+    return y, drop
+
+
+def _file_lead_outs(tracks: Tracks, ids: np.ndarray, lead: LeadIns, idm: IDMParams):
+    """Lead-outs of one file's recorded tracks ``ids``: (M,) end codes and speeds, and the flat
+    (car index, frame, x, y, vx, vy) of every planned state, sorted by car then frame."""
+    pf, pl, poff, (px, py, pv) = track_plans(tracks, ids, lead)
+    L, W = tracks.length[ids], tracks.width[ids]
+    last = poff + (pl - pf)
+    x, y = px[last].copy(), py[last].copy()
+    speed = np.maximum(pv[last], MIN_LEAD_OUT_STEP_FT)
+    s0, h = idm.min_gap_ft, idm.time_headway_s / _DT
+    v_max = np.inf if idm.limits is None else idm.limits.max_speed * idm.limits.frame_s
+    alive, end = np.zeros(ids.size, bool), np.full(ids.size, ENDED_OPEN)
+    out = []
+    plan = (pf, poff, px, py)
+    for f in range(int(pl.min()) + 1, int(pl.max()) + LEAD_OUT_FRAMES + 1):
+        alive |= pl == f - 1
+        act = np.flatnonzero(alive)
+        if act.size == 0:
+            continue
+        xp, yp, Li, Wi = x[act], y[act], L[act], W[act]
+        xn = xp + np.clip(lane_centre(xp) - xp, -LANE_KEEP_STEP_FT, LANE_KEEP_STEP_FT)
+        fixed = np.flatnonzero((pf <= f) & (pl >= f))
+        soft, hard, lo = _fixed_bounds(f, xn, yp, Li, Wi, plan, fixed, L, W, s0, h) if fixed.size else \
+            (np.full(act.size, np.inf), np.full(act.size, np.inf), np.full(act.size, -np.inf))
+        yn, drop = _resolve(yp + speed[act], lo, soft, np.minimum(hard, yp + v_max), xn, yp, Li, Wi, s0, h)
+        left = ~drop & (yn - Li >= EXIT_Y_FT)
+        keep = ~drop & ~left
+        k = act[keep]
+        out.append((k, np.full(k.size, f), xn[keep], yn[keep], (xn - xp)[keep], (yn - yp)[keep]))
+        x[act], y[act] = xn, yn
+        end[act[drop]], end[act[left]] = ENDED_DROPPED, ENDED_LEFT
+        alive[act[~keep]] = False
+    cols = [np.concatenate([o[c] for o in out]) if out else np.zeros(0) for c in range(6)]
+    order = np.lexsort((cols[1], cols[0]))
+    return end, speed, [c[order] for c in cols]
+
+
+_CACHE: dict = {}
+
+
+def lead_outs(tracks: Tracks, idm: IDMParams | None = None, lead: LeadIns | None = None) -> LeadOuts:
+    """The lead-out of every track (see the module docstring); ``lead``: the tracks' lead-ins
+    (:func:`~safeopt.merge.world.entry.lead_ins`, entering at
+    :data:`~safeopt.merge.world.traffic.ENTRY_Y_FT`) if the caller has them. Synthetic tracks get
+    none (length 0, end ``left``)."""
+    idm = idm or IDMParams()
+    rec = tracks.kind != KIND_SYNTHETIC
+    key = _recorded_key(tracks, rec, idm, ENTRY_Y_FT)
+    if _CACHE.get("key") != key:
+        lead = lead_ins(tracks, idm, ENTRY_Y_FT) if lead is None else lead
+        per = {}
+        for src in np.unique(tracks.source[rec]):
+            ids = np.flatnonzero((tracks.source == src) & rec)
+            end, speed, (car, _, x, y, vx, vy) = _file_lead_outs(tracks, ids, lead, idm)
+            car = car.astype(int)
+            n = np.bincount(car, minlength=ids.size)
+            pieces = [np.split(a, np.cumsum(n)[:-1]) for a in (x, y, vx, vy)]
+            for c, t in enumerate(ids):
+                per[int(t)] = (int(end[c]), float(speed[c]), *(p[c] for p in pieces))
+        _CACHE.update(key=key, recorded=[per[int(t)] for t in np.flatnonzero(rec)])
+    parts = [(ENDED_LEFT, 0.0, *([np.zeros(0)] * 4))] * tracks.n
+    for t, p in zip(np.flatnonzero(rec), _CACHE["recorded"]):
+        parts[t] = p
+    length = np.array([p[2].size for p in parts], int)
+    offset = np.concatenate([[0], np.cumsum(length)[:-1]]).astype(int)
+    flat = [np.concatenate([p[c] for p in parts] + [np.zeros(1)]) for c in range(2, 6)]
+    return LeadOuts(offset=offset, length=length, end=np.array([p[0] for p in parts], int),
+                    speed=np.array([p[1] for p in parts]), x=flat[0], y=flat[1], vx=flat[2], vy=flat[3])
