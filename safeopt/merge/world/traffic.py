@@ -121,9 +121,9 @@ class EpisodeWorld:
     Closed: vehicles past their records at state 0 (:mod:`~safeopt.merge.world.past`), (n, K):
     ``start_past`` (it starts on its lead-out, driven by IDM), ``start_x``, ``start_y``, ``start_vx``,
     ``start_vy`` (its lead-out's state at state 0, ft, ft/frame), ``start_v0`` (IDM's desired speed:
-    its last recorded speed unless :class:`IDMParams` fixes one, ft/s); (n,) ``past_dropped`` (its lead-out ended without leaving: no
-    admissible place) and ``past_dropped_ego`` (it would start within :data:`START_CLEARANCE_FT` of
-    the ego); both never present.
+    its last recorded speed unless :class:`IDMParams` fixes one, ft/s); (n,) ``past_dropped`` (its
+    lead-out ended without leaving: no admissible place) and ``past_dropped_ego`` (it would start
+    within :data:`START_CLEARANCE_FT` of the ego); both never present.
     """
 
     config: WorldConfig
