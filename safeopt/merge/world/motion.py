@@ -4,10 +4,10 @@
 - ``closed``: a vehicle takes its planned state until it is **driven**, and from then on it drives by
   IDM (:mod:`safeopt.merge.world.idm`) with lane keeping. A vehicle becomes driven when its records
   are over (one past its records at state 0 is driven from state 0, on its lead-out,
-  :mod:`safeopt.merge.world.past`), or when it **reacts**: its leader (the nearest vehicle ahead
-  whose box overlaps its own laterally, :func:`~safeopt.merge.world.nearby.leaders`) is the ego or a
-  driven vehicle, closer than IDM's desired gap. Lane keeping: a driven vehicle moves towards the
-  centre of the lane it is in
+  :mod:`safeopt.merge.world.past`), or when it **reacts**: its leader (the nearest vehicle ahead in
+  its lane by lane occupancy: its box overlaps the car's laterally or reaches into the car's lane
+  strip, :func:`~safeopt.merge.world.nearby.leaders`) is the ego or a driven vehicle, closer than
+  IDM's desired gap. Lane keeping: a driven vehicle moves towards the centre of the lane it is in
   (:func:`~safeopt.merge.world.traffic.lane_centre`) by at most
   :data:`~safeopt.merge.world.traffic.LANE_KEEP_STEP_FT` per frame, so a merging car whose records
   stop on the lane line completes its lane change. The ego is a leader like any other vehicle, so a
