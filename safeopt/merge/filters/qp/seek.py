@@ -11,6 +11,7 @@ import numpy as np
 
 from safeopt.merge.filters.qp.config import QPFilterConfig
 from safeopt.merge.filters.qp.constraints import QPConstraints
+from safeopt.merge.filters.qp.plan import nearest_gap
 from safeopt.merge.geometry import time_to_collision
 from safeopt.merge.scene import Scene, VehicleBatch
 
@@ -42,18 +43,18 @@ def _ttc_ok(scene: Scene, a_ref: np.ndarray, a_bc: np.ndarray, ttc_min: float, w
     def moving(a: np.ndarray) -> VehicleBatch:
         return VehicleBatch(x=e.x, y=e.y, vx=a[:, 0], vy=a[:, 1], length=e.length, width=e.width, present=e.present)
 
-    ref, bc = moving(a_ref[idx]), moving(a_bc[idx])
-    good = np.ones(idx.size, bool)
+    # every nearby vehicle at once: the ego as an (m, 1) column against the (m, k) nearby batch
+    ref, bc = moving(a_ref[idx]).as_column(), moving(a_bc[idx]).as_column()
     with np.errstate(over="ignore"):  # a tiny relative speed overflows a contact time to inf: no contact
-        for o in sub.vehicles():
-            t_ref = time_to_collision(ref, o)
-            good &= (t_ref >= ttc_min) | (t_ref >= time_to_collision(bc, o))
+        t_ref = time_to_collision(ref, sub.nearby)
+        good = ((t_ref >= ttc_min) | (t_ref >= time_to_collision(bc, sub.nearby))).all(axis=1)
     ok[idx] = good
     return ok
 
 
 #: ``info["seek_target"]`` codes of :func:`gap_seek_reference` (0: no modification).
-SEEK_TARGETS = ("none", "behind_back", "ahead_of_front", "behind_front", "ahead_of_back", "lateral_hold")
+SEEK_TARGETS = ("none", "behind_back", "ahead_of_front", "behind_front", "ahead_of_back", "lateral_hold",
+                "planned_gap")
 
 
 def gap_seek_reference(scene: Scene, a_bc: np.ndarray, cons: QPConstraints, a_qp: np.ndarray,
@@ -83,8 +84,12 @@ def gap_seek_reference(scene: Scene, a_bc: np.ndarray, cons: QPConstraints, a_qp
     d = config.d_safe + config.seek_margin
     margins = cons.margins(a_qp)
     lateral = np.zeros(n, bool)
-    for r in (0, 1):  # front, back: the ego right of the car's box, that row binding
-        lateral |= cons.present[:, r] & (cons.side[:, r] == 1) & (margins[:, r] <= cons.required[:, r] + 1e-9)
+    rows = np.arange(n)
+    if cons.n_distance_rows:
+        for index in (scene.front_index, scene.back_index):  # the ego right of the car's box, that row binding
+            r = np.clip(index, 0, cons.n_distance_rows - 1)  # the distance rows follow the columns of nearby
+            lateral |= ((index >= 0) & cons.present[rows, r] & (cons.side[rows, r] == 1)
+                        & (margins[rows, r] <= cons.required[rows, r] + 1e-9))
     stalled = ((a_bc[:, 0] < -1e-9) & (a_qp[:, 0] > a_bc[:, 0] + 1e-9) & (scene.lane != 5)
                & (cons.gap_active | lateral))
     gap = np.where(F.present & B.present, F.rear - B.y, np.inf)
@@ -96,9 +101,15 @@ def gap_seek_reference(scene: Scene, a_bc: np.ndarray, cons: QPConstraints, a_qp
     cand[:, 3] = np.where(B.present & gap_ok & (ego.rear < B.y + d), B.y + d + ego.length - ego.y, np.nan)
     has = stalled & np.isfinite(cand).any(axis=1)
     pick = np.argmin(np.where(np.isfinite(cand), np.abs(cand), np.inf), axis=1)
-    rows = np.arange(n)
     shift = np.where(has, cand[rows, np.minimum(pick, 3)], 0.0)
     v_car = np.where(np.isin(pick, (0, 3)), B.vy, F.vy)
+    target = np.where(has, pick + 1, 0)
+    if config.plan is not None:  # the lane-change plan aims at the nearest admissible gap of the whole scene
+        found, g_shift, g_v = nearest_gap(scene, d, config.gap_min, config.lane_line_x)
+        found &= stalled
+        has |= found
+        shift, v_car = np.where(found, g_shift, shift), np.where(found, g_v, v_car)
+        target = np.where(found, SEEK_TARGETS.index("planned_gap"), target)
     v_target = v_car + shift / config.seek_horizon
     base = ego.vy
     lo = np.full(n, -config.seek_decel)
@@ -118,8 +129,23 @@ def gap_seek_reference(scene: Scene, a_bc: np.ndarray, cons: QPConstraints, a_qp
         lat[:, 0] = np.minimum(a_bc[:, 0], -config.seek_lateral)
         use = _ttc_ok(scene, lat, a_bc, config.seek_ttc, has & _lateral_ok(scene, config))
         a_ref[use, 0] = lat[use, 0]
-    target = np.where(has, pick + 1, 0)
-    return a_ref, has, target, np.where(has, shift, 0.0)
+    if config.plan is not None:
+        # a planned merge that must first pass a car beside it (longitudinally within d_safe of the front or
+        # back car, its target more than seek_margin away) keeps its lane meanwhile: a lateral reference
+        # would make the QP pick the car's longitudinal face and hold the ego beside it at the barrier's
+        # distance; and it moves back out to d_safe + seek_margin of lateral clearance (at most seek_lateral
+        # per frame) where it is closer beside them: there only the longitudinal faces hold and box it in
+        beside = np.zeros(n, bool)
+        for car in (F, B):  # longitudinally closer than d_safe to the car: it must be passed first
+            lon = np.maximum(car.rear - ego.y, ego.rear - car.y)
+            beside |= car.present & (lon < config.d_safe)
+        passing = has & beside & (np.abs(shift) > config.seek_margin)
+        edge = ego.x - 0.5 * ego.width
+        sep = np.minimum(np.where(F.present, edge - (F.x + 0.5 * F.width), np.inf),
+                         np.where(B.present, edge - (B.x + 0.5 * B.width), np.inf))
+        out = np.clip(d - sep, 0.0, config.seek_lateral)
+        a_ref[passing, 0] = np.maximum(a_ref[passing, 0], out[passing])
+    return a_ref, has, np.where(has, target, 0), np.where(has, shift, 0.0)
 
 def lateral_hold(scene: Scene, a_bc: np.ndarray, seek: np.ndarray, last_stall: np.ndarray,
                  config: QPFilterConfig) -> np.ndarray:
