@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from safeopt.errors import ModelError
-from safeopt.merge.data import GORE_Y_FT, MERGE_X_FT, load_merges
+from safeopt.merge.data import GORE_Y_FT, MERGE_X_FT
 from safeopt.merge.features import causal_kinematics
 from safeopt.merge.geometry import boxes_overlap
 from safeopt.merge.scene import VehicleBatch, passthrough_output
@@ -17,7 +17,6 @@ from safeopt.merge.world.limits import VehicleLimits, step_bounds
 from safeopt.merge.world.tracks import build_tracks
 from safeopt.merge.world.traffic import WorldConfig, episode_world, overlapping_pairs
 from tests.support.merge_worlds import constant, recorded_car
-from tests.support.paths import DATA_DIR
 
 
 def world_of(merges, traffic="replay", **kw):
@@ -123,12 +122,6 @@ def test_errors():
         simulate(world_of([ego]), lambda f: np.zeros((f.shape[0], 3)))
     with pytest.raises(ModelError, match="the human row replays the recording"):
         human_rollout(world_of([ego], "closed"))
-
-
-@pytest.fixture(scope="module")
-def real():
-    merges = load_merges(DATA_DIR)
-    return merges, build_tracks(merges)
 
 
 def test_real_closed_world_no_vehicle_comes_into_being_near_the_ego(real):

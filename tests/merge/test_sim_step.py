@@ -6,25 +6,16 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from safeopt.merge.data import load_merges
 from safeopt.merge.filters.registry import make_filter
 from safeopt.merge.metrics import episode_metrics
 from safeopt.merge.sim import ClosedLoop, SimConfig, simulate
-from safeopt.merge.world.tracks import build_tracks
 from safeopt.merge.world.traffic import WorldConfig, episode_world
-from tests.support.paths import DATA_DIR
 
 INDEX = (3, 50, 101, 170, 222, 279)
 
 
 def policy(f):
     return np.stack([np.where(f[:, 1] > 700, -1.6, -0.2), 0.1 * f[:, 2] + 1.0], axis=1)
-
-
-@pytest.fixture(scope="module")
-def real():
-    merges = load_merges(DATA_DIR)
-    return merges, build_tracks(merges)
 
 
 @pytest.mark.parametrize("traffic", ["replay", "closed"])

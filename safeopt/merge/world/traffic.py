@@ -253,13 +253,13 @@ def _candidates(tracks: Tracks, merges: Sequence[Merge], merge_index: np.ndarray
         from safeopt.merge.world.past import ENDED_DROPPED
 
         end = np.where(out.end == ENDED_DROPPED, np.maximum(end, final + out.length), final + out.length)
-    out = []
+    found = []
     for i, mi in enumerate(merge_index):
         m = merges[mi]
         f0, f1 = int(m.frame[0]), int(m.frame[0]) + int(last[i])
         c = np.flatnonzero((tracks.source == m.source) & (start <= f1) & (end >= f0))
-        out.append(c[c != tracks.merge_track[mi]])
-    return out
+        found.append(c[c != tracks.merge_track[mi]])
+    return found
 
 
 def episode_world(tracks: Tracks, merges: Sequence[Merge], config: WorldConfig = WorldConfig(),

@@ -6,7 +6,6 @@ import numpy as np
 import pytest
 
 from safeopt.errors import ModelError
-from safeopt.merge.data import load_merges
 from safeopt.merge.metrics import episode_metrics
 from safeopt.merge.scene import VehicleBatch
 from safeopt.merge.sim import simulate
@@ -17,7 +16,6 @@ from safeopt.merge.world.motion import advance, initial_state
 from safeopt.merge.world.tracks import build_tracks
 from safeopt.merge.world.traffic import WorldConfig, episode_world
 from tests.support.merge_worlds import recorded_car
-from tests.support.paths import DATA_DIR
 
 LIMITS = VehicleLimits()
 
@@ -74,12 +72,6 @@ def test_a_lead_in_behind_a_car_whose_records_end_has_no_jump():
     steps = np.diff(np.append(y, 705.0))
     assert y.size > 100
     assert np.all(steps > 0) and steps.max() <= 4.0 + LEAD_IN_CLOSING_FT + 1e-9
-
-
-@pytest.fixture(scope="module")
-def real():
-    merges = load_merges(DATA_DIR)
-    return merges, build_tracks(merges)
 
 
 def test_real_lead_ins_never_teleport_behind_a_car_whose_records_end(real):

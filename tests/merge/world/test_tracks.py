@@ -5,9 +5,8 @@ import numpy as np
 import pytest
 
 from safeopt.errors import DataError
-from safeopt.merge.data import Merge, load_merges
+from safeopt.merge.data import Merge
 from safeopt.merge.world.tracks import KIND_LANE5, KIND_MERGING, build_tracks
-from tests.support.paths import DATA_DIR
 
 
 def _merge(mid, vid, frames, x, y, vel, *, back=None, front=None, length=15.0):
@@ -70,12 +69,6 @@ def test_lane5_car_gets_the_default_length_without_a_front_back_pair():
 def test_no_merge_is_an_error():
     with pytest.raises(DataError, match="at least one merge"):
         build_tracks([])
-
-
-@pytest.fixture(scope="module")
-def real():
-    merges = load_merges(DATA_DIR)
-    return merges, build_tracks(merges)
 
 
 def test_real_tracks_have_one_size_and_increasing_frames(real):

@@ -198,17 +198,24 @@ class QPSafetyFilter(FilterBase):
             a_ref[hold, 0] = -cfg.seek_lateral
             target = np.where(hold, _HOLD, target)
             seek = seek | hold
-        idx = np.flatnonzero(seek)
-        if idx.size:
-            r2 = self.solve(scene.take(idx), a_ref[idx], None if prev is None else prev[idx])
-            use = r2.mode != MODE_EMERGENCY  # a certified action around the modified reference
-            k = idx[use]
-            r.take_over(r2, k, use)
-            r.mode[k] = np.where(r2.mode[use] == MODE_SOFT, MODE_SOFT,
-                                 np.where(np.all(r2.action[use] == a_policy[k], axis=1), MODE_PASSED,
-                                          MODE_CORRECTED))
-            reference[k], seek_target[k], seek_shift[k] = a_ref[k], target[k], shift[k]
+        k = self._solve_around(scene, np.flatnonzero(seek), a_ref, r, prev, a_policy)
+        reference[k], seek_target[k], seek_shift[k] = a_ref[k], target[k], shift[k]
         return reference, seek_target, seek_shift
+
+    def _solve_around(self, scene: Scene, idx: np.ndarray, a_ref: np.ndarray, r: QPStep, prev,
+                      a_policy: np.ndarray) -> np.ndarray:
+        """Solve the merges ``idx`` again around the modified reference ``a_ref`` (n, 2) and take the
+        certified answers (every mode but the emergency fallback) over into ``r``, PASSED where the action
+        equals the policy's ``a_policy`` (n, 2); returns the merges taken over."""
+        if idx.size == 0:
+            return idx
+        r2 = self.solve(scene.take(idx), a_ref[idx], None if prev is None else prev[idx])
+        use = r2.mode != MODE_EMERGENCY
+        k = idx[use]
+        r.take_over(r2, k, use)
+        r.mode[k] = np.where(r2.mode[use] == MODE_SOFT, MODE_SOFT,
+                             np.where(np.all(r2.action[use] == a_policy[k], axis=1), MODE_PASSED, MODE_CORRECTED))
+        return k
 
     def _plan(self, scene: Scene, a_bc: np.ndarray, r: QPStep, prev) -> tuple[np.ndarray, np.ndarray]:
         """Solve the merges that BC would leave on the ramp around the planned reference
@@ -219,16 +226,8 @@ class QPSafetyFilter(FilterBase):
         base, urgent, _ = plan_reference(scene, a_bc, self.config.plan, self.config.lane_line_x)
         # as for gap seeking: no planned reference that closes in on a vehicle faster than seek_ttc allows
         urgent = _ttc_ok(scene, base, a_bc, self.config.seek_ttc, urgent)
-        idx = np.flatnonzero(urgent)
         planned = np.zeros(scene.n, bool)
-        if idx.size:
-            r2 = self.solve(scene.take(idx), base[idx], None if prev is None else prev[idx])
-            use = r2.mode != MODE_EMERGENCY
-            k = idx[use]
-            r.take_over(r2, k, use)
-            r.mode[k] = np.where(r2.mode[use] == MODE_SOFT, MODE_SOFT,
-                                 np.where(np.all(r2.action[use] == a_bc[k], axis=1), MODE_PASSED, MODE_CORRECTED))
-            planned[k] = True
+        planned[self._solve_around(scene, np.flatnonzero(urgent), base, r, prev, a_bc)] = True
         return np.where(planned[:, None], base, a_bc), planned
 
     def decide(self, scene: Scene, a_bc: np.ndarray) -> Decision:
