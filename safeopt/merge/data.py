@@ -82,6 +82,12 @@ GORE_Y_FT = 1344.5
 #: ``tests/merge/test_data.py`` recomputes both medians from the shared data.
 DEFAULT_OTHER_LENGTH_FT = 15.0
 DEFAULT_OTHER_WIDTH_FT = 6.4
+#: Lane 5's centre, ft: the median lateral position (Local_X) of the target-lane records of the 280
+#: merges (yielding cars 52.83 ft, front cars 52.66 ft; ``tests/merge/test_data.py`` recomputes it).
+#: With 12 ft lanes around it, lane 5 is 46.7-58.7 ft and the auxiliary lane 58.7-70.7 ft (the merging
+#: cars' own rows have their median at 64.0 ft); :mod:`safeopt.merge.world.traffic` builds the lane
+#: grid on it.
+LANE5_CENTRE_FT = 52.7
 #: Placeholders the processed files use where no front / back vehicle was recorded (x, y).
 FRONT_PLACEHOLDER = (55.0, 1383.0)
 BACK_PLACEHOLDER = (55.0, 200.0)

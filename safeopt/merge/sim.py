@@ -39,7 +39,7 @@ from safeopt.merge.world.idm import IDMParams
 from safeopt.merge.world.limits import VehicleLimits, admissible_step
 from safeopt.merge.world.motion import advance, initial_state
 from safeopt.merge.world.nearby import ego_roles, select_nearby
-from safeopt.merge.world.traffic import EpisodeWorld
+from safeopt.merge.world.traffic import LANE5_RIGHT_LINE_FT, EpisodeWorld
 
 __all__ = ["SimConfig", "OUTCOMES", "ClosedLoop", "simulate", "human_rollout", "lane_of"]
 
@@ -69,9 +69,10 @@ class SimConfig:
 
 
 def lane_of(x: np.ndarray, y: np.ndarray, *, ramp_end_y_ft: float = 640.0) -> np.ndarray:
-    """(n,) approximate lane id from position: 5 left of the lane line at 60 ft, else 7 before
-    ``ramp_end_y_ft`` (the on-ramp) and 6 after (the auxiliary lane)."""
-    return np.where(np.asarray(x) < 60.0, 5, np.where(np.asarray(y) < ramp_end_y_ft, 7, 6)).astype(int)
+    """(n,) approximate lane id from position: 5 left of the lane line at
+    :data:`~safeopt.merge.world.traffic.LANE5_RIGHT_LINE_FT` (58.7 ft), else 7 before ``ramp_end_y_ft``
+    (the on-ramp) and 6 after (the auxiliary lane)."""
+    return np.where(np.asarray(x) < LANE5_RIGHT_LINE_FT, 5, np.where(np.asarray(y) < ramp_end_y_ft, 7, 6)).astype(int)
 
 
 def _vehicles(world: EpisodeWorld, state: dict) -> VehicleBatch:

@@ -35,7 +35,7 @@ def track_plans(tracks: Tracks, ids: np.ndarray, lead):
     for t in ids:
         f, grid, x, y, vy = dense_track(tracks, t)
         o, n = lead.offset[t], lead.length[t]
-        xs.append(np.concatenate([np.full(n, x[0]), x]))
+        xs.append(np.concatenate([lead.x[o:o + n], x]))
         ys.append(np.concatenate([lead.y[o:o + n], y]))
         vs.append(np.concatenate([lead.vy[o:o + n], vy]))
         first.append(int(f[0]) - n)

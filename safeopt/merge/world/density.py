@@ -3,11 +3,11 @@
 The density is measured the way the closed world realises it: on the runs of
 :func:`~safeopt.merge.world.lane5.simulate_file` (every vehicle of one file moved by the closed
 world's rules, no ego), counting per NGSIM frame the vehicles whose front is in lane 5 (Local_X <
-60 ft, merged cars included) with Local_Y in :data:`~safeopt.merge.world.lane5.REGION_FT`, over the
-frames of the file's merges. It is compared with the **implied** density of the spacing around the
-mergers (the region's length over the median of ``front_gap + front length``) and with the count on
-the records alone (a lane-5 car counts only at the frames it was recorded).
-"""
+58.7 ft, the lane line, and right of 46.7 ft; merged cars included) with Local_Y in
+:data:`~safeopt.merge.world.lane5.REGION_FT`, over the frames of the file's merges. It is compared
+with the **implied** density of the spacing around the mergers (the region's length over the median
+of ``front_gap + front length``) and with the count on the records alone (a lane-5 car counts only
+at the frames it was recorded)."""
 
 from __future__ import annotations
 
@@ -18,7 +18,7 @@ import pandas as pd
 
 from safeopt.merge.data import Merge
 from safeopt.merge.world.fill import Fill, is_synthetic, measured_samples
-from safeopt.merge.world.lane5 import LANE5_MAX_X_FT, REGION_FT, FileRun
+from safeopt.merge.world.lane5 import LANE5_MAX_X_FT, LANE5_MIN_X_FT, REGION_FT, FileRun
 from safeopt.merge.world.tracks import Tracks
 
 __all__ = ["records_density", "density_table", "density_figure", "episode_density"]
@@ -34,7 +34,8 @@ def records_density(tracks: Tracks, source: str, frames: np.ndarray) -> np.ndarr
     """(F,) recorded vehicles of ``source`` in lane 5 in the region at each of ``frames``
     (consecutive), counting a vehicle only at its recorded frames."""
     t = tracks.track_of_record
-    m = ((tracks.source[t] == source) & ~is_synthetic(tracks.kind[t]) & (tracks.x < LANE5_MAX_X_FT)
+    m = ((tracks.source[t] == source) & ~is_synthetic(tracks.kind[t])
+         & (tracks.x >= LANE5_MIN_X_FT) & (tracks.x < LANE5_MAX_X_FT)
          & (tracks.y >= REGION_FT[0]) & (tracks.y <= REGION_FT[1]))
     k = tracks.frame[m] - frames[0]
     k = k[(k >= 0) & (k < frames.size)]
@@ -166,9 +167,11 @@ def episode_density(world) -> pd.DataFrame:
             else np.zeros((n, 2))
         ego = VehicleBatch(x=hx[:, t], y=hy[:, t], vx=step[:, 0], vy=step[:, 1], length=world.ego_length,
                            width=world.ego_width, present=live)
-        m = (state["present"] & (state["x"] < LANE5_MAX_X_FT) & (state["y"] >= REGION_FT[0])
+        m = (state["present"] & (state["x"] >= LANE5_MIN_X_FT) & (state["x"] < LANE5_MAX_X_FT)
+             & (state["y"] >= REGION_FT[0])
              & (state["y"] <= REGION_FT[1]))
-        e = live & (hx[:, t] < LANE5_MAX_X_FT) & (hy[:, t] >= REGION_FT[0]) & (hy[:, t] <= REGION_FT[1])
+        e = (live & (hx[:, t] >= LANE5_MIN_X_FT) & (hx[:, t] < LANE5_MAX_X_FT) & (hy[:, t] >= REGION_FT[0])
+             & (hy[:, t] <= REGION_FT[1]))
         count[:, t] = m.sum(axis=1) + e
         n_syn[:, t] = (m & syn).sum(axis=1)
         v_sum[:, t] = np.where(m, 10.0 * state["vy"], 0.0).sum(axis=1) + np.where(e, 10.0 * step[:, 1], 0.0)

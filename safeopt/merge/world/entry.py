@@ -16,8 +16,16 @@ y_F, speed v_F in ft/frame), at its first recorded lateral position:
   before IDM's spacing: a car that a recorded car behind leaves no room for keeps a shorter gap
   ahead; where a recorded car behind it leaves no room at all (it came across into the lane beside
   it), the car falls in behind that one (s0 behind it: the one jump of a lead-in);
-- it **enters** at the first frame at which y >= :data:`~safeopt.merge.world.traffic.ENTRY_Y_FT`
-  and does not exist before.
+- it **enters** at the first frame at which y >= :data:`~safeopt.merge.world.traffic.ENTRY_Y_FT` and
+  does not exist before;
+- a **target-lane** car whose lane-5 lead-in would have to brake beyond the vehicle limits (going
+  forward in time: the bounds above pushed it back, so it would have driven faster and then braked
+  harder than any car can), or drive above the top speed, **came into lane 5 from lane 4** (a lane
+  change the processed files do not record; they hold no lane-4 car): before that frame it drives in
+  lane 4, at the speed it had there, and changes lanes into lane 5 over the
+  :data:`LANE_CHANGE_FRAMES` before its first record (a half-cosine of the 12 ft, within the lateral
+  limits); it enters at the upstream edge in lane 4, never near a merging car. Such a car is a
+  constraint of the others only where its box overlaps theirs laterally, like any vehicle.
 
 Cars on a lead-in are solved together frame by frame (the ones ahead first), so no two lead-ins
 and no lead-in and record overlap where the bounds are feasible. Vectorised over the vehicles of a
@@ -37,10 +45,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from safeopt.merge.data import LANE5_CENTRE_FT
 from safeopt.merge.world.idm import IDMParams
-from safeopt.merge.world.tracks import Tracks
+from safeopt.merge.world.limits import LANE_WIDTH_FT
+from safeopt.merge.world.tracks import KIND_LANE5, Tracks
 
-__all__ = ["LEAD_IN_CLOSING_FT", "MIN_LEAD_IN_STEP_FT", "KIND_SYNTHETIC", "LeadIns", "lead_ins"]
+__all__ = ["LEAD_IN_CLOSING_FT", "MIN_LEAD_IN_STEP_FT", "LANE_CHANGE_FRAMES", "KIND_SYNTHETIC", "LeadIns", "lead_ins"]
 
 #: ``Tracks.kind`` of a synthetic lane-5 vehicle (recorded ones are 0 merging, 1 lane 5).
 KIND_SYNTHETIC = 2
@@ -49,19 +59,26 @@ KIND_SYNTHETIC = 2
 LEAD_IN_CLOSING_FT = 0.3
 #: Slowest lead-in speed, ft/frame (a car first recorded stopped would otherwise never have entered).
 MIN_LEAD_IN_STEP_FT = 0.1
+#: Frames of a lane change from lane 4 into lane 5 (5 s: peak lateral speed 3.8 ft/s, peak lateral
+#: acceleration 2.4 ft/s^2 for the 12 ft, within :class:`~safeopt.merge.world.limits.VehicleLimits`).
+LANE_CHANGE_FRAMES = 50
 
 
 @dataclass(frozen=True)
 class LeadIns:
     """Per track (T,): ``first`` (NGSIM frame of the lead-in's first state, = the first record's
     frame where it has none), ``offset`` and ``length`` (frames before the first record) into the
-    flat ``y`` and ``vy`` (ft, ft/frame); its x is the first record's."""
+    flat ``x``, ``y`` and ``vx``, ``vy`` (ft, ft/frame: the displacement into the next state);
+    ``from_left`` (T,) whether it came into lane 5 from lane 4 (the module docstring)."""
 
     first: np.ndarray
     offset: np.ndarray
     length: np.ndarray
     y: np.ndarray
     vy: np.ndarray
+    x: np.ndarray
+    vx: np.ndarray
+    from_left: np.ndarray
 
 
 def _dense(tracks: Tracks, ids: np.ndarray, f_lo: int, f_hi: int):
@@ -115,44 +132,81 @@ def _solve_frame(cand, y_next, act, rec, X, Y_f, Y_next, L, W, s_star, s0):
     return y
 
 
+def _lane_change_x(xF: np.ndarray, row: np.ndarray, start: np.ndarray, end: np.ndarray) -> np.ndarray:
+    """Lateral position at ``row`` of cars coming into lane 5 from lane 4: 12 ft left of their first
+    record's x ``xF`` before ``start``, a half-cosine from there to ``xF`` at ``end`` (the first record's
+    row). Arrays of one shape."""
+    u = np.clip((row - start) / np.maximum(end - start, 1), 0.0, 1.0)
+    return xF - LANE_WIDTH_FT * 0.5 * (1.0 + np.cos(np.pi * u))
+
+
 def _file_lead_ins(tracks: Tracks, ids: np.ndarray, idm: IDMParams, entry_y: float):
-    """Lead-ins of one file's tracks ``ids``: per track (first frame, y array)."""
+    """Lead-ins of one file's tracks ``ids``: per track (first frame, y array, x array, from lane 4)."""
     starts, ends = tracks.offsets[ids], tracks.offsets[ids + 1]
     F, yF = tracks.frame[starts], tracks.y[starts]
     vF = np.maximum(0.1 * tracks.speed[starts], MIN_LEAD_IN_STEP_FT)
     need_in = yF > entry_y
-    depth = np.where(need_in, np.ceil((yF - entry_y) / vF) + 1, 0).astype(int)
+    # twice the frames the first speed needs: room for a lead-in held back, or driving slower in lane 4
+    depth = np.where(need_in, 2 * np.ceil((yF - entry_y) / vF) + 1, 0).astype(int)
     f_lo, f_hi = int((F - depth).min()) - 1, int(tracks.frame[ends - 1].max())
     X, Y = _dense(tracks, ids, f_lo, f_hi)
     rec = ~np.isnan(Y)
     xF = tracks.x[starts]
     L, W = tracks.length[ids], tracks.width[ids]
     s_star = idm.desired_gap(10.0 * vF, np.zeros_like(vF))
-    v_max = np.inf if idm.limits is None else idm.limits.max_speed * idm.limits.frame_s  # ft/frame
-    alive = np.zeros(ids.size, bool)
+    lim = idm.limits
+    v_max = np.inf if lim is None else lim.max_speed * lim.frame_s  # ft/frame
+    brake = np.inf if lim is None else lim.brake * lim.frame_s ** 2  # ft/frame per frame
+    may_change = (tracks.kind[ids] == KIND_LANE5) & (xF < LANE5_CENTRE_FT + 0.5 * LANE_WIDTH_FT)
+    alive, left = np.zeros(ids.size, bool), np.zeros(ids.size, bool)
+    step_next, v_left = vF.copy(), vF.copy()
+    rF = F - f_lo  # the first record's row
+    change_start = np.zeros(ids.size, int)  # the lane change's first row (lane 4 before it)
     for f in range(f_hi - 1, f_lo - 1, -1):
         r = f - f_lo
         alive |= need_in & (F == f + 1)
         act = np.flatnonzero(alive)
         if act.size == 0:
             continue
-        X[r, act] = xF[act]
-        cols = np.flatnonzero(rec[r] | rec[r + 1] | alive | ~np.isnan(Y[r + 1]))
-        loc = np.searchsorted(cols, act)
-        y_next = Y[r + 1, act]
-        y = _solve_frame(y_next - vF[act], y_next, loc, rec[r, cols], X[r, cols], Y[r, cols], Y[r + 1, cols],
-                         L[cols], W[cols], s_star[cols], idm.min_gap_ft)
-        y = np.minimum(y, y_next)  # never backwards
-        y = np.maximum(y, y_next - v_max)  # never faster than the vehicle limits' top speed: no jump
-        keep = y >= entry_y
-        Y[r, act[keep]] = y[keep]
+        lft, reg = act[left[act]], act[~left[act]]
+        if lft.size:  # in lane 4 or changing from it: its speed there, no lane-5 bounds
+            Y[r, lft] = Y[r + 1, lft] - v_left[lft]
+            X[r, lft] = _lane_change_x(xF[lft], np.full(lft.size, r), change_start[lft], rF[lft])
+        if reg.size:
+            X[r, reg] = xF[reg]
+            cols = np.flatnonzero(rec[r] | rec[r + 1] | alive | ~np.isnan(Y[r + 1]))
+            loc = np.searchsorted(cols, reg)
+            y_next = Y[r + 1, reg]
+            y = _solve_frame(y_next - vF[reg], y_next, loc, rec[r, cols], X[r, cols], Y[r, cols], Y[r + 1, cols],
+                             L[cols], W[cols], s_star[cols], idm.min_gap_ft)
+            y = np.minimum(y, y_next)  # never backwards
+            step = y_next - y
+            # pushed back beyond what braking (forward in time) or the top speed allows: from lane 4
+            flag = may_change[reg] & ((step > step_next[reg] + brake + 1e-9) | (step > v_max + 1e-9))
+            if flag.any():
+                # the lane change takes the LANE_CHANGE_FRAMES before the first record (where the
+                # conflict is closer to the first record than that, it began before the conflict)
+                c = reg[flag]
+                left[c], v_left[c] = True, step_next[c]
+                y[flag] = y_next[flag] - step_next[c]
+                change_start[c] = rF[c] - LANE_CHANGE_FRAMES
+                for j in c:
+                    rows = np.arange(r, rF[j])
+                    X[rows, j] = _lane_change_x(np.full(rows.size, xF[j]), rows, change_start[j], rF[j])
+            y = np.maximum(y, y_next - v_max)  # never faster than the vehicle limits' top speed: no jump
+            step_next[reg] = y_next - y
+            Y[r, reg] = y
+        keep = Y[r, act] >= entry_y
+        Y[r, act[~keep]] = np.nan
         alive[act[~keep]] = False
     out = []
     for c in range(ids.size):
         col = Y[: F[c] - f_lo, c]
         ok = ~np.isnan(col)
         first = int(np.argmax(ok)) + f_lo if ok.any() else int(F[c])
-        out.append((first, col[first - f_lo:] if ok.any() else np.zeros(0)))
+        seg = slice(first - f_lo, F[c] - f_lo)
+        out.append((first, col[seg] if ok.any() else np.zeros(0), X[seg, c] if ok.any() else np.zeros(0),
+                    bool(left[c])))
     return out
 
 
@@ -177,23 +231,23 @@ def lead_ins(tracks: Tracks, idm: IDMParams | None = None, entry_y: float = 0.0)
     rec = tracks.kind != KIND_SYNTHETIC
     key = _recorded_key(tracks, rec, idm, entry_y)
     if _CACHE.get("key") != key:
-        first, ys = {}, {}
+        per = {}
         for src in np.unique(tracks.source[rec]):
             ids = np.flatnonzero((tracks.source == src) & rec)
-            for t, (f, y) in zip(ids, _file_lead_ins(tracks, ids, idm, entry_y)):
-                first[int(t)], ys[int(t)] = f, y
-        order = np.flatnonzero(rec)
-        _CACHE.update(key=key, recorded=(np.array([first[int(t)] for t in order], int), [ys[int(t)] for t in order]))
-    rec_first, rec_ys = _CACHE["recorded"]
+            for t, p in zip(ids, _file_lead_ins(tracks, ids, idm, entry_y)):
+                per[int(t)] = p
+        _CACHE.update(key=key, recorded=[per[int(t)] for t in np.flatnonzero(rec)])
     first = tracks.first_frame().astype(int).copy()
-    first[rec] = rec_first
-    ys = [np.zeros(0)] * tracks.n
-    for t, y in zip(np.flatnonzero(rec), rec_ys):
-        ys[t] = y
+    ys, xs = [np.zeros(0)] * tracks.n, [np.zeros(0)] * tracks.n
+    from_left = np.zeros(tracks.n, bool)
+    for t, (f, y, x, lft) in zip(np.flatnonzero(rec), _CACHE["recorded"]):
+        first[t], ys[t], xs[t], from_left[t] = f, y, x, lft
     length = np.array([y.size for y in ys], int)
     offset = np.concatenate([[0], np.cumsum(length)[:-1]]).astype(int)
-    y_first = tracks.y[tracks.offsets[:-1]]
-    flat_y = np.concatenate(ys + [np.zeros(1)])
-    # speed into the next state (the last lead-in state's is into the first record)
-    nxt = np.concatenate([(np.append(y[1:], y_first[t]) if y.size else y) for t, y in enumerate(ys)] + [np.zeros(1)])
-    return LeadIns(first=first, offset=offset, length=length, y=flat_y, vy=nxt - flat_y)
+    s0 = tracks.offsets[:-1]
+    flat = [np.concatenate(a + [np.zeros(1)]) for a in (ys, xs)]
+    # displacement into the next state (the last lead-in state's is into the first record)
+    nxt = [np.concatenate([(np.append(a[1:], at[s0[t]]) if a.size else a) for t, a in enumerate(arr)] + [np.zeros(1)])
+           for arr, at in ((ys, tracks.y), (xs, tracks.x))]
+    return LeadIns(first=first, offset=offset, length=length, y=flat[0], vy=nxt[0] - flat[0], x=flat[1],
+                   vx=nxt[1] - flat[1], from_left=from_left)

@@ -21,7 +21,7 @@ lead-ins, their records and, past them, IDM):
   its lead-in, its records or past them) or another synthetic one's is removed and the file run
   again without it (:data:`MAX_ROUNDS` at most; the ones left then are removed too), so none does.
 
-The synthetic path becomes the track's records (one per frame, x = 54 ft); in an episode it is a
+The synthetic path becomes the track's records (one per frame, x = 52.7 ft, lane 5's centre); in an episode it is a
 closed-world vehicle like any other: it follows its plan until it reacts, then drives by IDM.
 :mod:`~safeopt.merge.world.density` audits the density of the result.
 """

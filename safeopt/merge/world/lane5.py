@@ -14,7 +14,7 @@ of synthetic lane-5 arrivals (:class:`Arrivals`):
   that reacts while crawling keeps that speed as its desired speed, and jams that no episode starts
   with build up over the 15 minutes.) A recorded vehicle never reacts to a synthetic one;
 - a **synthetic** vehicle enters lane 5 at the upstream edge (front at
-  :data:`~safeopt.merge.world.traffic.ENTRY_Y_FT`, x = 54 ft) at its drawn speed, at the first
+  :data:`~safeopt.merge.world.traffic.ENTRY_Y_FT`, x = 52.7 ft) at its drawn speed, at the first
   frame from its arrival on at which there is **room**: IDM's desired gap to the vehicle ahead in
   the lane, and time for the next recorded vehicle that enters lane 5 behind it (its lead-in's first
   state) to find IDM's desired gap. An arrival that finds no room before the next arrival is
@@ -40,14 +40,23 @@ from safeopt.merge.world.entry import LeadIns
 from safeopt.merge.world.idm import IDMParams, idm_acceleration
 from safeopt.merge.world.past import LeadOuts, lead_outs
 from safeopt.merge.world.tracks import Tracks
-from safeopt.merge.world.traffic import ENTRY_Y_FT, EXIT_Y_FT, LANE_KEEP_STEP_FT, lane_centre
+from safeopt.merge.world.traffic import (
+    ENTRY_Y_FT,
+    EXIT_Y_FT,
+    LANE5_CENTRE_FT,
+    LANE5_RIGHT_LINE_FT,
+    LANE_KEEP_STEP_FT,
+    LANE_WIDTH_FT,
+    lane_centre,
+)
 
-__all__ = ["LANE5_X_FT", "LANE5_MAX_X_FT", "REGION_FT", "Arrivals", "FileRun", "simulate_file"]
+__all__ = ["LANE5_X_FT", "LANE5_MIN_X_FT", "LANE5_MAX_X_FT", "REGION_FT", "Arrivals", "FileRun", "simulate_file"]
 
 #: Lane 5's centre (where synthetic vehicles drive), ft.
-LANE5_X_FT = 54.0
-#: A vehicle is in lane 5 while its front centre is left of this (merged cars count), ft.
-LANE5_MAX_X_FT = 60.0
+LANE5_X_FT = LANE5_CENTRE_FT
+#: A vehicle is in lane 5 while its front centre is between these lane lines (merged cars count;
+#: lane 4's cars, those coming into lane 5 from it, do not), ft.
+LANE5_MIN_X_FT, LANE5_MAX_X_FT = LANE5_RIGHT_LINE_FT - LANE_WIDTH_FT, LANE5_RIGHT_LINE_FT
 #: The merge region whose lane-5 density is audited, Local_Y ft.
 REGION_FT = (400.0, 1340.0)
 _DT = 0.1
@@ -209,7 +218,7 @@ def _audit(k, act, phase, x, y, v, L, W, syn, M, overlaps, over_syn, counts, v_s
         ov = lat & lon & (s[:, None] != act[None, :])
         overlaps[s - M] += ov[:, ~syn[act]].any(axis=1)
         over_syn[s - M] += ov[:, syn[act]].any(axis=1)
-    m = (x[act] < LANE5_MAX_X_FT) & (y[act] >= REGION_FT[0]) & (y[act] <= REGION_FT[1])
+    m = (x[act] >= LANE5_MIN_X_FT) & (x[act] < LANE5_MAX_X_FT) & (y[act] >= REGION_FT[0]) & (y[act] <= REGION_FT[1])
     counts[:, k] = np.bincount(phase[m].astype(int), minlength=4)
     v_sum[k] = float(v[act][m].sum())
 

@@ -11,8 +11,9 @@
   (:func:`~safeopt.merge.world.traffic.lane_centre`) by at most
   :data:`~safeopt.merge.world.traffic.LANE_KEEP_STEP_FT` per frame, so a merging car whose records
   stop on the lane line completes its lane change. The ego is a leader like any other vehicle, so a
-  car that has the ego ahead of it sees it. A driven vehicle's desired speed is its speed when it
-  became driven (at least 1 ft/s) unless :class:`IDMParams` fixes one.
+  car that has the ego ahead of it sees it. The driven vehicles follow the ACC model (IIDM + CAH,
+  :mod:`~safeopt.merge.world.idm`) with the free-road desired speed ``IDMParams.v0`` and their leader's
+  acceleration over the last frame (the ego's included; 0 at state 0).
 
 States are dicts of (n, K) arrays ``x``, ``y``, ``vx``, ``vy`` (ft, ft/frame) and ``present``.
 """
@@ -32,15 +33,18 @@ _DT = 0.1
 
 
 def initial_state(world: EpisodeWorld, plan: dict | None = None) -> dict[str, np.ndarray]:
-    """The vehicles at state 0, with ``driven`` (n, K) and ``v0`` (n, K) desired speeds (ft/s): in
-    closed traffic the vehicles past their records at state 0 (``world.start_past``, on their
-    lead-outs) are driven from state 0 at their last recorded speed, every other one follows its
-    plan; ``plan``: ``world.planned(0)`` if the caller has it already (it is not modified)."""
+    """The vehicles at state 0, with ``driven`` (n, K): in closed traffic the vehicles past their
+    records at state 0 (``world.start_past``, on their lead-outs) are driven from state 0, every other
+    one follows its plan; ``vy_prev`` (n, K) and ``ego_vy`` (n,) the displacements into the previous
+    state (ft/frame; at state 0 the current ones: no acceleration), from which the leaders'
+    accelerations come; ``plan``: ``world.planned(0)`` if the caller has it already (it is not
+    modified)."""
     p = world.planned(0) if plan is None else plan
     state = {k: p[k] for k in ("x", "y", "vx", "vy", "present")}
     state["driven"] = world.start_past.copy()
-    state["v0"] = np.where(world.start_past, world.start_v0, 0.0)
     state["saturated"] = np.zeros(p["x"].shape, int)
+    state["vy_prev"] = p["vy"]
+    state["ego_vy"] = None
     return state
 
 
@@ -54,20 +58,25 @@ def advance(world: EpisodeWorld, t: int, state: dict, ego: VehicleBatch, idm: ID
     closed = world.config.closed and live.size > 0
     # closed traffic overwrites the driven vehicles' states: copy the plan's arrays first
     nxt = {k: plan[k].copy() if closed else plan[k] for k in ("x", "y", "vx", "vy", "present")}
-    nxt["driven"], nxt["v0"] = state["driven"].copy(), state["v0"].copy()
+    nxt["driven"] = state["driven"].copy()
     nxt["saturated"] = state["saturated"].copy()
+    nxt["vy_prev"] = state["vy"]
+    nxt["ego_vy"] = np.asarray(ego.vy, float).copy()
     if not closed:
         return nxt
-    sub = _closed_step(world, t, {k: v[live] for k, v in state.items()}, {k: v[live] for k, v in plan.items()},
-                       ego.take(live), idm, live)
+    ego_vy_prev = ego.vy if state["ego_vy"] is None else state["ego_vy"]
+    ego_acc = (np.asarray(ego.vy, float) - ego_vy_prev)[live] / _DT**2
+    now = {k: state[k][live] for k in ("x", "y", "vx", "vy", "present", "driven", "saturated", "vy_prev")}
+    sub = _closed_step(world, t, now, {k: v[live] for k, v in plan.items()}, ego.take(live), ego_acc, idm, live)
     for k, v in sub.items():
         nxt[k][live] = v
     return nxt
 
 
-def _closed_step(world: EpisodeWorld, t: int, state: dict, plan: dict, ego: VehicleBatch, idm: IDMParams,
-                 rows_in_world: np.ndarray) -> dict:
-    """:func:`advance` in closed traffic for the live episodes (every array restricted to them)."""
+def _closed_step(world: EpisodeWorld, t: int, state: dict, plan: dict, ego: VehicleBatch, ego_acc: np.ndarray,
+                 idm: IDMParams, rows_in_world: np.ndarray) -> dict:
+    """:func:`advance` in closed traffic for the live episodes (every array restricted to them; ``ego_acc``
+    (n,) the ego's longitudinal acceleration into state t, ft/s^2)."""
     nxt = {k: plan[k].copy() for k in ("x", "y", "vx", "vy", "present")}
     length, width_w = world.length[rows_in_world], world.width[rows_in_world]
     last = world.last[rows_in_world]
@@ -83,15 +92,13 @@ def _closed_step(world: EpisodeWorld, t: int, state: dict, plan: dict, ego: Vehi
     lj = np.maximum(lead, 0)
     v = state["vy"] / _DT
     v_lead = np.where(has, vy[rows, lj], v)
+    acc = np.concatenate([(state["vy"] - state["vy_prev"]) / _DT**2, ego_acc[:, None]], axis=1)
+    a_lead = np.where(has, acc[rows, lj], 0.0)
     driven_all = np.concatenate([state["driven"], np.ones((n, 1), bool)], axis=1)
     lead_moves_freely = has & driven_all[rows, lj]
     cur = state["present"]
     react = cur & lead_moves_freely & (gap < idm.desired_gap(np.maximum(v, 0.0), v - v_lead))
     newly = cur & ~state["driven"] & (react | ~plan["in_plan"])
-    v0 = np.where(newly, np.maximum(v, 1.0) if idm.desired_speed_ft_s is None else idm.desired_speed_ft_s,
-                  state["v0"])
-    if idm.limits is not None:
-        v0 = np.minimum(v0, idm.limits.max_speed)
     driven = state["driven"] | newly
     # IDM with lane keeping, held to the vehicle limits (idm_step), for the driven vehicles present
     d = np.flatnonzero((driven & cur).ravel())
@@ -100,14 +107,14 @@ def _closed_step(world: EpisodeWorld, t: int, state: dict, plan: dict, ego: Vehi
         x, y = state["x"].ravel()[d], state["y"].ravel()[d]
         to_centre = np.clip(lane_centre(x) - x, -LANE_KEEP_STEP_FT, LANE_KEEP_STEP_FT)
         prev = np.stack([state["vx"].ravel()[d], state["vy"].ravel()[d]], axis=1)
-        step, sat = idm_step(idm, prev, to_centre, v0.ravel()[d], np.where(has, gap, np.inf).ravel()[d],
-                             v_lead.ravel()[d])
+        step, sat = idm_step(idm, prev, to_centre, np.full(d.size, idm.v0), np.where(has, gap, np.inf).ravel()[d],
+                             v_lead.ravel()[d], a_lead=a_lead.ravel()[d])
         np.put(saturated, d, sat)
         for k, base, s in (("x", x, step[:, 0]), ("y", y, step[:, 1]), ("vx", 0.0, step[:, 0]),
                            ("vy", 0.0, step[:, 1])):
             np.put(nxt[k], d, base + s)
     leave = nxt["y"] - length >= EXIT_Y_FT
     nxt["present"] = np.where(driven, cur & ~leave & (t + 1 <= last[:, None]), nxt["present"])
-    nxt["driven"], nxt["v0"] = driven, v0
+    nxt["driven"] = driven
     nxt["saturated"] = state["saturated"] + saturated
     return nxt

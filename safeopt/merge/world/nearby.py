@@ -11,7 +11,7 @@ import numpy as np
 
 from safeopt.merge.geometry import box_distance
 from safeopt.merge.scene import VehicleBatch
-from safeopt.merge.world.traffic import LANE_WIDTH_FT
+from safeopt.merge.world.traffic import LANE_WIDTH_FT, lane_left_line
 
 __all__ = ["TARGET_LANE_X_FT", "LEADER_LOOKAHEAD", "LANE_INTRUSION_FT", "same_lane",
            "ego_roles", "select_nearby", "leaders"]
@@ -36,10 +36,10 @@ def same_lane(fx, fw, lx, lw) -> np.ndarray:
     a car at ``fx`` (width ``fw``), i.e. a candidate leader of that car (and the car a candidate
     follower of it). True where the boxes overlap laterally, or where the vehicle's box reaches more
     than :data:`LANE_INTRUSION_FT` into the 12 ft strip of the lane the car's centre is in (the grid of
-    :func:`~safeopt.merge.world.traffic.lane_centre`; lane 5: 48-60 ft, its right edge the lane line
-    at 60 ft): a driver yields to any vehicle that occupies part of their lane, e.g. a merging car
+    :func:`~safeopt.merge.world.traffic.lane_left_line`; lane 5: 46.7-58.7 ft, its right edge the lane
+    line at 58.7 ft): a driver yields to any vehicle that occupies part of their lane, e.g. a merging car
     straddling the line. Broadcastable arrays, ft; returns bool."""
-    lo = np.floor(fx / LANE_WIDTH_FT) * LANE_WIDTH_FT
+    lo = lane_left_line(fx)
     intrusion = np.minimum(lx + 0.5 * lw, lo + LANE_WIDTH_FT) - np.maximum(lx - 0.5 * lw, lo)
     return _lateral_overlap(fx, fw, lx, lw) | (intrusion > LANE_INTRUSION_FT)
 

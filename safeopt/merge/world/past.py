@@ -21,7 +21,10 @@ file together, frame by frame:
   it in its lane (on its plan) pushes it on: its rear stays ahead of that car's front;
 - it **ends** when its rear passes :data:`~safeopt.merge.world.traffic.EXIT_Y_FT` (``left``), where
   the bounds leave it no admissible place (``dropped``: a recorded car came across into its lane
-  beside it, say), or :data:`LEAD_OUT_FRAMES` after the file's last record (``open``).
+  beside it, say), where a recorded car behind it pushes it closer to the vehicle ahead than the soft
+  spacing above (``dropped``, **squeezed**: the recording shows no room in the lane for it, so it left
+  lane 5 by a lane change the processed files do not record, or it is one of the later tracks), or
+  :data:`LEAD_OUT_FRAMES` after the file's last record (``open``).
 
 The lead-outs are the ground of everything the closed world plans past the records: the planned
 file run and the lane-5 fill placed on it (:mod:`~safeopt.merge.world.lane5`), and an episode's
@@ -102,39 +105,65 @@ def _fixed_bounds(f, xn, yp, Li, Wi, plan, fixed, L, W, s0, h):
     return soft, hard, lo
 
 
+def _pushed(push, ahead, Li, hard_m):
+    """A push from a recorded car behind passed on to the lead-outs ahead (back to front): each one's
+    front at least the pushed front behind it + its length + the hard spacing ``hard_m``, ft."""
+    for _ in range(push.size + 2 if ahead.any() else 0):
+        behind = np.where(ahead.T, push[None, :] + Li[:, None] + hard_m.T + _CLEAR_FT, -np.inf)
+        new = np.maximum(push, np.max(behind, axis=1))
+        if np.array_equal(new, push):
+            break
+        push = new
+    return push
+
+
+def _place(want, lo, soft, hard, ahead, gp, hard_m, yp, Li, s0, h, drop):
+    """The fronts of one frame's lead-outs given their lower bounds ``lo``, placed behind the ones ahead
+    (not ``drop``) as they are placed: (y, drop, the soft upper bound each ended under) (P,) each."""
+    y = np.maximum(np.minimum(want, soft), lo)
+    drop = drop | (y > hard + 1e-9)
+    upper = soft
+    if not ahead.any():
+        return y, drop, upper
+    for _ in range(yp.size + 2):
+        a = ahead & ~drop[None, :]
+        rear = (y - Li)[None, :]
+        hs = np.min(np.where(a, _soft_upper(rear, yp[:, None], gp, s0, h), np.inf), axis=1)
+        hh = np.min(np.where(a, rear - hard_m, np.inf), axis=1)
+        upper = np.minimum(soft, hs)
+        new = np.maximum(np.minimum(want, upper), lo)
+        new_drop = drop | (new > np.minimum(hard, hh) + 1e-9)
+        if np.array_equal(new, y) and np.array_equal(new_drop, drop):
+            break
+        y, drop = new, new_drop
+    return y, drop, upper
+
+
 def _resolve(want, push, soft, hard, xn, yp, Li, Wi, s0, h):
     """The lead-outs of one frame front to back: (y (P,) ft, dropped (P,) bool). Each keeps its
     bounds from the recorded plans (``push``: the lower bound of a recorded car behind, ``soft``,
     ``hard``: the upper ones of those ahead) and the same blend behind the lead-outs ahead of it
-    (ordered at f - 1, ``yp``), as they are placed; never backwards."""
+    (ordered at f - 1, ``yp``), as they are placed; never backwards. A lead-out that the push of a
+    recorded car behind **squeezes** closer to the vehicle ahead than the soft spacing is dropped (the
+    rearmost of a chain first, then the chain is placed again without it)."""
     P = yp.size
     idx = np.arange(P)
     lat = np.abs(xn[:, None] - xn[None, :]) < 0.5 * (Wi[:, None] + Wi[None, :])
     ahead = lat & ((yp[None, :] > yp[:, None]) | ((yp[None, :] == yp[:, None]) & (idx[None, :] < idx[:, None])))
     gp = np.maximum(yp[None, :] - Li[None, :] - yp[:, None], 0.0)
     hard_m = np.minimum(s0, gp)
-    # a push from a recorded car behind passes on to the lead-outs ahead (back to front)
-    for _ in range(P + 2 if ahead.any() else 0):
-        behind = np.where(ahead.T, push[None, :] + Li[:, None] + hard_m.T + _CLEAR_FT, -np.inf)
-        new = np.maximum(push, np.max(behind, axis=1))
-        if np.array_equal(new, push):
-            break
-        push = new
-    lo = np.maximum(push, yp)
-    y = np.maximum(np.minimum(want, soft), lo)
-    drop = y > hard + 1e-9
-    if not ahead.any():
-        return y, drop
-    for _ in range(P + 2):
-        a = ahead & ~drop[None, :]
-        rear = (y - Li)[None, :]
-        hs = np.min(np.where(a, _soft_upper(rear, yp[:, None], gp, s0, h), np.inf), axis=1)
-        hh = np.min(np.where(a, rear - hard_m, np.inf), axis=1)
-        new = np.maximum(np.minimum(np.minimum(want, soft), hs), lo)
-        new_drop = drop | (new > np.minimum(hard, hh) + 1e-9)
-        if np.array_equal(new, y) and np.array_equal(new_drop, drop):
-            break
-        y, drop = new, new_drop
+    drop = np.zeros(P, bool)
+    for _ in range(P + 1):
+        keep = ~drop
+        pushed = _pushed(np.where(keep, push, -np.inf), ahead & keep[None, :] & keep[:, None], Li, hard_m)
+        y, placed_drop, upper = _place(want, np.maximum(pushed, yp), soft, hard, ahead, gp, hard_m, yp, Li, s0, h,
+                                       drop)
+        squeezed = ~placed_drop & (pushed > upper + 1e-9)
+        if not squeezed.any():
+            return y, placed_drop
+        # the rearmost squeezed lead-out of each chain: no squeezed one behind it in its lane
+        behind_sq = (ahead & squeezed[:, None]).any(axis=0)
+        drop = placed_drop | (squeezed & ~behind_sq)
     return y, drop
 
 

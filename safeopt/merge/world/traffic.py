@@ -36,7 +36,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from safeopt.errors import ModelError
-from safeopt.merge.data import Merge
+from safeopt.merge.data import LANE5_CENTRE_FT, Merge
 from safeopt.merge.kinematics import smoothed_velocity
 from safeopt.merge.world.dense import dense_track
 from safeopt.merge.world.entry import LeadIns, lead_ins
@@ -44,19 +44,27 @@ from safeopt.merge.world.idm import IDMParams
 from safeopt.merge.world.tracks import Tracks
 
 __all__ = ["TRAFFIC_MODES", "ENTRY_Y_FT", "EXIT_Y_FT", "REPLAY_HOLD_FRAMES", "LANE_KEEP_STEP_FT",
-           "START_CLEARANCE_FT", "lane_centre", "WorldConfig", "EpisodeWorld", "episode_world", "overlapping_pairs",
-           "past_start_counts"]
+           "START_CLEARANCE_FT", "LANE5_CENTRE_FT", "LANE5_RIGHT_LINE_FT", "lane_centre", "lane_left_line",
+           "WorldConfig", "EpisodeWorld", "episode_world", "overlapping_pairs", "past_start_counts"]
 
 TRAFFIC_MODES: tuple[str, ...] = ("replay", "closed")
 #: Upstream edge of the NGSIM US-101 study area (Local_Y origin), where closed-world vehicles enter, ft.
 ENTRY_Y_FT = 0.0
 #: Vehicles whose rear passes this Local_Y have left the merge area, ft (the gore is at 1344.5).
 EXIT_Y_FT = 1500.0
-#: Lane keeping: lane centres are every 12 ft (lane 5: 54 ft); past its records a vehicle moves
-#: towards the centre of the lane it is in by at most this much per frame (it completes the lane
-#: change its records stopped in, at 2 ft/s), ft/frame.
+#: Lane keeping: past its records a vehicle moves towards the centre of the lane it is in
+#: (:func:`lane_centre`) by at most this much per frame (it completes the lane change its records
+#: stopped in, at 2 ft/s), ft/frame.
 LANE_KEEP_STEP_FT = 0.2
 LANE_WIDTH_FT = 12.0
+#: The lanes are 12 ft wide around lane 5's measured centre
+#: (:data:`~safeopt.merge.data.LANE5_CENTRE_FT`, 52.7 ft): lane 5 is 46.7-58.7 ft, the auxiliary lane
+#: 58.7-70.7 ft. A grid from the road's left edge (lane 5 at 48-60 ft, before) put lane 5's centre
+#: 1.3 ft right of where its cars drive, towards the merging cars.
+#: The lane line between lane 5 and the auxiliary lane, ft.
+LANE5_RIGHT_LINE_FT = LANE5_CENTRE_FT + 0.5 * LANE_WIDTH_FT
+#: The lane lines are at LANE_GRID_ORIGIN_FT + 12 k ft.
+LANE_GRID_ORIGIN_FT = LANE5_RIGHT_LINE_FT - 5 * LANE_WIDTH_FT
 #: Replay: frames a vehicle is kept past its last record (at its last speed, in its lane); after
 #: that the data cannot tell where it is and it leaves the replayed world.
 REPLAY_HOLD_FRAMES = 20
@@ -67,9 +75,15 @@ START_CLEARANCE_FT = 3.3
 _MIN_ENTRY_STEP = 0.1
 
 
+def lane_left_line(x: np.ndarray) -> np.ndarray:
+    """The left lane line of the 12 ft lane that lateral position ``x`` (ft) is in (lane 5: 46.7 ft)."""
+    return np.floor((np.asarray(x) - LANE_GRID_ORIGIN_FT) / LANE_WIDTH_FT) * LANE_WIDTH_FT + LANE_GRID_ORIGIN_FT
+
+
 def lane_centre(x: np.ndarray) -> np.ndarray:
-    """The centre of the 12 ft lane that lateral position ``x`` (ft) is in (lane 5: 54 ft)."""
-    return (np.floor(np.asarray(x) / LANE_WIDTH_FT) + 0.5) * LANE_WIDTH_FT
+    """The centre of the 12 ft lane that lateral position ``x`` (ft) is in (lane 5:
+    :data:`LANE5_CENTRE_FT`, 52.7 ft)."""
+    return lane_left_line(x) + 0.5 * LANE_WIDTH_FT
 
 
 @dataclass(frozen=True)
@@ -117,11 +131,11 @@ class EpisodeWorld:
     records, may be < 0 or > H). The dense tracks: ``dense_offset``, ``dense_first`` (NGSIM frame),
     ``dense_len`` (n, K) into the flat (D,) arrays ``dx``, ``dy``, ``dvx``, ``dvy`` (ft, ft/frame) and
     ``drecorded``; closed-world lead-ins (:mod:`~safeopt.merge.world.entry`): ``lead_offset``,
-    ``lead_len`` (n, K) into the flat ``ly``, ``lvy`` (ft, ft/frame), the states before the first record.
+    ``lead_len`` (n, K) into the flat ``lx``, ``ly``, ``lvx``, ``lvy`` (ft, ft/frame), the states before
+    the first record (a target-lane car that came into lane 5 from lane 4 drives its lane change there).
     Closed: vehicles past their records at state 0 (:mod:`~safeopt.merge.world.past`), (n, K):
     ``start_past`` (it starts on its lead-out, driven by IDM), ``start_x``, ``start_y``, ``start_vx``,
-    ``start_vy`` (its lead-out's state at state 0, ft, ft/frame), ``start_v0`` (IDM's desired speed:
-    its last recorded speed unless :class:`IDMParams` fixes one, ft/s); (n,) ``past_dropped`` (its
+    ``start_vy`` (its lead-out's state at state 0, ft, ft/frame); (n,) ``past_dropped`` (its
     lead-out ended without leaving: no admissible place) and ``past_dropped_ego`` (it would start
     within :data:`START_CLEARANCE_FT` of the ego); both never present.
     """
@@ -153,6 +167,8 @@ class EpisodeWorld:
     lead_len: np.ndarray
     ly: np.ndarray
     lvy: np.ndarray
+    lx: np.ndarray
+    lvx: np.ndarray
     dx: np.ndarray
     dy: np.ndarray
     dvx: np.ndarray
@@ -163,7 +179,6 @@ class EpisodeWorld:
     start_y: np.ndarray
     start_vx: np.ndarray
     start_vy: np.ndarray
-    start_v0: np.ndarray
     past_dropped: np.ndarray
     past_dropped_ego: np.ndarray
 
@@ -197,9 +212,9 @@ class EpisodeWorld:
             j = k + self.lead_len
             lead = before & (j >= 0)
             at_lead = self.lead_offset + np.clip(j, 0, np.maximum(self.lead_len - 1, 0))
-            y = np.where(lead, self.ly[at_lead], y)
-            vy = np.where(lead, self.lvy[at_lead], vy)
-            vx = np.where(before, 0.0, vx)
+            x, y = np.where(lead, self.lx[at_lead], x), np.where(lead, self.ly[at_lead], y)
+            vx, vy = np.where(lead, self.lvx[at_lead], vx), np.where(lead, self.lvy[at_lead], vy)
+            vx = np.where(before & ~lead, 0.0, vx)
             present = inside | lead
             in_plan = present
             if s == 0:  # past its records at state 0: on its lead-out, IDM's from the start (not in_plan)
@@ -295,8 +310,10 @@ def episode_world(tracks: Tracks, merges: Sequence[Merge], config: WorldConfig =
     if lead is not None:
         entry = np.maximum(lead.first[t0] - frame0[:, None], 0)
         lead_len, lead_off, ly, lvy = np.where(real, lead.length[t0], 0), lead.offset[t0], lead.y, lead.vy
+        lx, lvx = lead.x, lead.vx
     else:
         lead_len, lead_off, ly, lvy = np.zeros((n, K), int), np.zeros((n, K), int), np.zeros(1), np.zeros(1)
+        lx, lvx = np.zeros(1), np.zeros(1)
         entry = np.maximum(dense_first - frame0[:, None], 0)
     ego0 = [np.array([getattr(merges[i], a)[0] for i in idx]) for a in ("x", "y")]
     ego_size = [np.array([getattr(merges[i], a) for i in idx]) for a in ("length", "width")]
@@ -318,7 +335,7 @@ def episode_world(tracks: Tracks, merges: Sequence[Merge], config: WorldConfig =
         entry=entry, boundary_entry=entry > 0,
         plan_end=np.where(real, dense_first + dense_len - 1 - frame0[:, None], -1),
         dense_offset=np.where(real, offs[pos] if wanted.size else 0, 0), dense_first=dense_first,
-        dense_len=dense_len, lead_offset=lead_off, lead_len=lead_len, ly=ly, lvy=lvy,
+        dense_len=dense_len, lead_offset=lead_off, lead_len=lead_len, ly=ly, lvy=lvy, lx=lx, lvx=lvx,
         dx=dx, dy=dy, dvx=dvx, dvy=dvy, drecorded=drec.astype(bool), **start,
     )
 
@@ -326,7 +343,7 @@ def episode_world(tracks: Tracks, merges: Sequence[Merge], config: WorldConfig =
 def _no_past_starts(n: int, K: int) -> dict[str, np.ndarray]:
     z = np.zeros((n, K))
     return {"start_past": np.zeros((n, K), bool), "start_x": z, "start_y": z, "start_vx": z, "start_vy": z,
-            "start_v0": z, "past_dropped": np.zeros(n, int), "past_dropped_ego": np.zeros(n, int)}
+            "past_dropped": np.zeros(n, int), "past_dropped_ego": np.zeros(n, int)}
 
 
 def _past_starts(tracks: Tracks, config: WorldConfig, out, track: np.ndarray, frame0: np.ndarray,
@@ -351,13 +368,9 @@ def _past_starts(tracks: Tracks, config: WorldConfig, out, track: np.ndarray, fr
     lon = np.maximum(0.0, np.maximum((ey - el) - y, (y - length) - ey))
     near_ego = on & (np.hypot(lat, lon) < START_CLEARANCE_FT)
     dropped = past & ~on & (out.end[t0] == ENDED_DROPPED)
-    v0 = 10.0 * out.speed[t0] if config.idm.desired_speed_ft_s is None else np.full(track.shape,
-                                                                                   config.idm.desired_speed_ft_s)
-    v0 = np.minimum(v0, np.inf if config.idm.limits is None else config.idm.limits.max_speed)
     sp = on & ~near_ego
     return {"start_past": sp, "start_x": x, "start_y": y, "start_vx": vx, "start_vy": vy,
-            "start_v0": np.where(sp, np.maximum(v0, 1.0), 0.0), "past_dropped": dropped.sum(axis=1),
-            "past_dropped_ego": near_ego.sum(axis=1)}
+            "past_dropped": dropped.sum(axis=1), "past_dropped_ego": near_ego.sum(axis=1)}
 
 
 def past_start_counts(world: EpisodeWorld) -> dict[str, int]:

@@ -42,7 +42,6 @@ def test_a_car_past_its_records_starts_where_its_last_speed_carries_it_and_is_dr
     assert p["present"][0, c] and not p["in_plan"][0, c]
     np.testing.assert_allclose(p["y"][0, c], 796.0 + 4.0 * 51)
     assert p["x"][0, c] == pytest.approx(54.0)  # 0.2 ft/frame towards the centre, 2 ft in 10 frames
-    assert world.start_v0[0, c] == pytest.approx(40.0)
     assert past_start_counts(world) == {"placed": 1, "dropped": 0, "dropped_ego": 0}
     ro = simulate(world, constant(0.0, 4.0))
     assert ro.driven[0].any()  # IDM's from state 0

@@ -17,7 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from safeopt.errors import ModelError
-from safeopt.merge.data import GORE_Y_FT
+from safeopt.merge.data import GORE_Y_FT, LANE5_CENTRE_FT
 from safeopt.merge.scene import Scene
 
 __all__ = ["MergePlan", "nearest_gap", "plan_reference"]
@@ -33,7 +33,8 @@ class MergePlan:
     gore_y:
         Local_Y of the gore, ft: a merge must be complete before the ego's front reaches it.
     target_x:
-        Lateral position the plan moves the ego's front centre towards, ft (54: the centre of lane 5;
+        Lateral position the plan moves the ego's front centre towards, ft (52.7: the centre of lane 5,
+        :data:`~safeopt.merge.data.LANE5_CENTRE_FT`;
         the merge itself completes at the lane line, 57.15).
     reserve:
         Frames kept in hand before the gore: the plan asks to be across ``reserve`` frames before the
@@ -50,7 +51,7 @@ class MergePlan:
     """
 
     gore_y: float = GORE_Y_FT
-    target_x: float = 54.0
+    target_x: float = LANE5_CENTRE_FT
     reserve: float = 20.0
     gain: float = 2.0
     min_speed: float = 1.0
