@@ -7,10 +7,12 @@
   :mod:`safeopt.merge.world.past`), or when it **reacts**: its leader (the nearest vehicle ahead in
   its lane by lane occupancy: its box overlaps the car's laterally or reaches into the car's lane
   strip, :func:`~safeopt.merge.world.nearby.leaders`) is the ego or a driven vehicle, closer than
-  IDM's desired gap. Lane keeping: a driven vehicle moves towards the centre of the lane it is in
-  (:func:`~safeopt.merge.world.traffic.lane_centre`) by at most
-  :data:`~safeopt.merge.world.traffic.LANE_KEEP_STEP_FT` per frame, so a merging car whose records
-  stop on the lane line completes its lane change. The ego is a leader like any other vehicle, so a
+  IDM's desired gap. Lane keeping (:func:`~safeopt.merge.world.traffic.lane_keeping`): a driven
+  vehicle moves towards the centre of the lane it is in by at most
+  :data:`~safeopt.merge.world.traffic.LANE_KEEP_STEP_FT` per frame, or towards the centre of the lane
+  it is changing into where it moves away from its own lane's centre, so a merging car whose records
+  stop on the lane line, or a target-lane car leaving for the auxiliary lane, completes its lane
+  change. The ego is a leader like any other vehicle, so a
   car that has the ego ahead of it sees it. The driven vehicles follow the ACC model (IIDM + CAH,
   :mod:`~safeopt.merge.world.idm`) with the free-road desired speed ``IDMParams.v0`` and their leader's
   acceleration over the last frame (the ego's included; 0 at state 0).
@@ -25,7 +27,7 @@ import numpy as np
 from safeopt.merge.scene import VehicleBatch
 from safeopt.merge.world.idm import IDMParams, idm_step
 from safeopt.merge.world.nearby import leaders
-from safeopt.merge.world.traffic import EXIT_Y_FT, LANE_KEEP_STEP_FT, EpisodeWorld, lane_centre
+from safeopt.merge.world.traffic import EXIT_Y_FT, EpisodeWorld, lane_keeping
 
 __all__ = ["initial_state", "advance"]
 
@@ -105,7 +107,7 @@ def _closed_step(world: EpisodeWorld, t: int, state: dict, plan: dict, ego: Vehi
     saturated = np.zeros(driven.shape, bool)
     if d.size:
         x, y = state["x"].ravel()[d], state["y"].ravel()[d]
-        to_centre = np.clip(lane_centre(x) - x, -LANE_KEEP_STEP_FT, LANE_KEEP_STEP_FT)
+        to_centre = lane_keeping(x, state["vx"].ravel()[d])
         prev = np.stack([state["vx"].ravel()[d], state["vy"].ravel()[d]], axis=1)
         step, sat = idm_step(idm, prev, to_centre, np.full(d.size, idm.v0), np.where(has, gap, np.inf).ravel()[d],
                              v_lead.ravel()[d], a_lead=a_lead.ravel()[d])

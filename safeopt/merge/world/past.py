@@ -5,9 +5,12 @@ closed world plans it, once per file, forward in time from its last record (fram
 (x_F, y_F), smoothed speed v_F ft/frame, at least :data:`MIN_LEAD_OUT_STEP_FT`), every track of the
 file together, frame by frame:
 
-- unconstrained it keeps v_F, with lane keeping (towards the centre of the 12 ft lane it is in, at
-  most :data:`~safeopt.merge.world.traffic.LANE_KEEP_STEP_FT` per frame): its last record moved on
-  at its last speed;
+- unconstrained it keeps v_F, with lane keeping (:func:`~safeopt.merge.world.traffic.lane_keeping`:
+  towards the centre of the 12 ft lane it is in, at most
+  :data:`~safeopt.merge.world.traffic.LANE_KEEP_STEP_FT` per frame, or, where its last second of
+  records moved it away from that centre at more than 1 ft/s, towards the centre of the lane it was
+  changing into: a target-lane car leaving for the auxiliary lane, the off-ramp's, completes it): its
+  last record moved on at its last speed;
 - it keeps, where it can, **IDM's equilibrium spacing** s0 + T v behind the vehicle ahead of it in
   its lane (boxes overlapping laterally; s0, T of :class:`~safeopt.merge.world.idm.IDMParams`, v its
   own speed over the frame): every recorded vehicle's plan (its lead-in,
@@ -45,7 +48,7 @@ from safeopt.merge.world.dense import track_plans
 from safeopt.merge.world.entry import KIND_SYNTHETIC, LEAD_IN_CLOSING_FT, LeadIns, _recorded_key, lead_ins
 from safeopt.merge.world.idm import IDMParams
 from safeopt.merge.world.tracks import Tracks
-from safeopt.merge.world.traffic import ENTRY_Y_FT, EXIT_Y_FT, LANE_KEEP_STEP_FT, lane_centre
+from safeopt.merge.world.traffic import ENTRY_Y_FT, EXIT_Y_FT, lane_keeping
 
 __all__ = ["LEAD_OUT_FRAMES", "MIN_LEAD_OUT_STEP_FT", "ENDED_OPEN", "ENDED_LEFT", "ENDED_DROPPED", "LeadOuts",
            "lead_outs"]
@@ -174,6 +177,8 @@ def _file_lead_outs(tracks: Tracks, ids: np.ndarray, lead: LeadIns, idm: IDMPara
     L, W = tracks.length[ids], tracks.width[ids]
     last = poff + (pl - pf)
     x, y = px[last].copy(), py[last].copy()
+    k0 = np.maximum(last - 10, poff)  # its lateral speed over its last second of plan: a lane change?
+    vx_prev = (px[last] - px[k0]) / np.maximum(last - k0, 1)
     speed = np.maximum(pv[last], MIN_LEAD_OUT_STEP_FT)
     s0, h = idm.min_gap_ft, idm.time_headway_s / _DT
     v_max = np.inf if idm.limits is None else idm.limits.max_speed * idm.limits.frame_s
@@ -186,7 +191,7 @@ def _file_lead_outs(tracks: Tracks, ids: np.ndarray, lead: LeadIns, idm: IDMPara
         if act.size == 0:
             continue
         xp, yp, Li, Wi = x[act], y[act], L[act], W[act]
-        xn = xp + np.clip(lane_centre(xp) - xp, -LANE_KEEP_STEP_FT, LANE_KEEP_STEP_FT)
+        xn = xp + lane_keeping(xp, vx_prev[act])
         fixed = np.flatnonzero((pf <= f) & (pl >= f))
         soft, hard, lo = _fixed_bounds(f, xn, yp, Li, Wi, plan, fixed, L, W, s0, h) if fixed.size else \
             (np.full(act.size, np.inf), np.full(act.size, np.inf), np.full(act.size, -np.inf))
@@ -195,7 +200,7 @@ def _file_lead_outs(tracks: Tracks, ids: np.ndarray, lead: LeadIns, idm: IDMPara
         keep = ~drop & ~left
         k = act[keep]
         out.append((k, np.full(k.size, f), xn[keep], yn[keep], (xn - xp)[keep], (yn - yp)[keep]))
-        x[act], y[act] = xn, yn
+        x[act], y[act], vx_prev[act] = xn, yn, xn - xp
         end[act[drop]], end[act[left]] = ENDED_DROPPED, ENDED_LEFT
         alive[act[~keep]] = False
     cols = [np.concatenate([o[c] for o in out]) if out else np.zeros(0) for c in range(6)]

@@ -44,7 +44,8 @@ from safeopt.merge.world.idm import IDMParams
 from safeopt.merge.world.tracks import Tracks
 
 __all__ = ["TRAFFIC_MODES", "ENTRY_Y_FT", "EXIT_Y_FT", "REPLAY_HOLD_FRAMES", "LANE_KEEP_STEP_FT",
-           "START_CLEARANCE_FT", "LANE5_CENTRE_FT", "LANE5_RIGHT_LINE_FT", "lane_centre", "lane_left_line",
+           "START_CLEARANCE_FT", "LANE5_CENTRE_FT", "LANE5_RIGHT_LINE_FT", "LANE_CHANGE_MIN_STEP_FT", "lane_centre",
+           "lane_left_line", "lane_keeping",
            "WorldConfig", "EpisodeWorld", "episode_world", "overlapping_pairs", "past_start_counts"]
 
 TRAFFIC_MODES: tuple[str, ...] = ("replay", "closed")
@@ -56,6 +57,10 @@ EXIT_Y_FT = 1500.0
 #: (:func:`lane_centre`) by at most this much per frame (it completes the lane change its records
 #: stopped in, at 2 ft/s), ft/frame.
 LANE_KEEP_STEP_FT = 0.2
+#: A vehicle moving away from its lane's centre faster than this is changing lanes
+#: (:func:`lane_keeping`), ft/frame (1 ft/s; NGSIM's lateral noise on a lane-keeping target-lane car
+#: stays below it on 98-99 % of its last records).
+LANE_CHANGE_MIN_STEP_FT = 0.1
 LANE_WIDTH_FT = 12.0
 #: The lanes are 12 ft wide around lane 5's measured centre
 #: (:data:`~safeopt.merge.data.LANE5_CENTRE_FT`, 52.7 ft): lane 5 is 46.7-58.7 ft, the auxiliary lane
@@ -78,6 +83,19 @@ _MIN_ENTRY_STEP = 0.1
 def lane_left_line(x: np.ndarray) -> np.ndarray:
     """The left lane line of the 12 ft lane that lateral position ``x`` (ft) is in (lane 5: 46.7 ft)."""
     return np.floor((np.asarray(x) - LANE_GRID_ORIGIN_FT) / LANE_WIDTH_FT) * LANE_WIDTH_FT + LANE_GRID_ORIGIN_FT
+
+
+def lane_keeping(x: np.ndarray, vx: np.ndarray) -> np.ndarray:
+    """The lateral displacement of lane keeping, ft/frame: towards the centre of the lane the vehicle is
+    in, at most :data:`LANE_KEEP_STEP_FT`; a vehicle whose last lateral displacement ``vx`` (ft/frame)
+    carries it **away** from that centre faster than :data:`LANE_CHANGE_MIN_STEP_FT` is changing lanes
+    and keeps to the centre of the lane it is heading into (its records showed the lane change; it
+    completes it instead of turning back). Arrays of one shape, ft."""
+    x, vx = np.asarray(x, float), np.asarray(vx, float)
+    centre = lane_centre(x)
+    outward = (np.abs(vx) > LANE_CHANGE_MIN_STEP_FT) & (np.sign(vx) == np.sign(x - centre))
+    target = np.where(outward, centre + np.sign(vx) * LANE_WIDTH_FT, centre)
+    return np.clip(target - x, -LANE_KEEP_STEP_FT, LANE_KEEP_STEP_FT)
 
 
 def lane_centre(x: np.ndarray) -> np.ndarray:
