@@ -58,8 +58,9 @@ EXIT_Y_FT = 1500.0
 #: stopped in, at 2 ft/s), ft/frame.
 LANE_KEEP_STEP_FT = 0.2
 #: A vehicle moving away from its lane's centre faster than this is changing lanes
-#: (:func:`lane_keeping`), ft/frame (1 ft/s; NGSIM's lateral noise on a lane-keeping target-lane car
-#: stays below it on 98-99 % of its last records).
+#: (:func:`lane_keeping`), ft/frame (1 ft/s). Over the last second of the target-lane tracks' records,
+#: 1-3 % of those ending in the middle of lane 5 (51-53 ft) move outward faster than that, 91 % of
+#: those ending at 58-59 ft do (median +3.0 ft/s: cars leaving for the auxiliary lane).
 LANE_CHANGE_MIN_STEP_FT = 0.1
 LANE_WIDTH_FT = 12.0
 #: The lanes are 12 ft wide around lane 5's measured centre
