@@ -168,34 +168,30 @@ def _file_lead_ins(tracks: Tracks, ids: np.ndarray, idm: IDMParams, entry_y: flo
         act = np.flatnonzero(alive)
         if act.size == 0:
             continue
-        lft, reg = act[left[act]], act[~left[act]]
-        if lft.size:  # in lane 4 or changing from it: its speed there, no lane-5 bounds
-            Y[r, lft] = Y[r + 1, lft] - v_left[lft]
-            X[r, lft] = _lane_change_x(xF[lft], np.full(lft.size, r), change_start[lft], rF[lft])
-        if reg.size:
-            X[r, reg] = xF[reg]
-            cols = np.flatnonzero(rec[r] | rec[r + 1] | alive | ~np.isnan(Y[r + 1]))
-            loc = np.searchsorted(cols, reg)
-            y_next = Y[r + 1, reg]
-            y = _solve_frame(y_next - vF[reg], y_next, loc, rec[r, cols], X[r, cols], Y[r, cols], Y[r + 1, cols],
-                             L[cols], W[cols], s_star[cols], idm.min_gap_ft)
-            y = np.minimum(y, y_next)  # never backwards
-            step = y_next - y
-            # pushed back beyond what braking (forward in time) or the top speed allows: from lane 4
-            flag = may_change[reg] & ((step > step_next[reg] + brake + 1e-9) | (step > v_max + 1e-9))
-            if flag.any():
-                # the lane change takes the LANE_CHANGE_FRAMES before the first record (where the
-                # conflict is closer to the first record than that, it began before the conflict)
-                c = reg[flag]
-                left[c], v_left[c] = True, step_next[c]
-                y[flag] = y_next[flag] - step_next[c]
-                change_start[c] = rF[c] - LANE_CHANGE_FRAMES
-                for j in c:
-                    rows = np.arange(r, rF[j])
-                    X[rows, j] = _lane_change_x(np.full(rows.size, xF[j]), rows, change_start[j], rF[j])
-            y = np.maximum(y, y_next - v_max)  # never faster than the vehicle limits' top speed: no jump
-            step_next[reg] = y_next - y
-            Y[r, reg] = y
+        lft = left[act]  # in lane 4 or changing from it: its speed there, behind the lane-4 cars ahead
+        X[r, act] = np.where(lft, _lane_change_x(xF[act], np.full(act.size, r), change_start[act], rF[act]), xF[act])
+        cols = np.flatnonzero(rec[r] | rec[r + 1] | alive | ~np.isnan(Y[r + 1]))
+        loc = np.searchsorted(cols, act)
+        y_next = Y[r + 1, act]
+        y = _solve_frame(y_next - np.where(lft, v_left[act], vF[act]), y_next, loc, rec[r, cols], X[r, cols],
+                         Y[r, cols], Y[r + 1, cols], L[cols], W[cols], s_star[cols], idm.min_gap_ft)
+        y = np.minimum(y, y_next)  # never backwards
+        step = y_next - y
+        # pushed back beyond what braking (forward in time) or the top speed allows: from lane 4
+        flag = ~lft & may_change[act] & ((step > step_next[act] + brake + 1e-9) | (step > v_max + 1e-9))
+        if flag.any():
+            # the lane change takes the LANE_CHANGE_FRAMES before the first record (where the conflict
+            # is closer to the first record than that, it began before the conflict)
+            c = act[flag]
+            left[c], v_left[c] = True, step_next[c]
+            y[flag] = y_next[flag] - step_next[c]
+            change_start[c] = rF[c] - LANE_CHANGE_FRAMES
+            for j in c:
+                rows = np.arange(r, rF[j])
+                X[rows, j] = _lane_change_x(np.full(rows.size, xF[j]), rows, change_start[j], rF[j])
+        y = np.maximum(y, y_next - v_max)  # never faster than the vehicle limits' top speed: no jump
+        step_next[act] = y_next - y
+        Y[r, act] = y
         keep = Y[r, act] >= entry_y
         Y[r, act[~keep]] = np.nan
         alive[act[~keep]] = False
