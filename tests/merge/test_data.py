@@ -10,6 +10,7 @@ from safeopt.errors import DataError
 from safeopt.merge.data import (
     DEFAULT_OTHER_LENGTH_FT,
     DEFAULT_OTHER_WIDTH_FT,
+    LANE5_CENTRE_FT,
     MERGE_X_FT,
     load_merges,
     locate_data,
@@ -160,3 +161,11 @@ def test_merge_checks_its_array_shapes(merges):
     m = merges[0]
     with pytest.raises(DataError, match=r"Merge df1:\d+: back_y has shape \(3,\), expected"):
         replace(m, back_y=np.zeros(3))
+
+
+def test_lane5_centre_is_where_its_cars_drive(merges):
+    # the lane grid's centre of lane 5: the median Local_X of the yielding and of the front records
+    back = np.concatenate([m.back_x[m.back_present] for m in merges])
+    front = np.concatenate([m.front_x[m.front_present] for m in merges])
+    assert np.median(back) == pytest.approx(52.83, abs=0.01) and np.median(front) == pytest.approx(52.66, abs=0.01)
+    assert LANE5_CENTRE_FT == pytest.approx(np.median(np.concatenate([back, front])), abs=0.1)

@@ -21,11 +21,11 @@ y_F, speed v_F in ft/frame), at its first recorded lateral position:
 - a **target-lane** car whose lane-5 lead-in would have to brake beyond the vehicle limits (going
   forward in time: the bounds above pushed it back, so it would have driven faster and then braked
   harder than any car can), or drive above the top speed, **came into lane 5 from lane 4** (a lane
-  change the processed files do not record; they hold no lane-4 car): before that frame it drives in
-  lane 4, at the speed it had there, and changes lanes into lane 5 over the
-  :data:`LANE_CHANGE_FRAMES` before its first record (a half-cosine of the 12 ft, within the lateral
-  limits); it enters at the upstream edge in lane 4, never near a merging car. Such a car is a
-  constraint of the others only where its box overlaps theirs laterally, like any vehicle.
+  change the processed files do not record; they hold no lane-4 car): it changes lanes into lane 5
+  over the :data:`LANE_CHANGE_FRAMES` before its first record (a half-cosine of the 12 ft, within the
+  lateral limits) and before that drives in lane 4, from the upstream edge, at the speed it had where
+  lane 5 had no room for it, behind the lane-4 cars ahead of it (the same bounds as above); never near
+  a merging car. Like any vehicle, it bounds the others only where the boxes overlap laterally.
 
 Cars on a lead-in are solved together frame by frame (the ones ahead first), so no two lead-ins
 and no lead-in and record overlap where the bounds are feasible. Vectorised over the vehicles of a

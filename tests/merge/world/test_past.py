@@ -5,6 +5,7 @@ import pytest
 
 from safeopt.merge.data import load_merges
 from safeopt.merge.sim import simulate
+from safeopt.merge.world.entry import LEAD_IN_CLOSING_FT
 from safeopt.merge.world.idm import IDMParams
 from safeopt.merge.world.past import ENDED_DROPPED, ENDED_LEFT, lead_outs
 from safeopt.merge.world.tracks import build_tracks
@@ -75,6 +76,39 @@ def test_a_lead_out_keeps_at_least_s0_behind_a_slower_car_ahead():
     assert out.end[t2] in (ENDED_LEFT, 0) and out.end[t3] in (ENDED_LEFT, 0)
 
 
+def _squeeze(with_car_ahead: bool):
+    # car 2's rows end at frame 149 (front 796 ft, 4 ft/frame); car 4 is recorded behind it at
+    # 4.5 ft/frame (front 770 ft at frame 149) and pushes its lead-out on; car 3 ahead drives 2 ft/frame
+    ego = recorded_car("syn:1", 1, T=60, x0=80.0, y0=300.0, frame0=600)
+    gone = recorded_car("syn:2", 2, T=50, x0=52.7, y0=600.0, frame0=100)
+    behind = recorded_car("syn:4", 4, T=200, x0=52.7, y0=770.0 - 4.5 * 49, step_y=4.5, frame0=100)
+    merges = [ego, gone, behind]
+    if with_car_ahead:
+        merges.append(recorded_car("syn:3", 3, T=300, x0=52.7, y0=900.0, step_y=2.0, frame0=100))
+    tracks = build_tracks(merges)
+    out = lead_outs(tracks)
+    t = tracks.merge_track[1]
+    return out, t, out.y[out.offset[t]: out.offset[t] + out.length[t]]
+
+
+def test_a_lead_out_squeezed_between_recorded_cars_is_dropped():
+    # pushed on at 4.5 ft/frame into a car at 2 ft/frame: the recording leaves no room for it at any
+    # spacing the model keeps; it is dropped (it left the lane), never packed at s0
+    out, t, y = _squeeze(True)
+    assert out.end[t] == ENDED_DROPPED
+    f = 150 + np.arange(y.size)
+    gap = (900.0 + 2.0 * (f - 100)) - 15.0 - y
+    speed = np.diff(np.concatenate([[796.0], y]))
+    assert np.all(gap >= S0 + IDMParams().time_headway_s * 10.0 * speed - LEAD_IN_CLOSING_FT - 1e-6)
+
+
+def test_a_lead_out_pushed_with_room_ahead_drives_on():
+    out, t, y = _squeeze(False)
+    assert out.end[t] == ENDED_LEFT
+    steps = np.diff(np.concatenate([[796.0], y]))
+    assert steps.max() == pytest.approx(4.5, abs=1e-6)  # pushed on by the car behind
+
+
 def test_a_car_past_its_records_is_never_started_on_the_ego():
     # car 2's last speed carries it to (54, 1000) at frame 200, 1.5 ft beside the ego of car 1 (which
     # starts on the ramp lane line, so car 2's lead-out has no reason to yield to it)
@@ -130,7 +164,8 @@ def test_real_lead_outs_are_within_the_speed_limits_and_counted(real):
     assert out.vy[:-1].min() >= 0.0 and out.vy[:-1].max() <= vmax + 1e-9
     assert np.all(np.abs(out.vx[:-1]) <= 0.2 + 1e-9)
     ends = np.bincount(out.end, minlength=3)
-    assert ends[ENDED_LEFT] > 700 and ends[ENDED_DROPPED] < 0.2 * tracks.n
+    # 648 left, 311 dropped (139 before squeezed lead-outs were dropped too)
+    assert ends[ENDED_LEFT] > 600 and ends[ENDED_DROPPED] < 0.35 * tracks.n
     # a dropped lead-out never starts an episode's car; one that left is no drop
     t0 = np.maximum(world.track, 0)
     assert not np.any(world.start_past & (out.end[t0] == ENDED_DROPPED)
