@@ -66,15 +66,17 @@ def drive(filt, a_bc, ego_xy=(66.0, 900.0), v=4.0, lane5_car=None, max_steps=400
 
 def test_plan_reference_asks_for_the_rate_the_time_to_the_gore_leaves():
     plan = MergePlan()
-    # 12 ft to the centre of lane 5, 144.5 ft to the gore at 4 ft/frame: 36.1 frames, 16.1 after the reserve
+    # 13.3 ft to the centre of lane 5 (52.7 ft), 244.5 ft to the gore at 4 ft/frame: 61.1 frames, less
+    # the reserve
     a_bc = np.array([[-0.1, 4.0]])
-    ref, urgent, rate = plan_reference(scene_of(car(66.0, 1200.0), 5), a_bc, plan, MERGE_X_FT)
-    need = 12.0 / ((GORE_Y_FT - 1200.0) / 4.0 - plan.reserve)
+    ref, urgent, rate = plan_reference(scene_of(car(66.0, 1100.0), 5), a_bc, plan, MERGE_X_FT)
+    dx = 66.0 - plan.target_x
+    need = dx / ((GORE_Y_FT - 1100.0) / 4.0 - plan.reserve)
     assert urgent[0] and rate[0] == pytest.approx(need)
     assert ref[0] == pytest.approx([-min(plan.gain * need, plan.lateral_rate), 4.0])
     # far from the gore BC's own rate suffices: the reference is a_bc
     ref, urgent, rate = plan_reference(scene_of(car(66.0, 300.0), 5), a_bc, plan, MERGE_X_FT)
-    assert not urgent[0] and rate[0] == pytest.approx(12.0 / ((GORE_Y_FT - 300.0) / 4.0 - plan.reserve))
+    assert not urgent[0] and rate[0] == pytest.approx(dx / ((GORE_Y_FT - 300.0) / 4.0 - plan.reserve))
     assert np.array_equal(ref, a_bc)
     # in lane 5, or past the gore: nothing to plan
     for ego in (car(56.0, 1200.0), car(66.0, GORE_Y_FT + 1.0)):
@@ -99,8 +101,14 @@ def test_an_ego_that_bc_leaves_on_the_ramp_gets_across_before_the_gore():
 def test_the_plan_never_steers_into_a_present_car():
     """A target-lane car beside the ego at the ego's speed all the way to the gore: the plan asks to move
     across, the QP rows bind, and the distance never drops below d_safe. (Whether the ego then gets past
-    the car is not asserted: here it does not, docs/qp_filter.md section 9b, "What it gives up".)"""
+    the car is not asserted: here it does not, docs/qp_filter.md section 9b, "What it gives up".)
+    The defaults' plan (gain 3) asks for a lateral rate that the time-to-collision check refuses here;
+    a gentler plan is taken up and cut by the rows."""
     filt = qp_merge_filter_factory()
+    _, _, dists, outs = drive(filt, (-0.02, 4.0), ego_xy=(64.5, 900.0), lane5_car=(54.0, 0.0))
+    assert dists.min() >= filt.config.d_safe - 1e-6
+    assert not any(o.info["planned"][0] for o in outs)
+    filt = qp_merge_filter_factory(QPFilterConfig(plan=MergePlan(gain=2.0, reserve=20.0, lateral_rate=1.0)))
     merged, ys, dists, outs = drive(filt, (-0.02, 4.0), ego_xy=(64.5, 900.0), lane5_car=(54.0, 0.0))
     assert dists.min() >= filt.config.d_safe - 1e-6
     planned = [o for o in outs if o.info["planned"][0]]
