@@ -244,8 +244,9 @@ def merge_notes(config, *, n_simulated: int, n_merges: int, n_test: int, epochs:
         "human row: the recording as it is (traffic 'recorded'); its overlaps come partly from position noise and "
         "assumed sizes of the other cars; its outcome is 'merged' by construction of the data.",
         f"rule filter parameters: {dataclasses.asdict(rule)}.",
-        f"closed traffic: IDM {dataclasses.asdict(IDMParams())} (Treiber, Hennecke & Helbing 2000, Table I; "
-        "desired speed = the car's speed when it starts driving by IDM), lane keeping.",
+        "closed traffic: the ACC model (IIDM + CAH, Kesting, Treiber & Helbing 2010) "
+        f"{dataclasses.asdict(IDMParams())} (Treiber, Hennecke & Helbing 2000, Table I; the free-road "
+        "desired speed = US-101's 65 mph), lane keeping (completing a lane change the last records show).",
         "conflicts created vs appeared (the *_created columns): a conflict is 'appeared' when its vehicle "
         "came into the world already below the threshold, 'created' otherwise. fallback_steps: steps with "
         "status FALLBACK; filter_ms_per_step: filter wall time per simulated step of all merges at once.",

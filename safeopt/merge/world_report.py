@@ -41,9 +41,11 @@ def _past_line(counts: dict) -> str:
     if not any(counts.values()):
         return ""
     return (f" Vehicles whose records ended before the first state: {counts['placed']} placed on their lead-outs "
-            "(their last record moved on at its last speed with lane keeping, never closer than s0 behind the "
-            "vehicle ahead; driven by IDM from the first state, safeopt.merge.world.past), "
-            f"{counts['dropped']} left out where no admissible place was left (their lead-out was dropped) and "
+            "(their last record moved on at its last speed with lane keeping, keeping where it can s0 + v T "
+            "behind the vehicle ahead, never closer than s0; driven by the car-following model from the first "
+            "state, safeopt.merge.world.past), "
+            f"{counts['dropped']} left out where no admissible place was left or a recorded car behind "
+            "squeezed it closer than that (their lead-out was dropped) and "
             f"{counts['dropped_ego']} that would have started within 3.3 ft of the ego (vehicle-episode pairs).")
 
 

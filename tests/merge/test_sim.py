@@ -15,7 +15,13 @@ from safeopt.merge.world.entry import LEAD_IN_CLOSING_FT, lead_ins
 from safeopt.merge.world.idm import IDMParams
 from safeopt.merge.world.limits import VehicleLimits, step_bounds
 from safeopt.merge.world.tracks import build_tracks
-from safeopt.merge.world.traffic import WorldConfig, episode_world, overlapping_pairs
+from safeopt.merge.world.traffic import (
+    LANE5_RIGHT_LINE_FT,
+    LANE_WIDTH_FT,
+    WorldConfig,
+    episode_world,
+    overlapping_pairs,
+)
 from tests.support.merge_worlds import constant, recorded_car
 
 
@@ -190,17 +196,29 @@ def test_real_closed_world_lead_ins_never_overlap(real):
     merges, tracks = real
     world = episode_world(tracks, merges, WorldConfig(traffic="closed"))
     assert world.n == 280 and world.lead_len.sum() > 1000
-    stacked = 0
+    stacked = stacked_lane4 = 0
+    lane4 = LANE5_RIGHT_LINE_FT - LANE_WIDTH_FT
     for s in range(world.horizon + 1):
         pairs, on_lead_in = overlapping_pairs(world, s)
         stacked += int(on_lead_in.sum())
+        p = world.planned(s)
+        x, y, L, W, P = p["x"], p["y"], world.length, world.width, p["present"]
+        ov = ((np.abs(x[:, :, None] - x[:, None, :]) < 0.5 * (W[:, :, None] + W[:, None, :]))
+              & (y[:, :, None] - L[:, :, None] < y[:, None, :]) & (y[:, None, :] - L[:, None, :] < y[:, :, None])
+              & P[:, :, None] & P[:, None, :])
+        k = np.arange(world.k)
+        ov[:, k, k] = False
+        in4 = x < lane4
+        stacked_lane4 += int((ov & (in4[:, :, None] | in4[:, None, :])).sum()) // 2
         if s == 0:
             assert (pairs - on_lead_in).sum() <= 5  # the recording's own overlaps (replay: 5 pairs)
-    # a lead-in never moves faster than the vehicle limits' top speed (no jump); where a recorded car that
-    # came across into the lane leaves it no room, it passes through that car for the frames it needs
-    # instead of jumping behind it: 5,194 overlapping pair-states over all 280 x 651 states (measured;
-    # before the cap 0, with 1,204 lead-in steps above the top speed, up to 93 ft/frame)
-    assert stacked <= 5300
+    # a lead-in never moves faster than the vehicle limits' top speed nor, in lane 4, brakes or accelerates
+    # beyond the limits (no jump); where a recorded car leaves it no room, it passes through that car for
+    # the frames it needs instead of jumping behind it. Measured: 32,757 overlapping pair-states over all
+    # 280 x 651 states, 29,342 of them with a car in lane 4 (a car that came into lane 5 from there,
+    # before or during its lane change: nowhere near a ramp car), 3,415 without (5,194 before the lane-4
+    # entries; before the top-speed cap 0, with 1,204 lead-in steps above the top speed, up to 93 ft/frame)
+    assert stacked - stacked_lane4 <= 3600 and stacked_lane4 <= 31_000
     li = lead_ins(tracks)
     assert li.vy[:-1].max() <= VehicleLimits().max_speed * 0.1 + 1e-9
 

@@ -157,6 +157,7 @@ def _file_lead_ins(tracks: Tracks, ids: np.ndarray, idm: IDMParams, entry_y: flo
     lim = idm.limits
     v_max = np.inf if lim is None else lim.max_speed * lim.frame_s  # ft/frame
     brake = np.inf if lim is None else lim.brake * lim.frame_s ** 2  # ft/frame per frame
+    accel = np.inf if lim is None else lim.accel * lim.frame_s ** 2
     may_change = (tracks.kind[ids] == KIND_LANE5) & (xF < LANE5_CENTRE_FT + 0.5 * LANE_WIDTH_FT)
     alive, left = np.zeros(ids.size, bool), np.zeros(ids.size, bool)
     step_next, v_left = vF.copy(), vF.copy()
@@ -190,6 +191,10 @@ def _file_lead_ins(tracks: Tracks, ids: np.ndarray, idm: IDMParams, entry_y: flo
                 rows = np.arange(r, rF[j])
                 X[rows, j] = _lane_change_x(np.full(rows.size, xF[j]), rows, change_start[j], rF[j])
         y = np.maximum(y, y_next - v_max)  # never faster than the vehicle limits' top speed: no jump
+        # in lane 4 (no recorded car there) the spacing is kept only as far as the limits allow: a car
+        # there brakes and accelerates within them and never jumps (it may overlap a lane-4 car instead)
+        lo, hi = y_next - (step_next[act] + brake), y_next - np.maximum(step_next[act] - accel, 0.0)
+        y = np.where(lft, np.clip(y, lo, hi), y)
         step_next[act] = y_next - y
         Y[r, act] = y
         keep = Y[r, act] >= entry_y

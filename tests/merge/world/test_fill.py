@@ -20,6 +20,7 @@ from safeopt.merge.world.fill import (
     world_tracks,
 )
 from safeopt.merge.world.idm import IDMParams
+from safeopt.merge.world.lane5 import LANE5_X_FT
 from safeopt.merge.world.past import lead_outs
 from safeopt.merge.world.tracks import build_tracks
 from safeopt.merge.world.traffic import ENTRY_Y_FT, WorldConfig, episode_world
@@ -43,7 +44,7 @@ def _syn_merges():
 
 def _recorded_plans(tracks, source):
     """Flat (frame, x, y, length, width) of every recorded track of ``source`` where the closed world
-    plans it: its lead-in (at its first record's x), its records (linear across holes), its lead-out."""
+    plans it: its lead-in (from lane 4 where it came from there), its records (linear across holes), its lead-out."""
     lead = lead_ins(tracks, IDMParams(), ENTRY_Y_FT)
     past = lead_outs(tracks, IDMParams(), lead)
     out = []
@@ -54,7 +55,7 @@ def _recorded_plans(tracks, source):
         o, n = lead.offset[t], lead.length[t]
         q, k = past.offset[t], past.length[t]
         fr = np.concatenate([np.arange(f[0] - n, f[0]), grid, f[-1] + 1 + np.arange(k)])
-        x = np.concatenate([np.full(n, tracks.x[s][0]), np.interp(grid, f, tracks.x[s]), past.x[q:q + k]])
+        x = np.concatenate([lead.x[o:o + n], np.interp(grid, f, tracks.x[s]), past.x[q:q + k]])
         y = np.concatenate([lead.y[o:o + n], np.interp(grid, f, tracks.y[s]), past.y[q:q + k]])
         out.append(np.stack([fr, x, y, np.full(fr.size, tracks.length[t]), np.full(fr.size, tracks.width[t])]))
     return np.concatenate(out, axis=1)
@@ -71,7 +72,7 @@ def test_fill_adds_synthetic_tracks_after_the_recorded_ones(real):
     rows = slice(filled.offsets[tracks.n], None)
     same_track = np.diff(filled.track_of_record[rows]) == 0
     assert np.all(np.diff(filled.frame[rows])[same_track] == 1)  # one record per frame
-    assert np.all(filled.x[rows] == 54.0)
+    assert np.all(filled.x[rows] == LANE5_X_FT)  # lane 5's centre
 
 
 def test_no_synthetic_vehicle_overlaps_a_recorded_track_its_lead_in_or_lead_out(real):
@@ -90,7 +91,7 @@ def test_no_synthetic_vehicle_overlaps_a_recorded_track_its_lead_in_or_lead_out(
         width = int((hi - lo).max())
         j = np.minimum(lo[:, None] + np.arange(width)[None, :], pf.size - 1)
         valid = np.arange(width)[None, :] < (hi - lo)[:, None]
-        lat = np.abs(54.0 - px[j]) < 0.5 * (W + pw[j])
+        lat = np.abs(LANE5_X_FT - px[j]) < 0.5 * (W + pw[j])
         lon = (sy[:, None] - L < py[j]) & (py[j] - pl[j] < sy[:, None])
         assert not np.any(valid & lat & lon), source
         # no cut-in: for 3 s after it enters, a recorded vehicle behind it in its lane is at least s0 back
@@ -115,10 +116,11 @@ def test_synthetic_vehicles_never_overlap_each_other(real):
 
 def test_density_in_the_episodes_is_the_planned_one(real):
     """The lane-5 density of the merge region as the closed episodes realise it is the one of the
-    planned file run at the same frames (within 15 % in each file, fill off and on): an episode starts
-    every recorded car the closed world has on the road then, those past their records included.
-    (Before, it started only the cars on a lead-in or on their records: 7.7 / 9.1 / 14.7 against
-    12.1 / 14.7 / 33.3.) Measured: above the density the merge spacing implies (docs/merging.md)."""
+    planned file run at the same frames: at state 0 exactly (an episode starts every recorded car the
+    closed world has on the road then, those past their records included; before, it started only the
+    cars on a lead-in or on their records: 7.7 / 9.1 / 14.7 against 12.1 / 14.7 / 33.3), and over the
+    whole episodes within 20 % in each file, fill off and on (measured +4 / +8 / +17 %: the lane still
+    slows within an episode, most in df3, docs/merging.md "The closed lane that slowed down")."""
     merges, tracks, fill = real
     off = cached_fill(tracks, merges, "none")
     ep_off = episode_density(episode_world(tracks, merges, WorldConfig(traffic="closed")))
@@ -128,8 +130,14 @@ def test_density_in_the_episodes_is_the_planned_one(real):
     assert np.all(table.records_median < 0.5 * table.implied)  # the records alone hold a fraction of it
     for name in ("recorded", "filled"):
         ratio = table[f"episodes_{name}_mean"] / table[f"episodes_{name}_file_run_mean"] - 1.0
-        assert np.all(np.abs(ratio) <= 0.15), ratio
-    assert np.all(table.episodes_recorded_vs_implied > 0.0)  # measured +33 % to +71 %
+        assert np.all(np.abs(ratio) <= 0.20), ratio
+    first = ep_off.groupby("merge_id").frame.transform("min") == ep_off.frame
+    start = ep_off[first]
+    for source, run in off.runs.items():
+        s = start[start.file == source]
+        planned = run.count[np.clip(s.frame.to_numpy() - run.frames[0], 0, run.frames.size - 1)]
+        assert s["count"].sum() == pytest.approx(planned.sum(), rel=0.01), source
+    assert np.all(table.episodes_recorded_vs_implied > 0.0)  # measured +9 % to +14 % (+33 % to +71 % before)
     assert np.all(table.episodes_filled_median >= table.episodes_recorded_median)
     assert np.all(table.episodes_filled_mean > table.episodes_recorded_mean)
     assert (ep_on.synthetic > 0).any() and not (ep_off.synthetic > 0).any()

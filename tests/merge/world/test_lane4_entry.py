@@ -38,8 +38,8 @@ def test_a_car_first_recorded_just_behind_a_faster_one_came_from_lane_4():
     assert x[-1] == pytest.approx(C5, abs=0.05)  # the lane change ends at its first record
     steps = np.stack([vx, vy], axis=1)
     bad = limit_violations(steps[:-1], steps[1:], VehicleLimits())
-    assert not bad["lateral_speed"].any() and not bad["lateral_accel"].any() and not bad["max_speed"].any()
-    assert np.all(vy[:-LANE_CHANGE_FRAMES] == pytest.approx(4.0))  # in lane 4 at its own speed, not S's
+    assert not any(v.any() for v in bad.values())  # within every limit, lateral and longitudinal
+    assert vy[0] == pytest.approx(4.0)  # from the edge in lane 4 at its own speed, not S's 8 ft/frame
 
 
 def test_a_car_with_room_behind_a_slower_one_stays_in_lane_5():

@@ -20,36 +20,36 @@ def _row(*cars):
 
 
 def test_a_straddling_car_is_the_leader_of_the_lane5_car_behind_it():
-    # lane-5 car at its lane centre, 6 ft wide (51-57 ft); the ego 30 ft ahead straddles the lane line
-    # at 60.85 ft, 6.4 ft wide (57.65-64.05 ft): no lateral box overlap, 2.35 ft inside lane 5's strip
-    lead, gap = leaders(*_row((54.0, 100.0, 6.0), (60.85, 130.0, 6.4)))
+    # lane-5 car at its lane centre, 6 ft wide (49.7-55.7 ft); the ego 30 ft ahead straddles the lane line
+    # at 59.55 ft, 6.4 ft wide (56.35-62.75 ft): no lateral box overlap, 2.35 ft inside lane 5's strip
+    lead, gap = leaders(*_row((52.7, 100.0, 6.0), (59.55, 130.0, 6.4)))
     assert lead[0, 0] == 1 and gap[0, 0] == pytest.approx(130.0 - 15.0 - 100.0)
-    # the old rule (box overlap only) did not see it: 3.4 ft apart, boxes 6.2 ft wide together
-    assert abs(60.85 - 54.0) >= 0.5 * (6.0 + 6.4)
+    # the old rule (box overlap only) did not see it: 6.85 ft apart, boxes 6.2 ft wide together
+    assert abs(59.55 - 52.7) >= 0.5 * (6.0 + 6.4)
 
 
 def test_a_car_fully_in_the_next_lane_is_no_leader():
-    for x_next in (63.2, 66.0, 42.0, 44.9):  # boxes 60.2-66.2 / 63-69 / 39-45 / 41.9-47.9 ft: outside 48-60
-        lead, gap = leaders(*_row((54.0, 100.0, 6.0), (x_next, 130.0, 6.0)))
+    for x_next in (61.9, 64.7, 40.7, 43.6):  # boxes 58.9-64.9 / 61.7-67.7 / 37.7-43.7 / 40.6-46.6 ft: outside 46.7-58.7
+        lead, gap = leaders(*_row((52.7, 100.0, 6.0), (x_next, 130.0, 6.0)))
         assert lead[0, 0] == -1 and np.isinf(gap[0, 0]), x_next
 
 
 def test_the_intrusion_margin_separates_jitter_from_occupancy():
-    # a car 6 ft wide whose box reaches just under / just over the margin into lane 5 (right edge 60 ft)
-    inside = 60.0 + 3.0 - LANE_INTRUSION_FT
-    assert not same_lane(np.array(54.0), np.array(6.0), np.array(inside + 0.01), np.array(6.0))
-    assert same_lane(np.array(54.0), np.array(6.0), np.array(inside - 0.01), np.array(6.0))
+    # a car 6 ft wide whose box reaches just under / just over the margin into lane 5 (right edge 58.7 ft)
+    inside = 58.7 + 3.0 - LANE_INTRUSION_FT
+    assert not same_lane(np.array(52.7), np.array(6.0), np.array(inside + 0.01), np.array(6.0))
+    assert same_lane(np.array(52.7), np.array(6.0), np.array(inside - 0.01), np.array(6.0))
     # and boxes that overlap laterally are always in the same lane, whatever the lanes
-    assert same_lane(np.array(59.0), np.array(6.0), np.array(64.0), np.array(6.0))
+    assert same_lane(np.array(57.7), np.array(6.0), np.array(62.7), np.array(6.0))
 
 
 def test_the_relation_is_the_lane_of_the_follower():
-    # the straddling car's own leader: a lane-5 car ahead (its box 51-57 ft) does not occupy lane 6,
-    # the straddler's lane (its centre 60.85 is in 60-72), and the boxes are apart: no leader
-    lead, _ = leaders(*_row((60.85, 100.0, 6.4), (54.0, 130.0, 6.0)))
+    # the straddling car's own leader: a lane-5 car ahead (its box 49.7-55.7 ft) does not occupy lane 6,
+    # the straddler's lane (its centre 59.55 is in 58.7-70.7), and the boxes are apart: no leader
+    lead, _ = leaders(*_row((59.55, 100.0, 6.4), (52.7, 130.0, 6.0)))
     assert lead[0, 0] == -1
     # a car ahead in lane 6 is its leader
-    lead, _ = leaders(*_row((60.85, 100.0, 6.4), (66.0, 130.0, 6.0)))
+    lead, _ = leaders(*_row((59.55, 100.0, 6.4), (64.7, 130.0, 6.0)))
     assert lead[0, 0] == 1
 
 
@@ -59,25 +59,25 @@ def test_ego_roles_follow_the_same_relation():
         return VehicleBatch(x=a, y=np.array([y], float), vx=np.zeros((1, len(x))), vy=np.zeros((1, len(x))),
                             length=np.full((1, len(x)), 15.0), width=np.array([w], float),
                             present=np.ones((1, len(x)), bool))
-    ego = VehicleBatch(x=np.array([60.85]), y=np.array([130.0]), vx=np.zeros(1), vy=np.zeros(1),
+    ego = VehicleBatch(x=np.array([59.55]), y=np.array([130.0]), vx=np.zeros(1), vy=np.zeros(1),
                        length=np.array([15.0]), width=np.array([6.4]), present=np.ones(1, bool))
     # column 0: the lane-5 car behind (the ego occupies its lane); 1: a lane-4 car behind; 2: lane 6 ahead
-    veh = batch([54.0, 42.0, 66.0], [100.0, 110.0, 160.0], [6.0, 6.0, 6.0])
+    veh = batch([52.7, 40.7, 64.7], [100.0, 110.0, 160.0], [6.0, 6.0, 6.0])
     roles = ego_roles(ego, veh)
     assert roles["follower"][0] == 0 and roles["leader"][0] == 2
     assert roles["back"][0] == 0 and roles["front"][0] == -1
 
 
 def test_closed_world_lane5_car_yields_to_a_straddling_ego():
-    # a lane-5 car recorded as the yielding car of a ramp car that stops on the lane line (60.85 ft):
+    # a lane-5 car recorded as the yielding car of a ramp car that stops on the lane line (59.55 ft, 0.85 ft past it):
     # the lane-5 car, 40 ft behind and 2 ft/frame faster, must react to the ego and not run into it
-    m = recorded_car("syn:1", 1, T=120, x0=60.85, y0=600.0, step_y=4.0, width=6.4, back=(54.0, 545.0, 6.0))
+    m = recorded_car("syn:1", 1, T=120, x0=59.55, y0=600.0, step_y=4.0, width=6.4, back=(52.7, 545.0, 6.0))
     merges = [m]
     world = episode_world(build_tracks(merges), merges, WorldConfig(traffic="closed"))
     state = initial_state(world)
     n = world.n
     for t in range(60):
-        ego = VehicleBatch(x=np.full(n, 60.85), y=world.ego_y0 + 4.0 * t, vx=np.zeros(n), vy=np.full(n, 4.0),
+        ego = VehicleBatch(x=np.full(n, 59.55), y=world.ego_y0 + 4.0 * t, vx=np.zeros(n), vy=np.full(n, 4.0),
                            length=world.ego_length, width=world.ego_width, present=np.ones(n, bool))
         state = advance(world, t, state, ego, world.config.idm)
     col = np.flatnonzero(world.track[0] >= 0)

@@ -11,6 +11,7 @@ from safeopt.merge.world.past import ENDED_DROPPED, ENDED_LEFT, lead_outs
 from safeopt.merge.world.tracks import build_tracks
 from safeopt.merge.world.traffic import (
     EXIT_Y_FT,
+    LANE5_CENTRE_FT,
     START_CLEARANCE_FT,
     WorldConfig,
     episode_world,
@@ -42,7 +43,7 @@ def test_a_car_past_its_records_starts_where_its_last_speed_carries_it_and_is_dr
     p = world.planned(0)
     assert p["present"][0, c] and not p["in_plan"][0, c]
     np.testing.assert_allclose(p["y"][0, c], 796.0 + 4.0 * 51)
-    assert p["x"][0, c] == pytest.approx(54.0)  # 0.2 ft/frame towards the centre, 2 ft in 10 frames
+    assert p["x"][0, c] == pytest.approx(LANE5_CENTRE_FT)  # 0.2 ft/frame towards the centre: 3.3 ft in 17 frames
     assert past_start_counts(world) == {"placed": 1, "dropped": 0, "dropped_ego": 0}
     ro = simulate(world, constant(0.0, 4.0))
     assert ro.driven[0].any()  # IDM's from state 0
