@@ -148,10 +148,12 @@ def _shortest_face_first(mdp, lp1: LinearProgram, fl, *, backend, tol, tie_tol, 
     3. Its episode length must equal ``L*`` to ``tie_tol`` (relative): then no point of the optimal face
        is shorter, and the point is the tie-break's answer.
 
-    Returns ``(x, (full-LP solution, planning solution))`` or ``None`` when step 2 or 3 fails (the two-stage
-    path then runs). On the N = 100 benchmark with 16 features: 19 interior-point iterations for the
-    planning LP and 8 for the restricted one (a third of the columns), against 10 + 27 for the two stages
-    (the face LP is the slow one), 1.0 s against 2.6 s.
+    Returns ``(found, planning solution)``: ``found`` is ``(x, (full-LP solution, planning solution))``, or
+    ``None`` when step 2 or 3 fails (the two-stage path then runs, its face LP warm-started from the
+    planning solution's duals, :func:`_face_start`); the planning solution is ``None`` if no backend
+    certified it. On the N = 100 benchmark with 16 features: 19 interior-point iterations for the planning
+    LP and 8 for the restricted one (a third of the columns), against 10 + 27 for the two stages (the face
+    LP is the slow one), 1.0 s against 2.6 s.
     """
     from safeopt.errors import SolverError
     from safeopt.solvers import verified_solution
@@ -160,7 +162,7 @@ def _shortest_face_first(mdp, lp1: LinearProgram, fl, *, backend, tol, tie_tol, 
     plan = LinearProgram(np.ones(n), A_eq=fl.A_eq, b_eq=fl.b_eq)
     sol_plan = _least_length(mdp, plan, fl, backend=backend, tol=tol, what=what, options=options)
     if sol_plan is None:
-        return None
+        return None, None
     # a vertex with nearly optimal duals (policy iteration stops at a Bellman residual ~1e-10 |V|): pin only
     # what clearly exceeds their dual infeasibility, so that tied actions stay on the face
     floor = max(1e-9, 100.0 * float(np.max(-sol_plan.reduced_costs, initial=0.0)))
@@ -172,7 +174,7 @@ def _shortest_face_first(mdp, lp1: LinearProgram, fl, *, backend, tol, tie_tol, 
         sol_r = certified_solve(restricted, backend=backend, tol=tol, what=what + " (on the shortest face)",
                                 hint=_INFEASIBLE_HINT, **options)
     except SolverError:
-        return None
+        return None, sol_plan
     x = np.zeros(lp1.n)
     x[cols] = sol_r.x
     info = dict(reason=sol_r.certificate.reason, solver=f"{sol_r.solver} (shortest face first)",
@@ -186,11 +188,54 @@ def _shortest_face_first(mdp, lp1: LinearProgram, fl, *, backend, tol, tie_tol, 
         except SolverError:
             continue
     if full is None:
-        return None
+        return None, sol_plan
     length, least = float(x[:n].sum()), float(sol_plan.objective)
     if length - least > tie_tol * max(abs(least), 1.0) + face_slack(0.0, fl.b_eq, face_tol):
+        return None, sol_plan
+    return (x, (full, sol_plan)), sol_plan
+
+
+#: Bellman-residual stop (relative, :func:`~safeopt.mdp.planning.solved_policy_iteration`) of the least-length
+#: values that warm-start the face LP (:func:`_face_start`): a guess, not a certificate. N = 100 benchmark:
+#: 14, 9, 8, 7 improvements at 1e-8, 1e-5, 1e-4, 1e-3, and 10, 10, 10, 11 face-LP iterations after them
+_GUESS_RTOL = 1e-4
+
+
+def _face_start(mdp, fl, lp1: LinearProgram, first, sol_plan, *, backend, options):
+    """The warm start ``(x, y_eq)`` of the ``"shortest"`` face LP when it runs on the ``"ipm"`` backend (named,
+    or chosen by ``"auto"``), else ``None``.
+
+    ``x`` is the first LP's point (on the optimal face); the duals of the flow rows are the least-length
+    values (``sol_plan``'s, from :func:`_shortest_face_first`, or else policy iteration on unit costs,
+    stopped at a Bellman residual of :data:`_GUESS_RTOL`), those of the feature rows 0: nearly a dual-feasible
+    point of the face LP (its reduced costs are the least-length LP's) whose objective is the least length,
+    a lower bound of the face LP's optimum. On the N = 100 benchmark (16 features) the face LP then takes 15
+    interior-point iterations instead of 27 (10 with the face LP's early stop, :func:`solve_on_face`); the
+    least-length values alone, or the first LP's point alone, do not help (28 to 40 and 30 to 32 iterations:
+    docs/mdp.md). A guess only: the face LP's answer is certified as any other.
+    """
+    from threadpoolctl import threadpool_limits
+
+    from safeopt.errors import SafeoptError
+    from safeopt.mdp.planning import solved_policy_iteration
+    from safeopt.solvers import choose_backend
+    from safeopt.solvers.ipm_backend import default_threads
+
+    if not (backend == "ipm" or (backend == "auto" and choose_backend(lp1, options) == "ipm")):
         return None
-    return x, (full, sol_plan)
+    if sol_plan is not None:
+        y = sol_plan.y_eq
+    else:
+        R = np.zeros(mdp.n_states * mdp.n_actions)
+        R[fl.pairs] = -1.0
+        try:
+            with threadpool_limits(limits=default_threads(), user_api="blas"):
+                res, _ = solved_policy_iteration(mdp.with_rewards(R.reshape(mdp.n_states, mdp.n_actions)),
+                                                 stop_rtol=_GUESS_RTOL)
+        except SafeoptError:  # no warm start: the face LP starts from Mehrotra's point
+            return None
+        y = res.V[fl.flow.states]
+    return first.x, np.concatenate([y, np.zeros(lp1.m_eq - y.size)])
 
 
 def imitate_l1(
@@ -203,6 +248,7 @@ def imitate_l1(
     tol: float = DEFAULT_TOL,
     face_tol: float = 1e-6,
     tie_tol: float = 1e-4,
+    two_stage: bool = False,
     **options,
 ) -> L1Result:
     """Minimise ``||Phi^T (mu - mu_hat)||_1`` over the flow polytope (eqs. 4.9-4.10, module docstring).
@@ -234,6 +280,10 @@ def imitate_l1(
         of 4.5e-5 that no further iteration removes. Its secondary objective (the episode length or
         ``||mu - mu_hat||_1``) needs no more than 1e-4 relative accuracy, while primal feasibility of the returned
         ``mu`` is checked again by the exact evaluation of the extracted policy (``extraction_error``).
+    two_stage:
+        ``True``: skip the shortest-face-first attempt and always solve the two stages (the l1 LP, then the
+        tie-break LP on its optimal face): the path taken when the least-length face holds no l1 optimum,
+        forced for measurement and cross-checks. Both paths give a point of the optimal face of least length.
 
     Returns
     -------
@@ -266,9 +316,10 @@ def imitate_l1(
     cost = np.concatenate([np.zeros(n), np.ones(2 * k)])
     what = "imitate_l1"
     lp1 = LinearProgram(cost, A_eq=A_eq, b_eq=b_eq)
-    if tie_break == "shortest" and k < m:
-        found = _shortest_face_first(mdp, lp1, fl, backend=backend, tol=tol, tie_tol=tie_tol, face_tol=face_tol,
-                                     what=what, options=options)
+    sol_plan = None
+    if tie_break == "shortest" and k < m and not two_stage:
+        found, sol_plan = _shortest_face_first(mdp, lp1, fl, backend=backend, tol=tol, tie_tol=tie_tol,
+                                               face_tol=face_tol, what=what, options=options)
         if found is not None:
             x, sols = found
             mu = fl.to_full(x[:n])
@@ -287,7 +338,8 @@ def imitate_l1(
                   mdp=mdp)
         if tie_break == "shortest":
             c2 = np.concatenate([np.ones(n), np.zeros(2 * k)])
-            x, sol2 = solve_on_face(lp1, first.objective, fixed, x_fixed, c2, **kw, **options)
+            warm = _face_start(mdp, fl, lp1, first, sol_plan, backend=backend, options=options)
+            x, sol2 = solve_on_face(lp1, first.objective, fixed, x_fixed, c2, start=warm, **kw, **options)
             tie_obj = float(c2 @ x) / fl.scale
         else:  # closest: variables (u, v, p, q) with mu = mu_hat + u - v, 0 <= v <= mu_hat on its support
             supp = np.flatnonzero(mh > 0)

@@ -189,6 +189,7 @@ def solve_on_face(
     what: str,
     hint: str,
     mdp: MDP | None = None,
+    start: tuple[np.ndarray, np.ndarray] | None = None,
     **options,
 ) -> tuple[np.ndarray, LPSolution]:
     """The tie-break LP: minimise ``c2 . x`` over the optimal face of ``lp``; returns ``(x, solution)``.
@@ -200,6 +201,14 @@ def solve_on_face(
     unlike the bare slab it does not make the LP thin). Only if that LP fails is the slab
     ``lp.c . x <= optimum + slack`` solved over all variables; ``mdp`` is passed to its
     :func:`certified_solve` (the slab holds the first LP's optimum, so an "infeasible" verdict is judged).
+
+    On the ``"ipm"`` backend the face LP stops at ``tol / 10`` (the method's default stops at
+    ``min(tol / 10, 1e-6)``; ``tol`` is the tie-break's ``tie_tol``, 1e-4 by default) and its point is then
+    polished onto the constraints (:func:`safeopt.solvers.ipm_backend.solve`, ``polish``), so the returned
+    ``x`` is primal feasible to round-off and optimal for ``c2`` to about ``tol / 10``. ``start = (x, y_eq)``:
+    an optional warm start for it, in ``lp``'s variables ``(n,)`` and equality rows ``(m_eq,)`` (a point of the
+    face, such as the first LP's, and a guess of the tie-break's duals on those rows; the other rows start
+    at 0). Other backends ignore both.
     """
     cap = optimum + slack
     face = restrict(lp, fixed, x_fixed, c2, tight)
@@ -211,8 +220,14 @@ def solve_on_face(
     b_ub = np.append(face.b_ub, cap - float(lp.c @ xf))
     face = LinearProgram(face.c, A_eq=face.A_eq if face.m_eq else None, b_eq=face.b_eq if face.m_eq else None,
                          A_ub=A_ub, b_ub=b_ub, lb=face.lb, ub=face.ub)
-    try:
-        sol = certified_solve(face, backend=backend, tol=tol, what=what, hint=hint, **options)  # no mdp: may fall back
+    early = dict(inner_tol=tol / 10.0, polish=True)
+    on_face, on_slab = dict(early), dict(early)
+    if start is not None:
+        x0, y0 = start
+        on_face["start"] = (x0[~fixed], np.concatenate([y0, np.zeros(face.m_eq - y0.size)]), np.zeros(face.m_ub))
+        on_slab["start"] = (x0, y0, np.zeros(lp.m_ub + 1))
+    try:  # no mdp: may fall back
+        sol = certified_solve(face, backend=backend, tol=tol, what=what, hint=hint, ipm_options=on_face, **options)
     except SolverError:
         sol = None
     if sol is not None:
@@ -223,7 +238,8 @@ def solve_on_face(
     row = sp.csr_matrix(lp.c[None, :]) if lp.m_ub == 0 else sp.vstack([lp.A_ub, lp.c[None, :]], format="csr")
     slab = LinearProgram(c2, A_eq=lp.A_eq if lp.m_eq else None, b_eq=lp.b_eq if lp.m_eq else None,
                          A_ub=row, b_ub=np.append(lp.b_ub, cap), lb=lp.lb, ub=lp.ub)
-    sol = certified_solve(slab, backend=backend, tol=tol, what=what, hint=hint, mdp=mdp, **options)
+    sol = certified_solve(slab, backend=backend, tol=tol, what=what, hint=hint, mdp=mdp, ipm_options=on_slab,
+                          **options)
     return sol.x, sol
 
 

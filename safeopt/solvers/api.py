@@ -95,7 +95,7 @@ Verdict = Callable[[LinearProgram, InfeasibleError], SafeoptError]
 
 
 def solve_lp(lp: LinearProgram, *, backend: str = DEFAULT_BACKEND, tol: float = DEFAULT_TOL, what: str = "",
-             hint: str = "", verdict: Verdict | None = None, **options) -> LPSolution:
+             hint: str = "", verdict: Verdict | None = None, ipm_options: dict | None = None, **options) -> LPSolution:
     """Solve ``lp`` with ``backend`` and return it only if safeopt's own certificate verifies it.
 
     Parameters
@@ -115,6 +115,11 @@ def solve_lp(lp: LinearProgram, *, backend: str = DEFAULT_BACKEND, tol: float = 
     verdict:
         ``verdict(lp, error)`` returns the exception to raise for a backend's infeasible or unbounded
         verdict (for example one judged on the MDP's graph); default: the :class:`InfeasibleError` itself.
+    ipm_options:
+        Options for the ``"ipm"`` backend whenever it runs, named or chosen by ``"auto"`` (under ``"auto"``
+        ``options`` are Clarabel's): a warm ``start``, ``inner_tol``, ``polish``, ...
+        (:func:`safeopt.solvers.ipm_backend.solve`); the other backends ignore them. They change the
+        path, never the acceptance: the answer is certified at ``tol`` as any other.
     options:
         Passed to the backend.
 
@@ -133,15 +138,18 @@ def solve_lp(lp: LinearProgram, *, backend: str = DEFAULT_BACKEND, tol: float = 
     if not isinstance(lp, LinearProgram):
         raise ModelError(f"solve_lp needs a safeopt.solvers.LinearProgram; got {type(lp).__name__}.")
     tol = check_tol(tol)
+    warm = dict(ipm_options or {})
     if backend == DEFAULT_BACKEND and choose_backend(lp, options) == "ipm":
         try:
-            return _solve_on("ipm", lp, tol, {}, what, hint, verdict)
+            return _solve_on("ipm", lp, tol, warm, what, hint, verdict)
         except InfeasibleError:
             raise
         except SolverError as exc:  # e.g. an infeasible LP, which only Clarabel can prove
             sol = _solve_on("clarabel", lp, tol, options, what, hint, verdict)
             why = f"auto: ipm stopped ({exc.reason or exc.status.value}), clarabel answered: {sol.certificate.reason}"
             return dataclasses.replace(sol, certificate=dataclasses.replace(sol.certificate, reason=why))
+    if backend == "ipm":
+        options = {**warm, **options}
     return _solve_on("clarabel" if backend == DEFAULT_BACKEND else backend, lp, tol, options, what, hint, verdict)
 
 

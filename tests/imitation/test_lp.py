@@ -96,11 +96,9 @@ def _least_episode_length(mdp) -> float:
     return float(-(mdp.d0 @ policy_iteration(mdp.with_rewards(R)).V))
 
 
-def test_shortest_face_first_is_certified_and_agrees_with_the_two_stage_tie_break(monkeypatch):
+def test_shortest_face_first_is_certified_and_agrees_with_the_two_stage_tie_break():
     """On a 30 x 30 gridworld with 4 features the l1 optimum (0) is reached on the least-length face:
     one restricted LP, certified as an optimum of the full l1 LP, replaces the face LP."""
-    import safeopt.imitation.l1 as l1_module
-
     rng = np.random.default_rng(5)
     grid = GridWorld(30, 30)
     mdp = grid.to_mdp(grid.random_reward(rng))
@@ -114,8 +112,7 @@ def test_shortest_face_first_is_certified_and_agrees_with_the_two_stage_tie_brea
     # to the interior-point accuracy (the extracted policy's exact length, and the LP's sum(mu))
     assert fast.episode_length == pytest.approx(least, rel=1e-5)
     assert fast.tie_break_objective == pytest.approx(least, rel=1e-5)
-    monkeypatch.setattr(l1_module, "_shortest_face_first", lambda *args, **kwargs: None)
-    slow = imitate_l1(mdp, mu_hat, phi)
+    slow = imitate_l1(mdp, mu_hat, phi, two_stage=True)
     assert slow.certificates[0].backend == "ipm" and len(slow.certificates) == 2
     assert slow.l1_optimum == pytest.approx(fast.l1_optimum, abs=1e-7)
     assert slow.tie_break_objective == pytest.approx(fast.tie_break_objective, rel=1e-4)
@@ -134,7 +131,7 @@ def test_shortest_face_first_falls_back_when_that_face_cannot_match_the_features
 
     monkeypatch.setattr(l1_module, "_shortest_face_first", spy)
     res = imitate_l1(mdp, mu_hat, phi)
-    assert outcomes == [None]  # the least-length face misses the features here: two stages
+    assert len(outcomes) == 1 and outcomes[0][0] is None  # the least-length face misses the features: two stages
     assert res.certificates[0].backend == "clarabel"  # "auto" on a 10 x 10 grid: below AUTO_IPM_MIN_VARIABLES
     assert res.episode_length > _least_episode_length(mdp) * (1 + 1e-3)
 
