@@ -87,8 +87,10 @@ def _baseline_cvxpy(mdp, mu_hat, phi, features):
     return fl.to_full(np.maximum(mu.value, 0.0)), float(prob.value), time.perf_counter() - t0
 
 
-def job_imitation(N: int, features: str, backend: str) -> dict:
-    """One benchmark cell (the lead's ``lp_scaling.py`` harness runs it in a child process)."""
+def job_imitation(N: int, features: str, backend: str, two_stage: bool = False) -> dict:
+    """One benchmark cell (the lead's ``lp_scaling.py`` harness runs it in a child process); ``two_stage``:
+    the l1 LP with the two-stage ``"shortest"`` tie-break forced (``imitate_l1(..., two_stage=True)``, the
+    path taken when the least-length face holds no l1 optimum)."""
     from safeopt.imitation import distribution_matching, imitate_l1
     from safeopt.imitation.occupancy_lp import extract_policy
     from safeopt.mdp import policy_evaluation
@@ -107,29 +109,39 @@ def job_imitation(N: int, features: str, backend: str) -> dict:
     if features == "identity":
         res = distribution_matching(mdp, mu_hat, backend=backend)
     else:
-        res = imitate_l1(mdp, mu_hat, phi, backend=backend)
+        res = imitate_l1(mdp, mu_hat, phi, backend=backend, two_stage=two_stage)
     total, cpu = time.perf_counter() - t1, time.process_time() - c1
     certs = res.certificates
     tie = certs[1].wall_time if len(certs) > 1 else 0.0
+    info = " / ".join(f"{c.backend} {c.iterations} it" for c in certs)
+    if two_stage:  # the l1 LP, the face LP (warm start or not), and the rest (the warm start's guess included)
+        info = (f"l1 LP {certs[0].wall_time:.3g} s {certs[0].iterations} it; face LP {tie:.3g} s "
+                f"{certs[1].iterations} it ({certs[1].reason}); rest {total - certs[0].wall_time - tie:.3g} s")
     regret = J_exp - float(mdp.d0 @ policy_evaluation(mdp, res.policy))
     return {"build_s": build, "solve_s": sum(c.wall_time for c in certs), "total_s": total, "cpu_s": cpu,
             "first_s": total - tie, "tie_s": tie, "l1_opt": res.l1_optimum, "regret": regret,
             "episode_length": res.episode_length, "gap": max(c.gap for c in certs),
-            "iters": "+".join(str(c.iterations) for c in certs),
-            "info": " / ".join(f"{c.backend} {c.iterations} it" for c in certs)}
+            "iters": "+".join(str(c.iterations) for c in certs), "info": info}
 
 
 def jobs(backends) -> list:
     """``(name, backend, fn, extra_args)`` for ``benchmarks/lp_scaling.py`` (``fn(N, *extra_args)``): the
     imitation LPs on exactly the backends asked for (``structured`` meaning ``auto``, see
     :data:`PLANNING_TO_IMITATION`; names the imitation LPs do not take are skipped). The cvxpy baseline runs
-    only when ``cvxpy`` is asked for."""
+    only when ``cvxpy`` is asked for. With ``random16`` on ``auto`` or ``ipm`` comes the two-stage tie-break
+    forced (:data:`TWO_STAGE_JOB`), issue 18's fallback."""
     wanted = []
     for b in backends:
         b = PLANNING_TO_IMITATION.get(b, b)
         if b in BACKENDS and b not in wanted:
             wanted.append(b)
-    return [(f"imitation l1 ({f})", b, job_imitation, (f, b)) for f in FEATURES for b in wanted]
+    out = [(f"imitation l1 ({f})", b, job_imitation, (f, b)) for f in FEATURES for b in wanted]
+    out += [(TWO_STAGE_JOB, b, job_imitation, ("random16", b, True)) for b in wanted if b in ("auto", "ipm")]
+    return out
+
+
+#: the job name of the two-stage tie-break forced (16 random features), in ``benchmarks/lp_scaling.py``'s table
+TWO_STAGE_JOB = "imitation l1 (random16), two-stage tie-break"
 
 
 def _run(fn, args, timeout):

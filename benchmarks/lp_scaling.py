@@ -21,10 +21,14 @@ Columns, all measured in the same run:
 
 The imitation LPs (identity and 16 random features) are added from ``benchmarks/imitation_lps.py`` on
 exactly the backends asked for (``structured`` runs the imitation LPs' ``auto`` path, ``ipm`` every LP on
-the IPM, ``cvxpy`` the textbook baseline under ``--baseline-timeout``). ``--threads`` runs every ipm/auto
+the IPM, ``cvxpy`` the textbook baseline under ``--baseline-timeout``). With ``random16`` on ``structured``
+or ``ipm`` a row ``imitation l1 (random16), two-stage tie-break`` times issue 18's fallback: the same LP
+with the two-stage tie-break forced (the l1 LP, then the face LP; ``info`` gives each stage's seconds and
+iterations, and whether the face LP was warm-started). ``--threads`` runs every ipm/auto
 job once per BLAS thread count (``$SAFEOPT_IPM_THREADS``); the load average is printed before and after
 the table. The last two tables: the fitted exponent ``b`` of ``time ~ S^b`` per job, and issue 18's goals
-(N = 300: each LP <= 20 s; N = 500: <= 90 s and <= 4 GB) against this run.
+(N = 300: each LP <= 20 s; N = 500: <= 90 s and <= 4 GB; the fallback two-stage tie-break at N = 100:
+<= 2 s) against this run.
 """
 
 from __future__ import annotations
@@ -196,6 +200,10 @@ def fitted_exponents(rows) -> str:
 #: issue 18's goals: N -> (seconds per LP, peak MB); the LPs: the planning LP and the 16-feature imitation LP
 GOALS = {300: (20.0, None), 500: (90.0, 4096.0)}
 GOAL_JOBS = ("dual LP (SSP planning)", "imitation l1 (random16)")
+#: issue 18's goal for the fallback two-stage tie-break (the 16-feature imitation LP with the two-stage path
+#: forced, ``imitation_lps.TWO_STAGE_JOB``): N -> seconds for the whole call
+FALLBACK_GOALS = {100: 2.0}
+FALLBACK_JOB = "imitation l1 (random16), two-stage tie-break"
 
 
 def goal_lines(rows) -> str:
@@ -204,9 +212,12 @@ def goal_lines(rows) -> str:
     lines = ["| N | LP | backend | goal | total_s | cpu_s | peak_MB | gap | met (wall, this run) |",
              "|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
-        if r["N"] not in GOALS or r["job"] not in GOAL_JOBS:
+        if r["job"] == FALLBACK_JOB and r["N"] in FALLBACK_GOALS:
+            secs, mb = FALLBACK_GOALS[r["N"]], None
+        elif r["N"] in GOALS and r["job"] in GOAL_JOBS:
+            secs, mb = GOALS[r["N"]]
+        else:
             continue
-        secs, mb = GOALS[r["N"]]
         goal = f"<= {secs:g} s" + (f", <= {mb:g} MB" if mb else "")
         ok = r["status"] == "ok" and r["total_s"] <= secs and (mb is None or r["peak_MB"] <= mb)
         met = "yes" if ok else ("no" if r["status"] == "ok" else r["status"])

@@ -40,6 +40,7 @@ the two-stage path runs. Both give a point of the optimal face of least length (
 
 from __future__ import annotations
 
+import functools
 import time
 
 import numpy as np
@@ -68,6 +69,19 @@ _INFEASIBLE_HINT = (
     "Either the flow polytope is empty (safeopt.mdp.doomed_start_states names the states of d0 from which "
     "no policy terminates) or the backend failed numerically."
 )
+
+
+def _pinned(fn):
+    """``fn`` run with the BLAS threads pinned (:func:`safeopt.solvers.ipm_backend.pinned_blas`): between its
+    LPs it takes vector products of ``10^4`` to ``10^6`` entries (faces, certificates, the policy's
+    evaluation), each of which would otherwise wake a spinning second OpenBLAS thread."""
+    @functools.wraps(fn)
+    def pinned(*args, **kwargs):
+        from safeopt.solvers.ipm_backend import pinned_blas
+
+        with pinned_blas():
+            return fn(*args, **kwargs)
+    return pinned
 
 
 def inner_maximiser(beta, *, fallback=None, rtol: float = 1e-9) -> np.ndarray:
@@ -214,12 +228,9 @@ def _face_start(mdp, fl, lp1: LinearProgram, first, sol_plan, *, backend, option
     least-length values alone, or the first LP's point alone, do not help (28 to 40 and 30 to 32 iterations:
     docs/mdp.md). A guess only: the face LP's answer is certified as any other.
     """
-    from threadpoolctl import threadpool_limits
-
     from safeopt.errors import SafeoptError
     from safeopt.mdp.planning import solved_policy_iteration
     from safeopt.solvers import choose_backend
-    from safeopt.solvers.ipm_backend import default_threads
 
     if not (backend == "ipm" or (backend == "auto" and choose_backend(lp1, options) == "ipm")):
         return None
@@ -228,16 +239,16 @@ def _face_start(mdp, fl, lp1: LinearProgram, first, sol_plan, *, backend, option
     else:
         R = np.zeros(mdp.n_states * mdp.n_actions)
         R[fl.pairs] = -1.0
-        try:
-            with threadpool_limits(limits=default_threads(), user_api="blas"):
-                res, _ = solved_policy_iteration(mdp.with_rewards(R.reshape(mdp.n_states, mdp.n_actions)),
-                                                 stop_rtol=_GUESS_RTOL)
+        try:  # (the BLAS threads are pinned by imitate_l1)
+            res, _ = solved_policy_iteration(mdp.with_rewards(R.reshape(mdp.n_states, mdp.n_actions)),
+                                             stop_rtol=_GUESS_RTOL)
         except SafeoptError:  # no warm start: the face LP starts from Mehrotra's point
             return None
         y = res.V[fl.flow.states]
     return first.x, np.concatenate([y, np.zeros(lp1.m_eq - y.size)])
 
 
+@_pinned
 def imitate_l1(
     mdp: MDP,
     demos,
@@ -367,6 +378,7 @@ def imitate_l1(
                    y_feat=y_feat, tie_break=tie_break, tie_obj=tie_obj, scale=fl.scale, t0=t0)
 
 
+@_pinned
 def distribution_matching(
     mdp: MDP,
     demos,

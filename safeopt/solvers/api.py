@@ -138,7 +138,12 @@ def solve_lp(lp: LinearProgram, *, backend: str = DEFAULT_BACKEND, tol: float = 
     if not isinstance(lp, LinearProgram):
         raise ModelError(f"solve_lp needs a safeopt.solvers.LinearProgram; got {type(lp).__name__}.")
     tol = check_tol(tol)
-    warm = dict(ipm_options or {})
+    with ipm_backend.pinned_blas():  # the certificate's products too (ipm_backend.pinned_blas)
+        return _solve_lp(lp, backend, tol, what, hint, verdict, dict(ipm_options or {}), options)
+
+
+def _solve_lp(lp, backend, tol, what, hint, verdict, warm, options) -> LPSolution:
+    """:func:`solve_lp` after its arguments are checked."""
     if backend == DEFAULT_BACKEND and choose_backend(lp, options) == "ipm":
         try:
             return _solve_on("ipm", lp, tol, warm, what, hint, verdict)

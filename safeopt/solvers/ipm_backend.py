@@ -39,7 +39,7 @@ from safeopt.solvers.lp import LinearProgram, LPSolution
 from safeopt.solvers.normal_equations import NormalEquations
 from safeopt.solvers.status import Status
 
-__all__ = ["solve", "solve_standard_lp", "NAME", "THREADS_ENV", "default_threads", "STATUS_MAP"]
+__all__ = ["solve", "solve_standard_lp", "NAME", "THREADS_ENV", "default_threads", "pinned_blas", "STATUS_MAP"]
 
 NAME = "ipm"
 
@@ -79,6 +79,14 @@ def default_threads() -> int:
         raise SolverError(f"${THREADS_ENV} must be an integer >= 1 (BLAS threads of the 'ipm' backend); "
                           f"got {raw!r}.", solver=NAME, status=Status.UNSUPPORTED, reason="bad option")
     return n
+
+
+def pinned_blas():
+    """A context that pins the BLAS threads to :func:`default_threads` (threadpoolctl), for the callers around
+    the method: a vector product of 10^4 entries or more outside a pinned region wakes OpenBLAS's second
+    thread, which then spins on the core for about 0.1 s (the N = 100 two-stage imitation LP: 2.45 s against
+    2.14 s CPU, unpinned against pinned as a whole, same run, load 3.6)."""
+    return threadpool_limits(limits=default_threads(), user_api="blas")
 
 
 def _max_step(v: np.ndarray, dv: np.ndarray) -> float:

@@ -329,3 +329,31 @@ def test_ipm_dense_feature_rows_path():
     c = imitate_l1(mdp, mu_hat, phi, backend="clarabel", tie_break="none")
     assert a.certificates[0].backend == "ipm"
     assert a.l1_optimum == pytest.approx(c.l1_optimum, rel=1e-6, abs=1e-8)
+
+
+def test_the_warm_started_face_lp_agrees_with_the_cold_one_and_two_other_backends(monkeypatch):
+    """The two-stage ``"shortest"`` tie-break on the ipm: its face LP warm-started from the first LP's point
+    and the least-length values (reason ``... (warm start)``), certified, and the same answer as without
+    the warm start and as Clarabel and HiGHS (20 x 20 gridworld, 16 features, l1 optimum 0)."""
+    import safeopt.imitation.l1 as l1_module
+
+    rng = np.random.default_rng(5)
+    grid = GridWorld(20, 20)
+    mdp = grid.to_mdp(grid.random_reward(rng))
+    mu_hat = empirical_occupancy(mdp, sample_trajectories(mdp, value_iteration(mdp).policy, 50, rng=rng))
+    phi = random_features(rng, mdp, 16)
+    warm = imitate_l1(mdp, mu_hat, phi, two_stage=True, backend="ipm")
+    assert [c.reason for c in warm.certificates] == ["optimal", "optimal (warm start)"]
+    assert all(c.accepted() for c in warm.certificates)
+    assert warm.certificates[1].primal_residual <= 1e-12  # polished onto the constraints
+    others = [imitate_l1(mdp, mu_hat, phi, two_stage=True, backend=b) for b in ("clarabel", "highs")]
+    monkeypatch.setattr(l1_module, "_face_start", lambda *args, **kwargs: None)
+    cold = imitate_l1(mdp, mu_hat, phi, two_stage=True, backend="ipm")
+    assert cold.certificates[1].reason == "optimal"
+    for ref in (cold, *others):
+        assert warm.l1_optimum == pytest.approx(ref.l1_optimum, abs=1e-9)
+        assert warm.tie_break_objective == pytest.approx(ref.tie_break_objective, rel=1e-5)
+        assert warm.episode_length == pytest.approx(ref.episode_length, rel=1e-5)
+        assert warm.value(mdp) == pytest.approx(ref.value(mdp), rel=1e-3)
+    # the occupancy itself: the tie-break's optimum is nearly unique here (Clarabel and HiGHS: 3e-9 apart)
+    assert np.abs(warm.mu - others[0].mu).sum() <= 1e-3 * others[0].mu.sum()
