@@ -236,6 +236,8 @@ def main(argv=None) -> int:
                     help="seconds per cvxpy job (default: --timeout)")
     ap.add_argument("--no-imitation", action="store_true", help="skip the imitation-LP rows")
     ap.add_argument("--no-vi", action="store_true", help="skip value iteration (slow at N >= 300; no x_VI)")
+    ap.add_argument("--no-fallback", action="store_true",
+                    help="skip the fallback two-stage tie-break rows (imitation l1 (random16), two-stage tie-break)")
     ap.add_argument("--features", nargs="+", default=["identity", "random16"], help="imitation LPs to run")
     ap.add_argument("--threads", type=int, nargs="+", default=[1],
                     help="BLAS thread counts for the ipm/auto jobs (default 1)")
@@ -259,7 +261,8 @@ def main(argv=None) -> int:
             imitation_lps = None
         if imitation_lps is not None and hasattr(imitation_lps, "jobs"):
             imitation_jobs = [j for j in imitation_lps.jobs(args.backends)
-                              if any(f"({f})" in j[0] for f in args.features)]
+                              if any(f"({f})" in j[0] for f in args.features)
+                              and not (args.no_fallback and j[0] == FALLBACK_JOB)]
 
     rows = []
     for N in args.sizes:
