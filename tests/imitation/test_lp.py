@@ -357,3 +357,31 @@ def test_the_warm_started_face_lp_agrees_with_the_cold_one_and_two_other_backend
         assert warm.value(mdp) == pytest.approx(ref.value(mdp), rel=1e-3)
     # the occupancy itself: the tie-break's optimum is nearly unique here (Clarabel and HiGHS: 3e-9 apart)
     assert np.abs(warm.mu - others[0].mu).sum() <= 1e-3 * others[0].mu.sum()
+
+
+def test_the_face_start_is_built_only_for_the_ipm_and_reuses_the_least_length_solution(degenerate_gridworld,
+                                                                                        monkeypatch):
+    """No guess is computed for a backend that cannot use it; the failed shortest-face-first attempt's
+    least-length solution is the guess (no second policy iteration); and the guess is dual feasible for the
+    face LP (its reduced costs are the least-length LP's)."""
+    import safeopt.imitation.l1 as l1_module
+    import safeopt.mdp.planning as planning
+
+    mdp, _, mu_hat, phi = degenerate_gridworld
+    seen = []
+    original = l1_module._face_start
+    monkeypatch.setattr(l1_module, "_face_start", lambda *a, **k: seen.append(original(*a, **k)) or seen[-1])
+    imitate_l1(mdp, mu_hat, phi, backend="clarabel", two_stage=True)
+    assert seen == [None]
+    calls = []
+    real = planning.solved_policy_iteration
+    monkeypatch.setattr(planning, "solved_policy_iteration", lambda *a, **k: calls.append(1) or real(*a, **k))
+    res = imitate_l1(mdp, mu_hat, phi, backend="ipm")  # shortest face first fails here (previous tests)
+    x, y = seen[-1]
+    assert res.certificates[1].reason.endswith("(warm start)") and res.certificates[0].accepted()
+    assert calls == []  # the ipm solved the least-length LP in the attempt; its duals were reused
+    fl = l1_module.scaled_flow(mdp)
+    reduced = 1.0 + fl.A_eq.T @ y[: fl.A_eq.shape[0]]
+    assert reduced.min() >= -1e-7 and x.shape == (fl.n + 2 * phi.shape[-1],)
+    imitate_l1(mdp, mu_hat, phi, backend="ipm", two_stage=True)  # no attempt: policy iteration gives the guess
+    assert len(calls) == 1 and seen[-1] is not None
