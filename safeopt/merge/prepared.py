@@ -24,7 +24,7 @@ from safeopt.merge.sim import SimConfig, simulate
 from safeopt.merge.world.tracks import Tracks, build_tracks
 from safeopt.merge.world.traffic import TRAFFIC_MODES, EpisodeWorld, WorldConfig, episode_world
 
-__all__ = ["PreparedWorlds", "PolicyRuns", "prepare_worlds", "rebuild_worlds", "run_policies"]
+__all__ = ["PreparedWorlds", "PolicyRuns", "prepare_worlds", "rebuild_worlds", "only_traffic", "run_policies"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -97,6 +97,15 @@ def rebuild_worlds(prepared: PreparedWorlds, merges: Sequence[Merge], world: Wor
     return PreparedWorlds(tracks=prepared.tracks, merge_ids=prepared.merge_ids, world=world,
                           worlds=_worlds(prepared.tracks, merges, _index(merges, prepared.merge_ids),
                                          prepared.traffics, world))
+
+
+def only_traffic(prepared: PreparedWorlds, traffic: str) -> PreparedWorlds:
+    """``prepared`` with the world of one traffic mode only (the same arrays, not copied), so that a
+    run of one mode (a sweep's task) rebuilds and simulates that mode alone."""
+    if traffic not in prepared.worlds:
+        raise ModelError(f"traffic {traffic!r} is not among the prepared modes {', '.join(prepared.worlds)}; "
+                         "prepare the worlds with it")
+    return replace(prepared, worlds={traffic: prepared.worlds[traffic]})
 
 
 def run_policies(prepared: PreparedWorlds, policy: Callable, *, filters: Mapping[str, SafetyFilter],

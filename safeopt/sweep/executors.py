@@ -7,6 +7,11 @@ depends only on its task and the context, so every executor gives the same resul
 one thread for BLAS, OpenMP and torch (:func:`pin_threads`): with as many workers as cores, a
 library's own threads would only contend with the other workers. A worker pays its one-time costs
 (imports, compiled kernels) when it starts (:func:`warm_up`), not in its first task.
+
+An executor can be started before its first ``map`` (``start()``, or ``with executor:``) and then serves
+several maps until ``close()``: ``safeopt sweep`` starts Ray's actors first, so that their start (the
+interpreter, imports) runs while the driver reads the data and trains BC, and runs the held-out report
+on the same actors as the trials. Without ``start()`` a ``map`` starts the executor and closes it after.
 """
 
 from __future__ import annotations
@@ -18,12 +23,28 @@ from pathlib import Path
 from safeopt.errors import ModelError
 
 __all__ = ["SerialExecutor", "ProcessExecutor", "RayExecutor", "TrialWorker", "make_executor", "pin_threads",
-           "start_local_ray", "warm_up", "EXECUTORS", "THREAD_VARS"]
+           "preload", "start_local_ray", "warm_up", "EXECUTORS", "THREAD_VARS"]
 
 EXECUTORS = ("serial", "process", "ray")
 
 
-class SerialExecutor:
+class _Lifecycle:
+    """``start()`` / ``close()`` (both idempotent) and ``with executor:``; neither does anything here."""
+
+    def start(self):
+        return self
+
+    def close(self) -> None:
+        return None
+
+    def __enter__(self):
+        return self.start()
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+class SerialExecutor(_Lifecycle):
     """One trial after the other, in this process."""
 
     workers = 1
@@ -41,13 +62,17 @@ _CONTEXT = None
 _LIMITS = None
 
 
-def pin_threads() -> None:
+def pin_threads(cpu: int | None = None) -> None:
     """One thread per worker for BLAS/OpenMP (threadpoolctl, for libraries already loaded, and the
     environment, for those loaded later) and torch: a worker is one CPU's share, and a trial's
-    products are small (n x 64), so more threads only contend with the other workers for the cores."""
+    products are small (n x 64), so more threads only contend with the other workers for the cores.
+    ``cpu``: also bind this process to that CPU (modulo the CPUs it may use; Linux only, else ignored)."""
     global _LIMITS
     import os
 
+    if cpu is not None and hasattr(os, "sched_setaffinity"):
+        allowed = sorted(os.sched_getaffinity(0))
+        os.sched_setaffinity(0, {allowed[cpu % len(allowed)]})
     for name in THREAD_VARS:
         os.environ[name] = "1"
     from threadpoolctl import threadpool_limits
@@ -65,6 +90,17 @@ def warm_up(context) -> None:
         warm()
 
 
+def preload() -> None:
+    """Import what every trial uses (the simulator, the filters, the metrics, pandas), so that a worker
+    started before its context pays the imports while it waits, not when the context arrives."""
+    import pandas  # noqa: F401
+
+    import safeopt.merge.filters.registry  # noqa: F401
+    import safeopt.merge.metrics  # noqa: F401
+    import safeopt.merge.sim  # noqa: F401
+    import safeopt.sweep.space  # noqa: F401
+
+
 def _init(context) -> None:
     global _CONTEXT
     pin_threads()
@@ -76,9 +112,10 @@ def _call(fn, task):
     return fn(_CONTEXT, task)
 
 
-class ProcessExecutor:
-    """A local pool of ``workers`` processes, one thread each; the context is sent to each once (with
-    the fork start method, the default on Linux, it is inherited, not copied)."""
+class ProcessExecutor(_Lifecycle):
+    """A local pool of ``workers`` processes, one thread each, per ``map``; the context is sent to each
+    once (with the fork start method, the default on Linux, it is inherited, not copied, and so are the
+    parent's imports: a forked worker starts in milliseconds, so the pool is not kept between maps)."""
 
     def __init__(self, workers: int) -> None:
         self.workers = workers
@@ -100,11 +137,16 @@ class ProcessExecutor:
 
 
 class TrialWorker:
-    """A Ray actor's state: the context, fetched from the object store and unpickled once per worker
-    process (not once per task), and one thread for the numerical libraries."""
+    """A Ray actor's state: one thread for the numerical libraries (``cpu``: bound to that CPU too), the
+    imports every trial needs (paid at the actor's start, :func:`preload`) and the context, fetched from
+    the object store and unpickled once per worker process and map (not once per task)."""
 
-    def __init__(self, context) -> None:
-        pin_threads()
+    def __init__(self, cpu: int | None = None) -> None:
+        pin_threads(cpu)
+        preload()
+        self.context = None
+
+    def load(self, context) -> None:
         warm_up(context)
         self.context = context
 
@@ -123,30 +165,58 @@ def start_local_ray(cpus: int | None = None) -> None:
     ray.init(num_cpus=cpus, include_dashboard=False, log_to_driver=False, runtime_env={"env_vars": env})
 
 
-class RayExecutor:
+class RayExecutor(_Lifecycle):
     """Trials on Ray: ``workers`` actors (default: the cluster's CPUs), one CPU each, that hold the
-    context (put once into the object store) and run one trial after the other. ``address`` None: a
-    local Ray with ``workers`` CPUs (started here, shut down after); else the address of an existing
-    cluster (``ray://host:10001`` or ``auto``), whose nodes must have safeopt installed."""
+    context (put once per map into the object store) and run one task after the other, the next sent as
+    one finishes. ``address`` None: a local Ray with ``workers`` CPUs (started here, shut down on
+    ``close``); else the address of an existing cluster (``ray://host:10001`` or ``auto``), whose nodes
+    must have safeopt installed. ``pin_cpus``: bind actor i to CPU i (a local Ray on an otherwise idle
+    machine; off by default, as a bound worker cannot move off a core that another job is using)."""
 
-    def __init__(self, workers: int | None = None, address: str | None = None) -> None:
+    def __init__(self, workers: int | None = None, address: str | None = None, *, pin_cpus: bool = False) -> None:
         try:
             import ray  # noqa: F401
         except ImportError as exc:
             raise ModelError("--executor ray needs Ray: pip install 'safeopt-il[ray]' (or -e '.[ray]' in a "
                              "checkout)") from exc
-        self.workers, self.address = workers, address
+        self.workers, self.address, self.pin_cpus = workers, address, pin_cpus
+        self._actors, self._started_ray, self._loaded = [], False, None
 
-    def _start(self) -> bool:
+    def start(self):
+        """Start Ray (unless it is running) and the actors; returns at once, while the actors start."""
         import ray
 
-        if ray.is_initialized():
-            return False
-        if self.address is None:
-            start_local_ray(self.workers)
-        else:
-            ray.init(address=self.address, log_to_driver=False)
-        return True
+        if self._actors:
+            return self
+        if not ray.is_initialized():
+            if self.address is None:
+                start_local_ray(self.workers)
+            else:
+                ray.init(address=self.address, log_to_driver=False)
+            self._started_ray = True
+        n = self.workers or max(int(ray.cluster_resources().get("CPU", 1)), 1)
+        worker = ray.remote(num_cpus=1)(TrialWorker)
+        self._actors = [worker.remote(i if self.pin_cpus else None) for i in range(n)]
+        return self
+
+    def close(self) -> None:
+        """Stop the actors (the tasks not finished are dropped) and the Ray this executor started."""
+        import ray
+
+        for actor in self._actors:
+            ray.kill(actor)
+        self._actors, self._loaded = [], None
+        if self._started_ray:
+            ray.shutdown()
+            self._started_ray = False
+
+    def _load(self, context) -> None:
+        import ray
+
+        if self._loaded is not context:  # the same context object: the actors hold it already
+            ref = ray.put(context)
+            ray.get([a.load.remote(ref) for a in self._actors])
+            self._loaded = context
 
     def map(self, fn, context, tasks) -> Iterator:
         import ray
@@ -154,26 +224,26 @@ class RayExecutor:
         queue = list(tasks)
         if not queue:
             return
-        started = self._start()
-        actors, running = [], {}
+        auto = not self._actors
+        self.start()
         try:
-            n = self.workers or max(int(ray.cluster_resources().get("CPU", 1)), 1)
-            ctx, fn_ref = ray.put(context), ray.put(fn)
-            actors = [ray.remote(num_cpus=1)(TrialWorker).remote(ctx) for _ in range(min(n, len(queue)))]
-            for actor in actors:
+            self._load(context)
+            fn_ref, running = ray.put(fn), {}
+            for actor in self._actors[: len(queue)]:
                 running[actor.run.remote(fn_ref, queue.pop(0))] = actor
             while running:
                 (ready,), _ = ray.wait(list(running), num_returns=1)
                 actor = running.pop(ready)
                 result = ray.get(ready)
-                if queue:  # the next trial starts before this one is stored
+                if queue:  # the next task starts before this one is stored
                     running[actor.run.remote(fn_ref, queue.pop(0))] = actor
                 yield result
+        except BaseException:  # an error or Ctrl-C: the tasks not finished are dropped with the actors
+            self.close()
+            raise
         finally:
-            for actor in actors:  # after an error or Ctrl-C too: the trials not finished are dropped
-                ray.kill(actor)
-            if started:
-                ray.shutdown()
+            if auto:
+                self.close()
 
 
 def make_executor(name: str, *, workers: int | None = None, address: str | None = None):

@@ -6,7 +6,9 @@ trial: the merges, the tracks and the world of each traffic mode over the select
 the test merges (:func:`~safeopt.merge.prepared.prepare_worlds`), and the policy (BC, trained once).
 A trial then runs only the filtered policy (:func:`~safeopt.merge.prepared.run_policies`): not the
 human or the unfiltered rows, and the worlds are rebuilt (from the shared tracks) only for a trial
-that sets ``world.*`` keys.
+that sets ``world.*`` keys. An executor runs a trial as one task per traffic mode (:class:`Part`,
+:func:`run_part`); the driver joins them (:func:`trial_result`), so a trial's row is the same however
+its parts ran.
 """
 
 from __future__ import annotations
@@ -21,7 +23,8 @@ import pandas as pd
 
 from safeopt.merge.prepared import PreparedWorlds
 
-__all__ = ["TrialContext", "make_context", "run_trial", "run_sweep", "evaluate", "evaluate_unfiltered", "Progress"]
+__all__ = ["TrialContext", "Part", "make_context", "run_part", "parts_of", "trial_result", "test_result", "run_trial",
+           "run_sweep", "evaluate", "evaluate_unfiltered", "Progress"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -92,46 +95,97 @@ def _metrics(episodes: pd.DataFrame, subsets: dict) -> dict:
     return {f"{r.subset}.{r.traffic}.{m}": getattr(r, m) for r in summary.itertuples() for m in METRICS}
 
 
-def _run(context: TrialContext, overrides: dict, prepared: PreparedWorlds, subsets: dict,
-         policy: Callable | None = None, *, filtered: bool = True) -> tuple[dict, pd.DataFrame]:
-    """Metrics (per subset and traffic mode) and episodes of the policy + the filter of ``overrides``
-    (or of the policy alone, ``filtered=False``) in the worlds of ``prepared``."""
+@dataclass(frozen=True)
+class Part:
+    """One task of an executor: one configuration (``overrides``; ``filtered=False``: the policy alone) in one
+    ``traffic`` mode over the selection merges (``test=False``) or the held-out test merges, with ``policy``
+    (None: the context's). ``key`` names what the part belongs to (a trial number, or a held-out run)."""
+
+    key: object
+    overrides: dict
+    traffic: str
+    test: bool = False
+    policy: Callable | None = None
+    filtered: bool = True
+
+
+def run_part(context: TrialContext, part: Part) -> tuple[Part, pd.DataFrame, float, float]:
+    """``(part, episodes, wall s, CPU s)`` of one part: the policy + the filter of ``part.overrides`` (or
+    the policy alone) in the world of ``part.traffic`` (rebuilt from the shared tracks only for ``world.*``
+    keys). ``part.policy`` is dropped from the returned part (it is the caller's)."""
+    from dataclasses import replace
+
     from safeopt.merge.metrics import episode_metrics
-    from safeopt.merge.prepared import rebuild_worlds, run_policies
+    from safeopt.merge.prepared import only_traffic, rebuild_worlds, run_policies
     from safeopt.sweep.space import build
 
-    flt, sim, world = build(context.filter, overrides)
-    prepared = rebuild_worlds(prepared, context.merges, world)
-    runs = run_policies(prepared, context.policy if policy is None else policy, sim=sim, unfiltered=not filtered,
-                        filters={context.filter: flt} if filtered else {})
-    episodes = pd.concat([episode_metrics(r) for r in runs.rollouts.values()], ignore_index=True)
-    return _metrics(episodes, subsets), episodes
-
-
-def run_trial(context: TrialContext, task: tuple[int, dict]) -> tuple[int, dict, pd.DataFrame]:
-    """``(trial, row, episodes)`` of ``task = (trial, overrides)`` on the selection merges; ``row``: the
-    metrics per subset ("train", and "fold<i>" with k-fold) and traffic mode, the wall time ``wall_s``
-    and the CPU time ``cpu_s`` of this process (s)."""
-    trial, overrides = task
     start, cpu = time.perf_counter(), time.process_time()
+    flt, sim, world = build(context.filter, part.overrides)
+    prepared = only_traffic(context.test if part.test else context.selection, part.traffic)
+    prepared = rebuild_worlds(prepared, context.merges, world)
+    policy = context.policy if part.policy is None else part.policy
+    runs = run_policies(prepared, policy, sim=sim, unfiltered=not part.filtered,
+                        filters={context.filter: flt} if part.filtered else {})
+    (rollout,) = runs.rollouts.values()
+    episodes = episode_metrics(rollout)
+    return replace(part, policy=None), episodes, time.perf_counter() - start, time.process_time() - cpu
+
+
+def parts_of(key, overrides: dict, traffic: Sequence[str], **kw) -> list[Part]:
+    """The parts of one configuration, one per traffic mode: the closed mode first (its runs are the
+    longer ones, so a queue of parts ends on shorter ones)."""
+    return [Part(key, overrides, t, **kw) for t in sorted(traffic, key=lambda t: t != "closed")]
+
+
+def _joined(context: TrialContext, results: list) -> tuple[pd.DataFrame, float, float]:
+    """The episodes of one configuration's parts in the context's traffic order, and their wall and CPU s."""
+    by = {part.traffic: (episodes, wall, cpu) for part, episodes, wall, cpu in results}
+    episodes = pd.concat([by[t][0] for t in context.traffic if t in by], ignore_index=True)
+    return episodes, sum(v[1] for v in by.values()), sum(v[2] for v in by.values())
+
+
+def _subsets(context: TrialContext) -> dict:
     subsets = {"train": list(context.train_ids)}
     if len(context.folds) > 1:
         subsets.update({f"fold{i}": list(f) for i, f in enumerate(context.folds)})
-    metrics, episodes = _run(context, overrides, context.selection, subsets)
+    return subsets
+
+
+def trial_result(context: TrialContext, trial: int, results: list) -> tuple[int, dict, pd.DataFrame]:
+    """``(trial, row, episodes)`` of a trial from the results of its parts (:func:`run_part`, one per
+    traffic mode); ``row``: the metrics per subset ("train", and "fold<i>" with k-fold) and traffic mode,
+    ``wall_s`` and ``cpu_s``: the parts' wall and CPU time, summed (s)."""
+    episodes, wall, cpu = _joined(context, results)
+    metrics = _metrics(episodes, _subsets(context))
     episodes.insert(0, "trial", trial)
-    return trial, {**metrics, "wall_s": round(time.perf_counter() - start, 3),
-                   "cpu_s": round(time.process_time() - cpu, 3)}, episodes
+    return trial, {**metrics, "wall_s": round(wall, 3), "cpu_s": round(cpu, 3)}, episodes
+
+
+def run_trial(context: TrialContext, task: tuple[int, dict]) -> tuple[int, dict, pd.DataFrame]:
+    """``(trial, row, episodes)`` of ``task = (trial, overrides)`` on the selection merges, its parts run
+    here one after the other (:func:`trial_result`)."""
+    trial, overrides = task
+    return trial_result(context, trial, [run_part(context, p) for p in parts_of(trial, overrides, context.traffic)])
+
+
+def test_result(context: TrialContext, results: list) -> tuple[dict, pd.DataFrame]:
+    """Metrics (subset "test") and episodes of one configuration on the held-out test merges, from the
+    results of its parts."""
+    episodes, _, _ = _joined(context, results)
+    return _metrics(episodes, {"test": list(context.test_ids)}), episodes
 
 
 def evaluate(context: TrialContext, overrides: dict, policy: Callable | None = None) -> tuple[dict, pd.DataFrame]:
     """Metrics (subset "test") and episodes of ``overrides`` on the held-out test merges, with ``policy``
     (default: the context's; another BC seed for the seed spread)."""
-    return _run(context, overrides, context.test, {"test": list(context.test_ids)}, policy)
+    parts = parts_of("test", overrides, context.traffic, test=True, policy=policy)
+    return test_result(context, [run_part(context, p) for p in parts])
 
 
 def evaluate_unfiltered(context: TrialContext, policy: Callable | None = None) -> tuple[dict, pd.DataFrame]:
     """Metrics (subset "test") and episodes of the policy alone (no filter) on the held-out test merges."""
-    return _run(context, {}, context.test, {"test": list(context.test_ids)}, policy, filtered=False)
+    parts = parts_of("bc", {}, context.traffic, test=True, policy=policy, filtered=False)
+    return test_result(context, [run_part(context, p) for p in parts])
 
 
 class Progress:
@@ -161,16 +215,25 @@ class Progress:
 
 def run_sweep(config, context: TrialContext, store, executor, *, progress: bool = True, on_trial=None,
               stream=None) -> pd.DataFrame:
-    """Run every trial of ``config`` that ``store`` does not hold yet on ``executor``; each finished trial
-    is written to the store at once (so an interrupted sweep resumes where it stopped). ``on_trial(trial)``
-    is called after each. Returns the store's rows."""
+    """Run every trial of ``config`` that ``store`` does not hold yet on ``executor``, as one task per
+    trial and traffic mode (:func:`parts_of`: the queue's last tasks are half a trial, so the workers
+    finish closer together); each trial is written to the store as soon as its parts are in (so an
+    interrupted sweep resumes where it stopped). ``on_trial(trial)`` is called after each. Returns the
+    store's rows."""
     from safeopt.sweep.space import expand
 
     trials = expand(config)
     done = store.done()
     todo = [(i, t) for i, t in enumerate(trials) if i not in done]
     bar = Progress(len(trials), len(trials) - len(todo), stream=stream, enabled=progress)
-    for trial, row, episodes in executor.map(run_trial, context, todo):
+    tasks = [p for i, t in todo for p in parts_of(i, t, context.traffic)]
+    waiting: dict[int, list] = {}
+    for result in executor.map(run_part, context, tasks):
+        trial = result[0].key
+        waiting.setdefault(trial, []).append(result)
+        if len(waiting[trial]) < len(context.traffic):
+            continue
+        trial, row, episodes = trial_result(context, trial, waiting.pop(trial))
         store.add(trial, trials[trial], row, episodes)
         bar.step()
         if on_trial is not None:
