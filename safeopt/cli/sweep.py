@@ -47,6 +47,29 @@ def register(sub) -> None:
 
 
 def run(args) -> int:
+    import time
+
+    from safeopt.progress import heartbeat
+    from safeopt.sweep.config import load_config
+    from safeopt.sweep.executors import make_executor
+    from safeopt.sweep.store import Store
+
+    started, t_start = time.time(), time.perf_counter()
+    config = load_config(args.config)
+    show = not args.no_progress
+    out = args.out or Path("results/sweep") / args.config.stem
+    store = Store(out, config)
+    print(f"sweep: starting the {args.executor} executor", flush=True)
+    with heartbeat(f"sweep: starting the {args.executor} executor", enabled=show):
+        # started first: Ray's actors start (interpreter, imports) while the data are read and BC trains
+        executor = make_executor(args.executor, workers=args.workers, address=args.address).start()
+    try:
+        return _sweep(args, config, store, executor, show, started, t_start)
+    finally:
+        executor.close()
+
+
+def _sweep(args, config, store, executor, show: bool, started: float, t_start: float) -> int:
     import json
     import time
 
@@ -61,19 +84,10 @@ def run(args) -> int:
     from safeopt.merge.data import data_checksums, load_merges, locate_data
     from safeopt.progress import heartbeat
     from safeopt.sweep import heldout, report, select
-    from safeopt.sweep.config import load_config
-    from safeopt.sweep.executors import make_executor
-    from safeopt.sweep.store import Store
-    from safeopt.sweep.trial import make_context, run_sweep
+    from safeopt.sweep.pipeline import start_up
+    from safeopt.sweep.trial import run_sweep
 
-    started, t_start = time.time(), time.perf_counter()
-    config = load_config(args.config)
-    show = not args.no_progress
-    print(f"sweep: starting the {args.executor} executor", flush=True)
-    with heartbeat(f"sweep: starting the {args.executor} executor", enabled=show):
-        executor = make_executor(args.executor, workers=args.workers, address=args.address)
-    out = args.out or Path("results/sweep") / args.config.stem
-    store = Store(out, config)
+    out = store.path
     folder = locate_data(args.data)
     print(f"data: reading and checking {folder}", flush=True)
     with heartbeat("data", enabled=show):
@@ -85,13 +99,13 @@ def run(args) -> int:
 
         warnings.warn(f"--bc-seeds {' '.join(map(str, seeds))}: fewer than 3 BC seeds give no meaningful spread "
                       "in the held-out report", stacklevel=1)
-    print(f"BC network: seed {config.seed} (trained once, then cached in the store)", flush=True)
-    with heartbeat("BC network", enabled=show):
-        bc = heldout.bc_policies(merges, store.path, config, [config.seed], checksums=checksums)[config.seed]
     split = split_by_merge([m.merge_id for m in merges], fractions=config.fractions, seed=config.split_seed)
-    print("preparing the shared worlds (tracks; each traffic mode over the selection and test merges)", flush=True)
-    with heartbeat("preparing the shared worlds", enabled=show):
-        context = make_context(config, merges, bc, split)
+    print(f"BC networks: seed {config.seed} for the selection, {seeds} for the held-out report (each trained once, "
+          "then cached in the store); the shared worlds (tracks; each traffic mode over the selection and test "
+          "merges)", flush=True)
+    with heartbeat("BC networks and the shared worlds", enabled=show):
+        context, policies = start_up(config, merges, split, out, seeds, executor, checksums=checksums,
+                                     log=lambda line: print(line, flush=True))
     print(f"sweep {config.hash}: {len(context.train_ids)} selection merges, {len(context.test_ids)} test merges")
     # the trials line comes once per finished trial; off a terminal a plain line fills the seconds between
     t_trials = time.perf_counter()
@@ -104,8 +118,8 @@ def run(args) -> int:
     overrides = json.loads(frame.set_index("trial").loc[chosen, "config"])
     print(f"held-out report: BC seeds {seeds}", flush=True)
     with heartbeat("held-out report", enabled=show):
-        policies = heldout.bc_policies(merges, store.path, config, seeds, checksums=checksums)
-        test = heldout.held_out(context, chosen, overrides, policies, log=lambda line: print(line, flush=True))
+        test = heldout.held_out(context, chosen, overrides, {s: policies[s] for s in dict.fromkeys(seeds)},
+                                executor=executor, log=lambda line: print(line, flush=True))
     results = Report(
         tables={"test.csv": test, "front.csv": front},
         texts={"selected.json": json.dumps({"trial": chosen, "config": overrides}, indent=2) + "\n",
@@ -121,6 +135,6 @@ def run(args) -> int:
     print(f"results in {out}/ (report.md, trials.csv, front.png, test.csv)")
     total = time.perf_counter() - t_start
     print(f"sweep: {total:.0f} s wall in all = {total / 60:.1f} min ({len(frame)} trials in the store; "
-          f"{t_trials:.0f} s in the trials, {total - t_trials:.0f} s before and after them: data, BC, the shared "
-          "worlds, the held-out report)")
+          f"{t_trials:.0f} s in the trials, {total - t_trials:.0f} s before and after them: the executor's start, "
+          "data, BC, the shared worlds, the held-out report)")
     return 0

@@ -47,18 +47,24 @@ def bc_policies(merges, store_path: Path, config, seeds: Sequence[int], *, check
     return out
 
 
-def held_out(context, selected: int, overrides: dict, policies: dict, *, log=print) -> pd.DataFrame:
+def held_out(context, selected: int, overrides: dict, policies: dict, *, executor=None, log=print) -> pd.DataFrame:
     """One row per (role of :data:`ROLES`, seed): ``which``, ``seed``, ``trial`` (-1 for BC alone) and the
-    metrics ``test.<traffic>.<metric>`` on the held-out test merges."""
-    from safeopt.sweep.trial import evaluate, evaluate_unfiltered
+    metrics ``test.<traffic>.<metric>`` on the held-out test merges. Every (role, seed, traffic mode) is
+    one task on ``executor`` (default: here, one after the other), so the workers share the report's runs."""
+    from safeopt.sweep.executors import SerialExecutor
+    from safeopt.sweep.trial import parts_of, run_part, test_result
 
-    rows = []
-    for seed, policy in policies.items():
-        log(f"held-out test merges ({len(context.test_ids)}), BC seed {seed}: selected, defaults, BC alone")
-        runs = {"selected": (selected, evaluate(context, overrides, policy)[0]),
-                "default": (0, evaluate(context, {}, policy)[0]),
-                "bc": (-1, evaluate_unfiltered(context, policy)[0])}
-        rows += [{"which": which, "seed": seed, "trial": runs[which][0], **runs[which][1]} for which, _ in ROLES]
+    runs = {"selected": (selected, overrides, True), "default": (0, {}, True), "bc": (-1, {}, False)}
+    parts = [p for seed, policy in policies.items() for which, _ in ROLES
+             for p in parts_of((which, seed), runs[which][1], context.traffic, test=True, policy=policy,
+                               filtered=runs[which][2])]
+    log(f"held-out test merges ({len(context.test_ids)}), BC seeds {', '.join(map(str, policies))}: selected, "
+        f"defaults, BC alone ({len(parts)} runs)")
+    results: dict = {}
+    for result in (executor or SerialExecutor()).map(run_part, context, parts):
+        results.setdefault(result[0].key, []).append(result)
+    rows = [{"which": which, "seed": seed, "trial": runs[which][0], **test_result(context, results[(which, seed)])[0]}
+            for seed in policies for which, _ in ROLES]
     return pd.DataFrame(rows)
 
 

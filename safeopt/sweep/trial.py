@@ -61,10 +61,11 @@ class TrialContext:
         flt(scene, np.asarray(self.policy(features), dtype=float))
 
 
-def make_context(config, merges: Sequence, policy: Callable, split) -> TrialContext:
+def make_context(config, merges: Sequence, policy: Callable | None, split) -> TrialContext:
     """The context of ``config``: selection merges = the split's training and validation merges (at most
     ``max_merges``, spread over them), cut into ``folds`` by merge with the split seed; test = its test
-    merges. Builds the tracks once and the world of each traffic mode over each set of merges."""
+    merges. Builds the tracks once and the world of each traffic mode over each set of merges. ``policy``
+    None: set it later (``dataclasses.replace``), e.g. once BC is trained while the worlds are built."""
     from safeopt.errors import ModelError
     from safeopt.merge.prepared import prepare_worlds
     from safeopt.merge.world.tracks import build_tracks
