@@ -1,41 +1,43 @@
-"""Sweep throughput: the same trials with 1 worker and with 2, measured in the same run; the speed-up of
-2 over 1, the CPU time per trial and the CPU utilisation.
+"""Sweep throughput: the same trials with 1 worker and with 2, measured in the same run, as ``safeopt sweep``
+runs them; the speed-up of 2 over 1, and the projection of the scale goal from what it measures.
 
 Each side runs the same trials (qp-assist, ``--trials`` settings of ``qp.seek_hold``) over the same
-``--merges`` selection merges of the real NGSIM data, in a fresh results store, on the same executor
-(``--executor process``, the default, or ``ray``); the policy is the constant merge policy of
-``safeopt.testing`` (``--policy constant``, the default: no network is trained) or BC trained as a
-sweep trains it (``--policy bc``, timed as a one-time cost). The shared context (tracks, worlds) is built
-once, before either side, as ``safeopt sweep`` builds it once; the wall time of a side includes
-starting its workers and sending them the context. With ``--executor ray`` the local Ray itself is
-started once, before both sides (its start-up is printed; a sweep pays it once, not per worker).
+``--merges`` selection merges of the real NGSIM data (0: all of them, i.e. the split's training and
+validation merges, as a sweep), in a fresh results store, on the same executor (``--executor process``,
+the default, or ``ray``; ``--pin-cpus`` binds Ray's actor i to CPU i). Each trial is one task per
+traffic mode, as in a sweep. The policy is the constant merge policy of ``safeopt.testing``
+(``--policy constant``, the default) or BC (``--policy bc``), trained as a sweep trains it.
 
-Printed per side: wall s, trials/s, the CPU s per trial (``cpu_s`` of the store: the trial's own
-process time) and the utilisation = CPU s of the workers / (wall s x workers); for the process
-executor the workers' CPU is measured whole (start-up included, ``RUSAGE_CHILDREN``), for Ray it is
-the trials' own CPU. On a machine shared with other jobs the workers get less than a core each: the
-wall speed-up is then bounded by the free cores, and the utilisation says how much they got. The
-last line estimates the speed-up on an idle machine from the measured CPU per trial and start-up,
-assuming each worker gets one core: (s1 + n c) / (s2 + ceil(n / 2) c), with c the CPU s per trial
-and s1, s2 the wall s of each side not spent in trials (start-up, the store).
+Phases, each timed (wall s) as ``safeopt sweep`` runs it:
 
-The last lines project the scale goal (100 trials x the traffic modes over the selection merges,
-``--executor ray --workers 2``, each worker on its own core): what a sweep runs once, measured here
-(the data, BC, the shared context, Ray's and the workers' start, the held-out runs of 3 BC seeds: one
-measured, times 3, and 2 more BC trainings) plus ceil(100 / 2) trials of the measured CPU s each.
-``--goal`` is the goals' setting: BC as a sweep trains it, every selection merge, Ray (on an idle
-machine: the one command that prints both goals' figures).
+* once: local Ray's start (``--executor ray``); the data; the start-up: with BC, the 3 networks a
+  sweep needs (the selection's seed and the report's 2 others) as tasks on 2 workers while a driver
+  thread builds the shared worlds (tracks, the worlds of each traffic mode over the selection and test
+  merges); the workers' start is in it, as in a sweep (which starts them before the data);
+* a side = one sweep's trials phase on workers already started (a sweep starts them before its data
+  and BC, so their start is not in a side; it is printed beside it): run_sweep into a new store,
+  including sending the context to the workers;
+* the held-out report's runs (selected, defaults, BC alone for 3 BC seeds; one task per role, seed and
+  traffic mode) on the 2 workers.
+
+Printed per side: wall s, trials/s, CPU s per trial (``cpu_s`` of the store: the trial's own process
+time), the utilisation = the trials' CPU s / (wall s x workers). The speed-up is side 1's wall / side
+2's wall (the trials phase, in the same run). The projection of the scale goal (100 configurations x
+the traffic modes over the selection merges, 2 workers) is computed from measured walls only:
+Ray's start + data + start-up + 100 trials / (the 2-worker side's trials per second) + the held-out
+runs; the 2-worker rate includes sending the context and the end of the queue of this run's few
+trials, so it is an over-estimate for 100 (the report's writing, about 2 s, is left out). It holds for
+the machine as it was during the run: on an idle machine only (the load averages are printed).
+``--goal`` is the goals' setting: BC, every selection merge, Ray.
 
     python benchmarks/sweep.py [--data DIR] [--trials 8] [--merges 40] [--traffic replay closed]
-                               [--executor process] [--policy constant] [--goal]
+                               [--executor process] [--policy constant] [--pin-cpus] [--goal]
 """
 
 from __future__ import annotations
 
 import argparse
-import math
 import os
-import resource
 import sys
 import tempfile
 import time
@@ -43,65 +45,92 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-
-def _children_cpu() -> float:
-    r = resource.getrusage(resource.RUSAGE_CHILDREN)
-    return r.ru_utime + r.ru_stime
+SEEDS = (0, 1, 2)  # the selection's BC seed (the config's) and the held-out report's other two
 
 
-def _side(workers: int, args, config, context) -> dict:
+def _noop(context, task):
+    return task
+
+
+def _executor(args, workers: int):
+    """A started executor of ``workers`` whose workers are up (a task each), and the wall s that took."""
     from safeopt.sweep.executors import ProcessExecutor, RayExecutor
+
+    t0 = time.perf_counter()
+    ex = ProcessExecutor(workers) if args.executor == "process" else RayExecutor(workers, pin_cpus=args.pin_cpus)
+    ex.start()
+    list(ex.map(_noop, None, list(range(workers))))
+    return ex, time.perf_counter() - t0
+
+
+def _side(args, workers: int, config, context, policies) -> dict:
+    from safeopt.sweep.heldout import held_out
     from safeopt.sweep.store import Store
     from safeopt.sweep.trial import run_sweep
 
-    executor = ProcessExecutor(workers) if args.executor == "process" else RayExecutor(workers=workers)
-    with tempfile.TemporaryDirectory() as tmp:
-        cpu0, t0 = _children_cpu(), time.perf_counter()
-        frame = run_sweep(config, context, Store(Path(tmp) / "s", config), executor, progress=False)
-        wall, children = time.perf_counter() - t0, _children_cpu() - cpu0
-    trial_cpu = float(frame.cpu_s.sum())
-    worker_cpu = children if args.executor == "process" else trial_cpu
-    return {"frame": frame, "wall": wall, "trial_cpu": trial_cpu, "worker_cpu": worker_cpu,
-            "in_trials": float(frame.wall_s.sum()) / workers}
+    ex, start = _executor(args, workers)
+    try:
+        with tempfile.TemporaryDirectory() as tmp:
+            t0 = time.perf_counter()
+            frame = run_sweep(config, context, Store(Path(tmp) / "s", config), ex, progress=False)
+            wall = time.perf_counter() - t0
+        out = {"frame": frame, "wall": wall, "start": start, "cpu": float(frame.cpu_s.sum())}
+        if workers == 2:  # the held-out report's runs, on these 2 workers (as safeopt sweep runs them)
+            t0 = time.perf_counter()
+            held_out(context, 1, {"qp.seek_hold": int(config.space[0].spec[0])}, policies, executor=ex,
+                     log=lambda line: None)
+            out["held_out"] = time.perf_counter() - t0
+        return out
+    finally:
+        ex.close()
 
 
-def _policy(args, merges, config):
-    """``(policy, what, CPU s)``: the constant merge policy, or BC trained as ``safeopt sweep`` trains it
-    (the config's epochs and seed, the split's fractions; timed, as a sweep pays it once)."""
+def _start_up(args, config, merges, split):
+    """``(context, policies, wall s, what)``: the sweep's start-up (BC networks on 2 workers, the worlds in a
+    driver thread) or, for the constant policy, the shared worlds alone."""
+    from dataclasses import replace
+
+    from safeopt.sweep.pipeline import start_up
+    from safeopt.sweep.trial import make_context
+
+    t0 = time.perf_counter()
     if args.policy == "constant":
         from safeopt.testing import ConstantMergePolicy
 
-        return ConstantMergePolicy(-0.3, 4.0), "the constant merge policy", 0.0
-    from safeopt.merge.bc import BCConfig, train_bc
+        policy = ConstantMergePolicy(-0.3, 4.0)
+        context = replace(make_context(config, merges, None, split), policy=policy)
+        return context, dict.fromkeys(SEEDS, policy), time.perf_counter() - t0, "the shared worlds (constant policy)"
+    from safeopt.sweep.executors import ProcessExecutor, RayExecutor
 
-    t0 = time.process_time()
-    bc = train_bc(merges, BCConfig(epochs=config.epochs, seed=config.seed, fractions=config.fractions))
-    return bc.policy, f"BC ({config.epochs} epochs, seed {config.seed})", time.process_time() - t0
+    ex = ProcessExecutor(2) if args.executor == "process" else RayExecutor(2, pin_cpus=args.pin_cpus)
+    with ex, tempfile.TemporaryDirectory() as tmp:
+        context, policies = start_up(config, merges, split, Path(tmp), SEEDS[1:], ex, log=lambda line: None)
+    return (context, policies, time.perf_counter() - t0,
+            f"2 workers' start, BC x {len(SEEDS)} seeds ({config.epochs} epochs) on them, the shared worlds meanwhile")
 
 
-def _projection(args, sides, once: dict, context, policy) -> None:
-    """The goal's estimate: 100 trials x the traffic modes on the selection merges with 2 workers, each
-    on its own core: what runs once (measured here) + ceil(100 / 2) trials of the measured CPU s each."""
-    from safeopt.sweep.heldout import held_out
+def _report(args, sides, once: dict, context) -> None:
+    from safeopt.sweep.store import TIMING
 
-    t0 = time.process_time()
-    held_out(context, 0, {}, {0: policy}, log=lambda line: None)
-    once["held-out runs, 3 BC seeds (one measured x 3)"] = 3 * (time.process_time() - t0)
-    if args.policy == "bc":
-        once["BC training of the 2 further held-out seeds"] = 2 * once["BC training"]
-    once["2 workers' start (the 2-worker side's wall s outside trials)"] = max(sides[2]["wall"] - sides[2]["in_trials"],
-                                                                               0.0)
-    n = len(sides[1]["frame"])
-    c = (sides[1]["trial_cpu"] + sides[2]["trial_cpu"]) / (2 * n)
-    fixed = sum(once.values())
-    total = fixed + math.ceil(100 / 2) * c
-    print("once: " + "; ".join(f"{k} {v:.1f} s" for k, v in once.items()))
-    print(f"projected 100 trials x {len(args.traffic)} traffic x {len(context.train_ids)} merges, 2 workers on 2 idle "
-          f"cores: {fixed:.1f} s once + 50 x {c:.2f} CPU s = {total:.0f} s = {total / 60:.1f} min (goal: <= 10 min"
+    one, two = sides[1], sides[2]
+    n = len(one["frame"])
+    same = one["frame"].drop(columns=list(TIMING)).equals(two["frame"].drop(columns=list(TIMING)))
+    print(f"speed-up of 2 workers over 1 (the trials phase, workers started): {one['wall'] / two['wall']:.2f} "
+          f"(goal >= 1.7 on an idle machine; results identical: {same}); with each side's workers' start: "
+          f"{(one['wall'] + one['start']) / (two['wall'] + two['start']):.2f}")
+    rate = n / two["wall"]
+    fixed = sum(once.values()) + two["held_out"]
+    total = fixed + 100 / rate
+    print(f"projection, 100 configurations x {len(context.traffic)} traffic modes over the "
+          f"{len(context.train_ids)} selection merges (the split's training + validation merges), 2 workers, "
+          "from this run's walls: "
+          + " + ".join(f"{k} {v:.1f} s" for k, v in once.items())
+          + f" + 100 trials / {rate:.4f} trials/s (the 2-worker side) = {100 / rate:.0f} s + the held-out runs "
+          f"{two['held_out']:.1f} s = {total:.0f} s = {total / 60:.1f} min (goal: <= 10 min on an idle machine"
           f"{'' if args.policy == 'bc' and args.merges == 0 else '; this run is not the goal setting: use --goal'})")
 
 
-def main() -> int:
+def _parse():
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--data", type=Path, default=None)
     p.add_argument("--trials", type=int, default=8)
@@ -110,66 +139,55 @@ def main() -> int:
     p.add_argument("--executor", choices=("process", "ray"), default="process")
     p.add_argument("--policy", choices=("constant", "bc"), default="constant",
                    help="the constant merge policy (default) or BC trained as safeopt sweep trains it")
+    p.add_argument("--pin-cpus", action="store_true", help="with Ray: bind actor i to CPU i")
     p.add_argument("--goal", action="store_true",
                    help="the goals' setting: --policy bc --merges 0 --executor ray, and the projection of 100 trials")
     args = p.parse_args()
     if args.goal:
         args.policy, args.merges, args.executor = "bc", 0, "ray"
+    return args
 
+
+def main() -> int:
+    args = _parse()
     from safeopt.merge.bc import split_by_merge
     from safeopt.merge.data import load_merges, locate_data
     from safeopt.sweep.config import parse_config
-    from safeopt.sweep.store import TIMING
-    from safeopt.sweep.trial import make_context
 
-    once = {}
-    t0 = time.process_time()
+    once, load = {}, [os.getloadavg()[0]]
+    if args.executor == "ray":
+        from safeopt.sweep.executors import start_local_ray
+
+        t0 = time.perf_counter()
+        start_local_ray(2)
+        once["local Ray's start"] = time.perf_counter() - t0
+    t0 = time.perf_counter()
     merges = load_merges(locate_data(args.data))
-    once["data"] = time.process_time() - t0
+    once["data"] = time.perf_counter() - t0
     holds = list(range(5, 5 * args.trials, 5))[: args.trials - 1]  # plus trial 0, the defaults
     sweep = {"filter": "qp-assist", "traffic": args.traffic, "epochs": 85}
     if args.merges:
         sweep["max_merges"] = args.merges
     config = parse_config({"sweep": sweep, "space": {"qp.seek_hold": {"values": holds}}})
     split = split_by_merge([m.merge_id for m in merges], fractions=config.fractions, seed=config.split_seed)
-    policy, what, once["BC training"] = _policy(args, merges, config)
-    t0 = time.process_time()
-    context = make_context(config, merges, policy, split)
-    once["shared context"] = time.process_time() - t0
-    print(f"policy: {what}; shared context (tracks, worlds of {len(context.train_ids)} + {len(context.test_ids)} "
-          f"merges, {len(args.traffic)} traffic): {once['shared context']:.1f} CPU s, once")
-    if args.executor == "ray":
-        from safeopt.sweep.executors import start_local_ray
-
-        t0 = time.perf_counter()
-        start_local_ray(2)
-        once["local Ray start"] = time.perf_counter() - t0
-        print(f"local Ray started in {once['local Ray start']:.1f} s wall, once")
-    load = [os.getloadavg()[0]]
+    context, policies, once["start-up"], what = _start_up(args, config, merges, split)
+    print(f"{args.executor}; start-up: {what}: {once['start-up']:.1f} s wall; "
+          f"{len(context.train_ids)} selection merges, {len(context.test_ids)} test merges, "
+          f"{len(args.traffic)} traffic modes")
     sides = {}
     for workers in (1, 2):
-        s = sides[workers] = _side(workers, args, config, context)
+        s = sides[workers] = _side(args, workers, config, context, policies)
         n = len(s["frame"])
-        print(f"{workers} worker(s), {args.executor}: {n} trials x {len(context.train_ids)} merges x "
-              f"{len(args.traffic)} traffic in {s['wall']:.1f} s wall, {s['worker_cpu']:.1f} CPU s = "
-              f"{n / s['wall']:.3f} trials/s; {s['trial_cpu'] / n:.2f} CPU s per trial; "
-              f"utilisation {s['worker_cpu'] / (s['wall'] * workers):.2f}")
         load.append(os.getloadavg()[0])
+        print(f"{workers} worker(s): {n} trials ({n * len(args.traffic)} tasks) in {s['wall']:.1f} s wall "
+              f"(workers' start before it: {s['start']:.1f} s) = {n / s['wall']:.4f} trials/s; "
+              f"{s['cpu'] / n:.2f} CPU s per trial; utilisation {s['cpu'] / (s['wall'] * workers):.2f}")
     if args.executor == "ray":
         import ray
 
         ray.shutdown()
-    one, two = sides[1], sides[2]
-    same = one["frame"].drop(columns=list(TIMING)).equals(two["frame"].drop(columns=list(TIMING)))
-    print(f"speed-up of 2 workers over 1: {one['wall'] / two['wall']:.2f} (goal >= 1.7 on an idle machine; results "
-          f"identical: {same}; {os.cpu_count()} CPUs, 1-min load average {', '.join(f'{x:.1f}' for x in load)} "
-          "before/between/after)")
-    n = len(one["frame"])
-    c = (one["trial_cpu"] + two["trial_cpu"]) / (2 * n)
-    s1, s2 = (max(s["wall"] - s["in_trials"], 0.0) for s in (one, two))
-    print(f"idle-machine estimate (one core per worker): ({s1:.1f} + {n} x {c:.2f}) / ({s2:.1f} + "
-          f"{math.ceil(n / 2)} x {c:.2f}) = {(s1 + n * c) / (s2 + math.ceil(n / 2) * c):.2f}")
-    _projection(args, sides, once, context, policy)
+    _report(args, sides, once, context)
+    print(f"{os.cpu_count()} CPUs; 1-min load average {', '.join(f'{x:.1f}' for x in load)} before / after each side")
     return 0
 
 
