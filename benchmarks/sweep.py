@@ -24,9 +24,11 @@ Printed per side: wall s, trials/s, CPU s per trial (``cpu_s`` of the store: the
 time), the utilisation = the trials' CPU s / (wall s x workers). The speed-up is side 1's wall / side
 2's wall (the trials phase, in the same run). The projection of the scale goal (100 configurations x
 the traffic modes over the selection merges, 2 workers) is computed from measured walls only:
-Ray's start + data + start-up + 100 trials / (the 2-worker side's trials per second) + the held-out
-runs; the 2-worker rate includes sending the context and the end of the queue of this run's few
-trials, so it is an over-estimate for 100 (the report's writing, about 2 s, is left out). It holds for
+Ray's start + data + start-up + the trials + the held-out runs, where the trials' term is the 2-worker
+side's wall outside its tasks (sending the context, the queue's end) once + 100 x the trials' task
+walls / 2 (each task's wall measured in its worker while the other worked too); the same with 100
+trials / the side's trials per second (its outside time counted 100 / n times: an over-estimate) is
+printed beside it. The report's writing (about 2 s) is left out. It holds for
 the machine as it was during the run: on an idle machine only (the load averages are printed).
 ``--goal`` is the goals' setting: BC, every selection merge, Ray.
 
@@ -119,15 +121,20 @@ def _report(args, sides, once: dict, context) -> None:
           f"(goal >= 1.7 on an idle machine; results identical: {same}); with each side's workers' start: "
           f"{(one['wall'] + one['start']) / (two['wall'] + two['start']):.2f}")
     rate = n / two["wall"]
+    per = float(two["frame"].wall_s.sum()) / (2 * n)  # a trial's task walls, run 2 at a time
+    outside = max(two["wall"] - per * n, 0.0)  # the side's wall outside its tasks: context, queue's end
+    trials = outside + 100 * per
     fixed = sum(once.values()) + two["held_out"]
-    total = fixed + 100 / rate
+    total = fixed + trials
     print(f"projection, 100 configurations x {len(context.traffic)} traffic modes over the "
           f"{len(context.train_ids)} selection merges (the split's training + validation merges), 2 workers, "
-          "from this run's walls: "
-          + " + ".join(f"{k} {v:.1f} s" for k, v in once.items())
-          + f" + 100 trials / {rate:.4f} trials/s (the 2-worker side) = {100 / rate:.0f} s + the held-out runs "
-          f"{two['held_out']:.1f} s = {total:.0f} s = {total / 60:.1f} min (goal: <= 10 min on an idle machine"
-          f"{'' if args.policy == 'bc' and args.merges == 0 else '; this run is not the goal setting: use --goal'})")
+          "from this run's walls: " + " + ".join(f"{k} {v:.1f} s" for k, v in once.items())
+          + f" + the trials {trials:.0f} s ({outside:.1f} s of the 2-worker side outside its tasks + 100 x "
+          f"{per:.2f} s: the task walls per trial / 2) + the held-out runs {two['held_out']:.1f} s = {total:.0f} s"
+          f" = {total / 60:.1f} min (goal: <= 10 min on an idle machine"
+          f"{'' if args.policy == 'bc' and args.merges == 0 else '; this run is not the goal setting: use --goal'}); "
+          f"with 100 trials / the side's {rate:.4f} trials/s instead (its context and queue's end counted "
+          f"{100 / n:.1f} times): {(fixed + 100 / rate) / 60:.1f} min")
 
 
 def _parse():
