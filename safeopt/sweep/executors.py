@@ -115,7 +115,11 @@ def _call(fn, task):
 class ProcessExecutor(_Lifecycle):
     """A local pool of ``workers`` processes, one thread each, per ``map``; the context is sent to each
     once (with the fork start method, the default on Linux, it is inherited, not copied, and so are the
-    parent's imports: a forked worker starts in milliseconds, so the pool is not kept between maps)."""
+    parent's imports: a forked worker starts in milliseconds, so the pool is not kept between maps).
+    ``forks``: its workers are forked from this process, so no other thread may run while a map starts
+    (a lock held by that thread would be held forever in the child)."""
+
+    forks = True
 
     def __init__(self, workers: int) -> None:
         self.workers = workers

@@ -5,8 +5,10 @@ the shared worlds.
 ``safeopt sweep`` starts its executor first (Ray's actors start while the driver reads the data), then
 :func:`start_up`: every BC network the sweep needs and the store does not hold yet is one task
 (:func:`train_task`, one thread, ``BCConfig.threads``); with more than one worker they run on the
-workers while a thread of the driver builds the tracks and worlds (numpy, no torch), so that the two
-cores do the trainings and the worlds side by side instead of one after the other. A network is the
+workers, and on Ray a thread of the driver builds the tracks and worlds meanwhile (numpy, no torch),
+so that the two cores do the trainings and the worlds side by side instead of one after the other (a
+process pool forks this process, which must not happen beside another thread: there the worlds
+follow the trainings). A network is the
 same wherever it is trained (one torch thread, the config's seed; a test compares them), and each
 is saved in the store as it arrives, so a resumed sweep trains none again.
 """
@@ -53,7 +55,7 @@ def start_up(config, merges: Sequence, split, store_path: Path, seeds: Sequence[
     """``(context, policies)``: the shared :class:`~safeopt.sweep.trial.TrialContext` (its policy: BC with
     ``config.seed``) and seed -> BC policy for ``config.seed`` and every seed of ``seeds``. The networks
     the store does not hold are trained on ``executor`` (saved in the store as each arrives); with more
-    than one worker, the worlds are built meanwhile in a thread of this process."""
+    than one worker that is not forked from here (Ray), the worlds are built meanwhile in a thread."""
     from concurrent.futures import ThreadPoolExecutor
 
     from safeopt.merge.bc import save_bc
@@ -67,7 +69,8 @@ def start_up(config, merges: Sequence, split, store_path: Path, seeds: Sequence[
             f"{type(executor).__name__} with {getattr(executor, 'workers', None) or 'all'} worker(s)")
     jobs = BCJobs(merges=merges, epochs=config.epochs, fractions=tuple(config.fractions))
     workers = getattr(executor, "workers", 1)
-    parallel = bool(todo) and (workers is None or workers > 1)  # None: all of a cluster's CPUs
+    # None: all of a cluster's CPUs; a pool that forks this process gets no thread beside its start
+    parallel = bool(todo) and (workers is None or workers > 1) and not getattr(executor, "forks", False)
     with ThreadPoolExecutor(max_workers=1) as thread:
         worlds = thread.submit(make_context, config, merges, None, split) if parallel else None
         for seed, bc in executor.map(train_task, jobs, todo):
