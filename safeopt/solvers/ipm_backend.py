@@ -35,11 +35,12 @@ from threadpoolctl import threadpool_limits
 from safeopt.errors import SolverError
 from safeopt.solvers.backend_answer import BackendAnswer
 from safeopt.solvers.certification import DEFAULT_TOL, verified_solution
+from safeopt.solvers.ipm_start import check_start, mehrotra_start, polish, warm_start
 from safeopt.solvers.lp import LinearProgram, LPSolution
 from safeopt.solvers.normal_equations import NormalEquations
 from safeopt.solvers.status import Status
 
-__all__ = ["solve", "solve_standard_lp", "NAME", "THREADS_ENV", "default_threads", "STATUS_MAP"]
+__all__ = ["solve", "solve_standard_lp", "NAME", "THREADS_ENV", "default_threads", "pinned_blas", "STATUS_MAP"]
 
 NAME = "ipm"
 
@@ -81,6 +82,14 @@ def default_threads() -> int:
     return n
 
 
+def pinned_blas():
+    """A context that pins the BLAS threads to :func:`default_threads` (threadpoolctl), for the callers around
+    the method: a vector product of 10^4 entries or more outside a pinned region wakes OpenBLAS's second
+    thread, which then spins on the core for about 0.1 s (the N = 100 two-stage imitation LP: 2.45 s against
+    2.14 s CPU, unpinned against pinned as a whole, same run, load 3.6)."""
+    return threadpool_limits(limits=default_threads(), user_api="blas")
+
+
 def _max_step(v: np.ndarray, dv: np.ndarray) -> float:
     neg = dv < 0
     if not neg.any():
@@ -112,26 +121,6 @@ def _newton(op, U, state, r_xz, r_sw, refine=_REFINE_STEPS):
     return dx, dy, dz, ds, dw
 
 
-def _start(b, c, U, uU, normal):
-    """Mehrotra's starting point (least-squares primal and dual, shifted into the interior), with the
-    boxes respected: ``x`` at most ``0.9 u``, slacks ``s = u - x`` and their duals ``w`` positive."""
-    lu = normal.factor(np.ones(c.shape[0]), 1e-12)
-    x = normal.tdot(lu.solve(b))
-    y = lu.solve(normal.dot(c))
-    z = c - normal.tdot(y)
-    dx = max(-1.5 * float(x.min()), 0.0)
-    dz = max(-1.5 * float(z.min()), 0.0)
-    x, z = x + dx, z + dz
-    xz = float(x @ z)
-    x = x + 0.5 * xz / max(float(z.sum()), 1e-300) + 1e-8
-    z = z + 0.5 * xz / max(float(x.sum()), 1e-300) + 1e-8
-    x = np.where(U, np.minimum(x, 0.9 * uU), x)
-    x = np.where(U, np.maximum(x, 0.1 * np.minimum(uU, 1.0)), x)
-    s = np.where(U, uU - x, 1.0)
-    w = np.where(U, np.maximum(float(np.mean(z)), 1.0) * np.ones_like(x), 0.0)
-    return x, y, z, s, w
-
-
 def solve_standard_lp(lp: LinearProgram, *, tol: float = DEFAULT_TOL, **options) -> LPSolution:
     """Solve ``lp`` by the normal-equation IPM (:func:`solve`, whose options it takes) and certify the
     answer once (:func:`~safeopt.solvers.certification.verified_solution`); the same as
@@ -144,7 +133,8 @@ def solve_standard_lp(lp: LinearProgram, *, tol: float = DEFAULT_TOL, **options)
 
 def solve(lp: LinearProgram, *, tol: float = DEFAULT_TOL, max_iter: int = 150,
           inner_tol: float | None = None, history: list | None = None,
-          factor_backend: str = "auto", correctors: int = 2, threads: int | None = None) -> BackendAnswer:
+          factor_backend: str = "auto", correctors: int = 2, threads: int | None = None,
+          start=None, polish: bool = False) -> BackendAnswer:
     """Solve ``lp`` (finite lower bounds) by the normal-equation IPM; the answer, not yet certified.
 
     Parameters
@@ -173,6 +163,17 @@ def solve(lp: LinearProgram, *, tol: float = DEFAULT_TOL, max_iter: int = 150,
     threads:
         BLAS threads for the method's dense products (pinned with threadpoolctl for the duration of the
         call); default :func:`default_threads` (``$SAFEOPT_IPM_THREADS``, else 1).
+    start:
+        A warm start ``(x, y_eq, y_ub)``: a guess of the primal point ``(n,)`` and of the duals ``(m_eq,)``,
+        ``(m_ub,)`` in safeopt's signs (any guess: it is moved into the interior by
+        :func:`~safeopt.solvers.ipm_start.warm_start`); default Mehrotra's starting point. It changes the
+        path, never the acceptance: the answer is certified as any other, and the reason reads
+        ``"... (warm start)"``.
+    polish:
+        Move the returned point onto ``A x = b`` (:func:`~safeopt.solvers.ipm_start.polish`, one more
+        factor) where that keeps it within its bounds and its gap within the method's tolerance: for an
+        early stop (a loose ``inner_tol``) whose primal point must still satisfy the constraints to
+        round-off.
 
     Raises
     ------
@@ -185,9 +186,11 @@ def solve(lp: LinearProgram, *, tol: float = DEFAULT_TOL, max_iter: int = 150,
     elif isinstance(threads, bool) or not isinstance(threads, (int, np.integer)) or threads < 1:
         raise SolverError(f"threads must be an integer >= 1; got {threads!r}.", solver=NAME,
                           status=Status.UNSUPPORTED, reason="bad option")
+    if start is not None:
+        start = check_start(lp, start)
     with threadpool_limits(limits=int(threads), user_api="blas"):
         return _solve(lp, tol=tol, max_iter=max_iter, inner_tol=inner_tol, history=history,
-                      factor_backend=factor_backend, correctors=correctors)
+                      factor_backend=factor_backend, correctors=correctors, start=start, polish_end=bool(polish))
 
 
 def _standard_form(lp: LinearProgram):
@@ -275,7 +278,8 @@ def _step(normal, U, point, residuals, mu, correctors):
     return step, ap, ad
 
 
-def _solve(lp, *, tol, max_iter, inner_tol, history, factor_backend, correctors) -> BackendAnswer:
+def _solve(lp, *, tol, max_iter, inner_tol, history, factor_backend, correctors, start=None,
+           polish_end=False) -> BackendAnswer:
     """The method itself (:func:`solve`, whose docstring it follows)."""
     if not np.all(np.isfinite(lp.lb)):
         raise SolverError("the 'ipm' backend needs finite lower bounds; use backend='clarabel'.",
@@ -293,7 +297,10 @@ def _solve(lp, *, tol, max_iter, inner_tol, history, factor_backend, correctors)
     if np.any(U & (uU <= 0)):
         raise SolverError("the 'ipm' backend needs lb < ub for every variable; remove fixed variables first.",
                           solver=NAME, status=Status.UNSUPPORTED)
-    x, y, z, s, w = _start(b, c, U, uU, normal)
+    if start is None:  # Mehrotra's
+        x, y, z, s, w = mehrotra_start(b, c, U, uU, normal)
+    else:
+        x, y, z, s, w = warm_start(lp, start, c, lo, U, uU, perm, normal)
     status = "max_iter"
     it = 0
     best = (np.inf, None)
@@ -313,7 +320,7 @@ def _solve(lp, *, tol, max_iter, inner_tol, history, factor_backend, correctors)
             merit = max(np.max(np.abs(r_b), initial=0.0) / bnorm, np.max(np.abs(r_c)) / cnorm,
                         np.max(np.abs(r_u), initial=0.0) / bnorm, abs(pobj - dobj) / (1.0 + abs(pobj) + abs(dobj)))
             if merit < best[0]:
-                best = (merit, (x.copy(), y.copy()))
+                best = (merit, (x.copy(), y.copy(), dobj))
                 stall = 0
             elif best[0] < 1e3 * eps:  # only the endgame can stall
                 stall += 1
@@ -338,7 +345,9 @@ def _solve(lp, *, tol, max_iter, inner_tol, history, factor_backend, correctors)
             if not (np.all(np.isfinite(x)) and np.all(np.isfinite(y))):
                 raise SolverError("the 'ipm' backend diverged (non-finite iterate); try backend='clarabel'.",
                                   solver=NAME, status=Status.NUMERICAL, reason="diverged")
-    x, y = best[1]
+    x, y, dobj = best[1]
+    if polish_end:
+        x = polish(normal, x, b, c, U, uU, dobj, eps)
     if not status.startswith("optimal") and best[0] > tol:
         raise SolverError(f"the 'ipm' backend stopped ({status}) at scaled residual/gap {best[0]:.2e} > tol = "
                           f"{tol:g}; try backend='clarabel'.", solver=NAME, status=STATUS_MAP[status], reason=status)
@@ -347,4 +356,5 @@ def _solve(lp, *, tol, max_iter, inner_tol, history, factor_backend, correctors)
     y_orig = np.empty_like(y)
     y_orig[perm] = y
     # a stall or the iteration limit with the best iterate within tol is passed on: the certificate decides
-    return BackendAnswer(Status.OPTIMAL, status, x_out, -y_orig[:m_eq], -y_orig[m_eq:], it)
+    reason = status if start is None else f"{status} (warm start)"
+    return BackendAnswer(Status.OPTIMAL, reason, x_out, -y_orig[:m_eq], -y_orig[m_eq:], it)

@@ -96,11 +96,9 @@ def _least_episode_length(mdp) -> float:
     return float(-(mdp.d0 @ policy_iteration(mdp.with_rewards(R)).V))
 
 
-def test_shortest_face_first_is_certified_and_agrees_with_the_two_stage_tie_break(monkeypatch):
+def test_shortest_face_first_is_certified_and_agrees_with_the_two_stage_tie_break():
     """On a 30 x 30 gridworld with 4 features the l1 optimum (0) is reached on the least-length face:
     one restricted LP, certified as an optimum of the full l1 LP, replaces the face LP."""
-    import safeopt.imitation.l1 as l1_module
-
     rng = np.random.default_rng(5)
     grid = GridWorld(30, 30)
     mdp = grid.to_mdp(grid.random_reward(rng))
@@ -114,8 +112,7 @@ def test_shortest_face_first_is_certified_and_agrees_with_the_two_stage_tie_brea
     # to the interior-point accuracy (the extracted policy's exact length, and the LP's sum(mu))
     assert fast.episode_length == pytest.approx(least, rel=1e-5)
     assert fast.tie_break_objective == pytest.approx(least, rel=1e-5)
-    monkeypatch.setattr(l1_module, "_shortest_face_first", lambda *args, **kwargs: None)
-    slow = imitate_l1(mdp, mu_hat, phi)
+    slow = imitate_l1(mdp, mu_hat, phi, two_stage=True)
     assert slow.certificates[0].backend == "ipm" and len(slow.certificates) == 2
     assert slow.l1_optimum == pytest.approx(fast.l1_optimum, abs=1e-7)
     assert slow.tie_break_objective == pytest.approx(fast.tie_break_objective, rel=1e-4)
@@ -134,7 +131,7 @@ def test_shortest_face_first_falls_back_when_that_face_cannot_match_the_features
 
     monkeypatch.setattr(l1_module, "_shortest_face_first", spy)
     res = imitate_l1(mdp, mu_hat, phi)
-    assert outcomes == [None]  # the least-length face misses the features here: two stages
+    assert len(outcomes) == 1 and outcomes[0][0] is None  # the least-length face misses the features: two stages
     assert res.certificates[0].backend == "clarabel"  # "auto" on a 10 x 10 grid: below AUTO_IPM_MIN_VARIABLES
     assert res.episode_length > _least_episode_length(mdp) * (1 + 1e-3)
 
@@ -332,3 +329,59 @@ def test_ipm_dense_feature_rows_path():
     c = imitate_l1(mdp, mu_hat, phi, backend="clarabel", tie_break="none")
     assert a.certificates[0].backend == "ipm"
     assert a.l1_optimum == pytest.approx(c.l1_optimum, rel=1e-6, abs=1e-8)
+
+
+def test_the_warm_started_face_lp_agrees_with_the_cold_one_and_two_other_backends(monkeypatch):
+    """The two-stage ``"shortest"`` tie-break on the ipm: its face LP warm-started from the first LP's point
+    and the least-length values (reason ``... (warm start)``), certified, and the same answer as without
+    the warm start and as Clarabel and HiGHS (20 x 20 gridworld, 16 features, l1 optimum 0)."""
+    import safeopt.imitation.l1 as l1_module
+
+    rng = np.random.default_rng(5)
+    grid = GridWorld(20, 20)
+    mdp = grid.to_mdp(grid.random_reward(rng))
+    mu_hat = empirical_occupancy(mdp, sample_trajectories(mdp, value_iteration(mdp).policy, 50, rng=rng))
+    phi = random_features(rng, mdp, 16)
+    warm = imitate_l1(mdp, mu_hat, phi, two_stage=True, backend="ipm")
+    assert [c.reason for c in warm.certificates] == ["optimal", "optimal (warm start)"]
+    assert all(c.accepted() for c in warm.certificates)
+    assert warm.certificates[1].primal_residual <= 1e-12  # polished onto the constraints
+    others = [imitate_l1(mdp, mu_hat, phi, two_stage=True, backend=b) for b in ("clarabel", "highs")]
+    monkeypatch.setattr(l1_module, "_face_start", lambda *args, **kwargs: None)
+    cold = imitate_l1(mdp, mu_hat, phi, two_stage=True, backend="ipm")
+    assert cold.certificates[1].reason == "optimal"
+    for ref in (cold, *others):
+        assert warm.l1_optimum == pytest.approx(ref.l1_optimum, abs=1e-9)
+        assert warm.tie_break_objective == pytest.approx(ref.tie_break_objective, rel=1e-5)
+        assert warm.episode_length == pytest.approx(ref.episode_length, rel=1e-5)
+        assert warm.value(mdp) == pytest.approx(ref.value(mdp), rel=1e-3)
+    # the occupancy itself: the tie-break's optimum is nearly unique here (Clarabel and HiGHS: 3e-9 apart)
+    assert np.abs(warm.mu - others[0].mu).sum() <= 1e-3 * others[0].mu.sum()
+
+
+def test_the_face_start_is_built_only_for_the_ipm_and_reuses_the_least_length_solution(degenerate_gridworld,
+                                                                                        monkeypatch):
+    """No guess is computed for a backend that cannot use it; the failed shortest-face-first attempt's
+    least-length solution is the guess (no second policy iteration); and the guess is dual feasible for the
+    face LP (its reduced costs are the least-length LP's)."""
+    import safeopt.imitation.l1 as l1_module
+    import safeopt.mdp.planning as planning
+
+    mdp, _, mu_hat, phi = degenerate_gridworld
+    seen = []
+    original = l1_module._face_start
+    monkeypatch.setattr(l1_module, "_face_start", lambda *a, **k: seen.append(original(*a, **k)) or seen[-1])
+    imitate_l1(mdp, mu_hat, phi, backend="clarabel", two_stage=True)
+    assert seen == [None]
+    calls = []
+    real = planning.solved_policy_iteration
+    monkeypatch.setattr(planning, "solved_policy_iteration", lambda *a, **k: calls.append(1) or real(*a, **k))
+    res = imitate_l1(mdp, mu_hat, phi, backend="ipm")  # shortest face first fails here (previous tests)
+    x, y = seen[-1]
+    assert res.certificates[1].reason.endswith("(warm start)") and res.certificates[0].accepted()
+    assert calls == []  # the ipm solved the least-length LP in the attempt; its duals were reused
+    fl = l1_module.scaled_flow(mdp)
+    reduced = 1.0 + fl.A_eq.T @ y[: fl.A_eq.shape[0]]
+    assert reduced.min() >= -1e-7 and x.shape == (fl.n + 2 * phi.shape[-1],)
+    imitate_l1(mdp, mu_hat, phi, backend="ipm", two_stage=True)  # no attempt: policy iteration gives the guess
+    assert len(calls) == 1 and seen[-1] is not None
