@@ -10,9 +10,9 @@ of synthetic lane-5 arrivals (:class:`Arrivals`):
   lane keeping, never closer than s0 behind the recorded vehicle ahead in its lane) until its rear
   passes :data:`~safeopt.merge.world.traffic.EXIT_Y_FT` or its lead-out is dropped. (An episode
   starts a vehicle past its records where its lead-out is at the episode's first frame, and drives
-  it by IDM from there; a whole file run by IDM from its first frame is no episode's world: a car
-  that reacts while crawling keeps that speed as its desired speed, and jams that no episode starts
-  with build up over the 15 minutes.) A recorded vehicle never reacts to a synthetic one;
+  it by the car-following model from there; a whole file run by it from its first frame is no
+  episode's world: jams that no episode starts with build up over the 15 minutes.) A recorded
+  vehicle never reacts to a synthetic one;
 - a **synthetic** vehicle enters lane 5 at the upstream edge (front at
   :data:`~safeopt.merge.world.traffic.ENTRY_Y_FT`, x = 52.7 ft) at its drawn speed, at the first
   frame from its arrival on at which there is **room**: IDM's desired gap to the vehicle ahead in
