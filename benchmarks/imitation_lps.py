@@ -88,7 +88,7 @@ def _baseline_cvxpy(mdp, mu_hat, phi, features):
 
 
 def job_imitation(N: int, features: str, backend: str, two_stage: bool = False) -> dict:
-    """One benchmark cell (the lead's ``lp_scaling.py`` harness runs it in a child process); ``two_stage``:
+    """One benchmark cell (the ``lp_scaling.py`` harness runs it in a child process); ``two_stage``:
     the l1 LP with the two-stage ``"shortest"`` tie-break forced (``imitate_l1(..., two_stage=True)``, the
     path taken when the least-length face holds no l1 optimum)."""
     from safeopt.imitation import distribution_matching, imitate_l1
@@ -146,7 +146,7 @@ TWO_STAGE_JOB = "imitation l1 (random16), two-stage tie-break"
 
 def _run(fn, args, timeout):
     try:
-        from lp_scaling import run_job  # the lead's harness: a fresh child process with a timeout
+        from lp_scaling import run_job  # the scaling harness: a fresh child process with a timeout
     except ImportError:
         run_job = None
     if run_job is not None:
