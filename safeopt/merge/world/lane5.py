@@ -45,9 +45,8 @@ from safeopt.merge.world.traffic import (
     EXIT_Y_FT,
     LANE5_CENTRE_FT,
     LANE5_RIGHT_LINE_FT,
-    LANE_KEEP_STEP_FT,
     LANE_WIDTH_FT,
-    lane_centre,
+    lane_keeping,
 )
 
 __all__ = ["LANE5_X_FT", "LANE5_MIN_X_FT", "LANE5_MAX_X_FT", "REGION_FT", "Arrivals", "FileRun", "simulate_file"]
@@ -248,7 +247,7 @@ def _step(act, f, x, y, v, v0, L, W, syn, M, pf, pe, poff, px, py, pv, idm) -> N
     v_new = np.maximum(v[act] + acc * _DT, 0.0)
     ia = act[s_act]
     y[ia] = y[ia] + 0.5 * (v[ia] + v_new[s_act]) * _DT
-    x[ia] = x[ia] + np.clip(lane_centre(x[ia]) - x[ia], -LANE_KEEP_STEP_FT, LANE_KEEP_STEP_FT)
+    x[ia] = x[ia] + lane_keeping(x[ia], np.zeros(ia.size))
     v[ia] = v_new[s_act]
     ip = act[~s_act]
     ip = ip[f + 1 <= pe[ip]]

@@ -41,6 +41,7 @@ from safeopt.merge.kinematics import smoothed_velocity
 from safeopt.merge.world.dense import dense_track
 from safeopt.merge.world.entry import LeadIns, lead_ins
 from safeopt.merge.world.idm import IDMParams
+from safeopt.merge.world.limits import LANE_WIDTH_FT
 from safeopt.merge.world.tracks import Tracks
 
 __all__ = ["TRAFFIC_MODES", "ENTRY_Y_FT", "EXIT_Y_FT", "REPLAY_HOLD_FRAMES", "LANE_KEEP_STEP_FT",
@@ -62,7 +63,6 @@ LANE_KEEP_STEP_FT = 0.2
 #: 1-3 % of those ending in the middle of lane 5 (51-53 ft) move outward faster than that, 91 % of
 #: those ending at 58-59 ft do (median +3.0 ft/s: cars leaving for the auxiliary lane).
 LANE_CHANGE_MIN_STEP_FT = 0.1
-LANE_WIDTH_FT = 12.0
 #: The lanes are 12 ft wide around lane 5's measured centre
 #: (:data:`~safeopt.merge.data.LANE5_CENTRE_FT`, 52.7 ft): lane 5 is 46.7-58.7 ft, the auxiliary lane
 #: 58.7-70.7 ft. A grid from the road's left edge (lane 5 at 48-60 ft, before) put lane 5's centre
