@@ -19,8 +19,13 @@ import numpy as np
 from safeopt.errors import ModelError
 from safeopt.merge.data import GORE_Y_FT, LANE5_CENTRE_FT
 from safeopt.merge.scene import Scene
+from safeopt.merge.world.limits import LANE_WIDTH_FT
 
-__all__ = ["MergePlan", "nearest_gap", "plan_reference"]
+__all__ = ["MergePlan", "nearest_gap", "plan_reference", "LANE5_LEFT_LINE_FT"]
+
+#: The left line of lane 5, ft (its measured centre minus half a lane): a vehicle left of it is in lane 4
+#: (a lane-4 lead-in, docs/merging.md) and splits no lane-5 gap.
+LANE5_LEFT_LINE_FT = LANE5_CENTRE_FT - 0.5 * LANE_WIDTH_FT
 
 
 @dataclass(frozen=True)
@@ -101,7 +106,8 @@ def nearest_gap(scene: Scene, clearance: float, gap_min: float, lane_line_x: flo
     """The nearest admissible gap between two consecutive target-lane cars of each merge's scene.
 
     Target-lane cars: the present vehicles of ``scene.nearby`` whose front centre is left of
-    ``lane_line_x``. A gap (rear of the car ahead minus front of the car behind, ft) is admissible when
+    ``lane_line_x`` and right of lane 5's left line (:data:`LANE5_LEFT_LINE_FT`: a lane-4 car beside a
+    lane-5 gap does not split it). A gap (rear of the car ahead minus front of the car behind, ft) is admissible when
     it is at least ``max(gap_min, L_e + 2 clearance)`` long (``L_e`` the ego's length): the ego fits with
     ``clearance`` ft to either car. The ego's front is aimed at the nearest point of
     ``[behind.y + clearance + L_e, ahead.rear - clearance]``. Open ends (beyond the first or last car
@@ -114,7 +120,7 @@ def nearest_gap(scene: Scene, clearance: float, gap_min: float, lane_line_x: flo
     n, k = nb.x.shape
     if k < 2:
         return np.zeros(n, bool), np.zeros(n), np.zeros(n)
-    lane5 = nb.present & (nb.x < lane_line_x)
+    lane5 = nb.present & (nb.x < lane_line_x) & (nb.x >= LANE5_LEFT_LINE_FT)
     order = np.argsort(np.where(lane5, nb.y, np.inf), axis=1)  # lane-5 cars first, from the back
     take = lambda a: np.take_along_axis(a, order, axis=1)  # noqa: E731
     ok, y, rear, vy = take(lane5), take(nb.y), take(nb.rear), take(nb.vy)

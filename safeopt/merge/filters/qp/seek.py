@@ -11,7 +11,7 @@ import numpy as np
 
 from safeopt.merge.filters.qp.config import QPFilterConfig
 from safeopt.merge.filters.qp.constraints import QPConstraints
-from safeopt.merge.filters.qp.plan import nearest_gap
+from safeopt.merge.filters.qp.plan import nearest_gap, plan_reference
 from safeopt.merge.geometry import time_to_collision
 from safeopt.merge.scene import Scene, VehicleBatch
 
@@ -54,7 +54,24 @@ def _ttc_ok(scene: Scene, a_ref: np.ndarray, a_bc: np.ndarray, ttc_min: float, w
 
 #: ``info["seek_target"]`` codes of :func:`gap_seek_reference` (0: no modification).
 SEEK_TARGETS = ("none", "behind_back", "ahead_of_front", "behind_front", "ahead_of_back", "lateral_hold",
-                "planned_gap")
+                "planned_gap", "match_speed")
+
+
+def _mismatched(scene: Scene, a_bc: np.ndarray, config: QPFilterConfig, stalled: np.ndarray) -> np.ndarray:
+    """(n,) bool: the planned merges (``config.plan``) whose plan is refused and that match the target
+    lane's speed meanwhile.
+
+    A merge that is not stalled, whose time to the gore asks for a faster lateral move than ``a_bc``
+    (``plan_reference``'s ``urgent``), but whose planned reference fails the time-to-collision check
+    (``seek_ttc``, :func:`_ttc_ok`: the ego closes in on a target-lane car, most often one it passes at
+    a much higher speed), with a target-lane front or back car present. Without a change of speed such
+    an ego drove past a crawling target lane until the gore (docs/qp_filter.md, 9b, "The failures at
+    the gore, traced")."""
+    if config.plan is None:
+        return np.zeros(scene.n, bool)
+    a_plan, urgent, _ = plan_reference(scene, a_bc, config.plan, config.lane_line_x)
+    refused = urgent & ~_ttc_ok(scene, a_plan, a_bc, config.seek_ttc, urgent)
+    return refused & ~stalled & (scene.front.present | scene.back.present)
 
 
 def gap_seek_reference(scene: Scene, a_bc: np.ndarray, cons: QPConstraints, a_qp: np.ndarray,
@@ -75,6 +92,11 @@ def gap_seek_reference(scene: Scene, a_bc: np.ndarray, cons: QPConstraints, a_qp
     (``seek_ttc``, :func:`_ttc_ok`) is dropped. Its a_x is ``min(a_bc_x, -seek_lateral)`` where the
     gap and the relative speeds admit a lateral reference (:func:`_lateral_ok`) and that passes the
     same check, else a_bc_x.
+
+    With the lane-change plan (``config.plan``), a merge whose plan is refused (:func:`_mismatched`)
+    gets the same speed reference, towards the nearest admissible gap (:func:`nearest_gap`) or, where
+    the scene shows none, the speed of the target-lane front car (the back car's where there is no front
+    car): target "match_speed".
 
     Returns ``(a_ref (n, 2), stalled (n,) bool, target (n,) int (:data:`SEEK_TARGETS`), shift (n,) ft)``;
     ``stalled`` is True where a reference is returned; ``a_ref = a_bc`` and target 0 elsewhere.
@@ -110,6 +132,14 @@ def gap_seek_reference(scene: Scene, a_bc: np.ndarray, cons: QPConstraints, a_qp
         has |= found
         shift, v_car = np.where(found, g_shift, shift), np.where(found, g_v, v_car)
         target = np.where(found, SEEK_TARGETS.index("planned_gap"), target)
+    match = _mismatched(scene, a_bc, config, stalled)
+    if match.any():  # towards the nearest admissible gap's speed where there is one, else the beside car's
+        found, g_shift, g_v = nearest_gap(scene, d, config.gap_min, config.lane_line_x)
+        beside_v = np.where(F.present, F.vy, B.vy)
+        shift = np.where(match, np.where(found, g_shift, 0.0), shift)
+        v_car = np.where(match, np.where(found, g_v, beside_v), v_car)
+        target = np.where(match, SEEK_TARGETS.index("match_speed"), target)
+        has |= match
     v_target = v_car + shift / config.seek_horizon
     base = ego.vy
     lo = np.full(n, -config.seek_decel)

@@ -11,6 +11,7 @@ from safeopt.merge.data import GORE_Y_FT, MERGE_X_FT
 from safeopt.merge.filters.qp import (
     ASSIST_HOLD,
     MERGE_PLAN,
+    SEEK_TARGETS,
     MergePlan,
     QPFilterConfig,
     QPSafetyFilter,
@@ -176,3 +177,55 @@ def test_the_merge_filter_is_registered_and_its_plan_validated():
         MergePlan(target_x=float("nan"))
     with pytest.raises(ModelError, match=r"QPFilterConfig.plan must be a MergePlan or None"):
         QPFilterConfig(plan={"gain": 2.0})
+
+
+def _crawling_lane_scene(x, y, vx, vy, fronts, v_lane, t) -> Scene:
+    """The ego (x, y, vx, vy) on the ramp beside target-lane cars (15 ft long, at x 52.7 ft) whose fronts are
+    ``fronts`` (ft), all moving at ``v_lane`` ft/frame; the scene's 8 nearest of them, front and back cars
+    the nearest ahead of and behind the ego's front."""
+    ahead, behind = np.flatnonzero(fronts > y), np.flatnonzero(fronts <= y)
+    fi = ahead[np.argmin(fronts[ahead])] if ahead.size else -1
+    bi = behind[np.argmax(fronts[behind])] if behind.size else -1
+    near = np.argsort(np.abs(fronts - y))[:8]
+    col = {j: k for k, j in enumerate(near)}
+    return Scene(ego=car(x, y, vx, vy), nearby=VehicleBatch.stack([car(52.7, fronts[j], 0.0, v_lane) for j in near], 1),
+                 track=near[None, :], front_index=np.array([col.get(fi, -1)]), back_index=np.array([col.get(bi, -1)]),
+                 leader_index=np.array([-1]), follower_index=np.array([-1]), lane=np.array([6]), frame=np.array([t]))
+
+
+def test_an_ego_passing_a_crawling_lane_matches_its_speed_and_merges():
+    """docs/qp_filter.md 9b, "The failures at the gore, traced": BC drives at 5 ft/frame beside a target lane
+    crawling at 1 ft/frame (23 ft gaps past the gore, one 63 ft gap). The plan's lateral reference is refused by the
+    time-to-collision check (the ego closes in on the cars it passes), so before the fix the reference
+    stayed BC's and the ego drove past the lane into the gore; now it brakes to the lane's speed (within
+    the seeking comfort limits), and merges into the gap, every step certified and d_safe kept."""
+    filt = qp_merge_filter_factory()
+    filt.reset(1)
+    fronts = 700.0 + 38.0 * np.arange(25)
+    fronts = np.where(fronts < 900.0, fronts, fronts + 40.0)
+    x, y, vx, vy, v_lane = 64.5, 800.0, -0.02, 5.0, 1.0
+    merged, dmin, matched = False, np.inf, 0
+    for t in range(600):
+        if x < MERGE_X_FT or y >= GORE_Y_FT:
+            merged = x < MERGE_X_FT
+            break
+        out = filt(_crawling_lane_scene(x, y, vx, vy, fronts, v_lane, t), np.array([[-0.02, 5.0]]))
+        assert out.info["max_violation"][0] <= ACCEPT_TOL
+        matched += int(out.info["seek_target"][0] == SEEK_TARGETS.index("match_speed"))
+        vx, vy = out.action[0]
+        x, y, fronts = x + vx, y + vy, fronts + v_lane
+        dmin = min(dmin, min(float(box_distance(car(x, y), car(52.7, c))[0]) for c in fronts))
+    assert merged and y < GORE_Y_FT and matched > 0
+    assert dmin >= filt.config.d_safe - 1e-6
+
+
+def test_nearest_gap_ignores_lane_4_cars():
+    """A lane-4 car (x 40.7 ft, left of lane 5's left line) beside a lane-5 gap does not split it."""
+    ego = car(62.0, 720.0)
+    cars = [car(52.7, 700.0), car(52.7, 810.0), car(40.7, 740.0)]
+    scene = Scene(ego=ego, nearby=VehicleBatch.stack(cars, 1), track=np.arange(3)[None, :],
+                  front_index=np.array([1]), back_index=np.array([0]), leader_index=np.array([-1]),
+                  follower_index=np.array([-1]), lane=np.array([6]), frame=np.array([1]))
+    found, shift, _ = nearest_gap(scene, 7.0, 37.0, MERGE_X_FT)
+    # the 95 ft lane-5 gap 700-795: the ego's front goes to 700 + 7 + 15 = 722 (with the lane-4 car: 762)
+    assert found[0] and shift[0] == pytest.approx(722.0 - 720.0)
