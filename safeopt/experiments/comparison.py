@@ -31,7 +31,7 @@ __all__ = ["ComparisonResult", "run_comparison", "fill_comparison"]
 class ComparisonResult:
     """``rollouts[(policy, traffic)]``; ``episodes``: one row per (policy, traffic, merge);
     ``summary``: :func:`~safeopt.merge.metrics.summarize` over the subsets "all" and "test", plus
-    ``filter_ms_per_step`` (the filter's wall time per call, i.e. per simulated step of all merges
+    ``filter_ms_per_step`` (the filter's wall time per call, i.e. per simulated step of the running merges
     at once, ms; NaN for unfiltered rows); ``sim_seconds`` and ``filter_seconds``: (policy, traffic) ->
     s and -> (total filter seconds, filter calls); ``filter_statistics``: (policy, traffic) -> the
     filter's :class:`~safeopt.merge.filters.base.FilterStatistics` of that run; ``world_overlaps``:

@@ -249,5 +249,5 @@ def merge_notes(config, *, n_simulated: int, n_merges: int, n_test: int, epochs:
         "desired speed = US-101's 65 mph), lane keeping (completing a lane change the last records show).",
         "conflicts created vs appeared (the *_created columns): a conflict is 'appeared' when its vehicle "
         "came into the world already below the threshold, 'created' otherwise. fallback_steps: steps with "
-        "status FALLBACK; filter_ms_per_step: filter wall time per simulated step of all merges at once.",
+        "status FALLBACK; filter_ms_per_step: filter wall time per simulated step of the running merges at once.",
     ]

@@ -105,13 +105,26 @@ class Rollout:
         return VehicleBatch(**{f: self.near[f].reshape(n, -1) for f in NEAR_FIELDS if f != "track"})
 
 
+def _cut(near: np.ndarray, after: np.ndarray) -> np.ndarray:
+    """A recorded (H1, n, k) scene field as the rollout's (n, k, H1), blank (0, False, -1 for tracks)
+    at the states after each episode's end (``after`` (n, H1)): the same whatever batch it ran in."""
+    out = np.ascontiguousarray(near.transpose(1, 2, 0))
+    out[np.broadcast_to(after[:, None, :], out.shape)] = -1 if out.dtype.kind == "i" else 0
+    return out
+
+
 class RolloutRecorder:
     """Collects one run of :func:`~safeopt.merge.sim.simulate` state by state (mutable; the loop's
-    bookkeeping in one place)."""
+    bookkeeping in one place).
+
+    The loop may drop the episodes that have ended from its batch (:meth:`select`): every method then
+    takes arrays over the episodes still in the batch, ``rows`` ((m,) indices into ``world``'s n) says
+    which they are, and ``view`` is their world (``world.take(rows)``)."""
 
     def __init__(self, world, k: int) -> None:
         n, H = world.n, world.horizon
-        self.world = world
+        self.world = self.view = world
+        self.rows = np.arange(n)
         self.ego_x, self.ego_y = np.full((n, H + 1), np.nan), np.full((n, H + 1), np.nan)
         self.steps = np.zeros(n, int)
         self.outcome = np.full(n, "", dtype=object)
@@ -139,24 +152,35 @@ class RolloutRecorder:
         self.ghost_frames = np.zeros(n, int)
         self.start_conflict = np.zeros(n, bool)
 
+    def select(self, keep: np.ndarray, view) -> None:
+        """The batch keeps only its episodes ``keep`` ((m,) indices into the current batch), whose world is
+        ``view``."""
+        self.rows, self.view = self.rows[keep], view
+
+    def record_world(self, driven: np.ndarray, saturated: np.ndarray) -> None:
+        """The world's IDM bookkeeping of the batch's episodes, (m, K): which vehicles were driven, and
+        their saturated steps."""
+        self.driven[self.rows], self.world_saturated[self.rows] = driven, saturated
+
     def record_entries(self, t: int, ego: VehicleBatch, veh: VehicleBatch) -> None:
         """First presence of every world vehicle, and the ego's distance to it then (computed for
         the new pairs only: a few of the n x K)."""
-        new = veh.present & (self.entry_state < 0) & ego.present[:, None]
+        new = veh.present & (self.entry_state[self.rows] < 0) & ego.present[:, None]
         if new.any():
             i, j = np.nonzero(new)
             a, b = ego.take(i), veh.at(i, j)
-            self.entry_distance[i, j] = box_distance(a, b)
+            g = self.rows[i]
+            self.entry_distance[g, j] = box_distance(a, b)
             with np.errstate(over="ignore"):
-                self.entry_ttc[i, j] = time_to_collision(a, b)
-            self.entry_state[i, j] = t
+                self.entry_ttc[g, j] = time_to_collision(a, b)
+            self.entry_state[g, j] = t
 
     def check_ghosts(self, t: int, veh: VehicleBatch, plan: dict | None = None) -> None:
         """Count recorded frames at which a world vehicle's track sits on the human's own car. The
         question is one of identity, so in closed traffic the vehicles' planned (recorded) states are
         checked: an IDM-driven car may pass where the human was recorded, the simulated ego being
         elsewhere (``plan``: ``world.planned(t)`` if the caller has it already)."""
-        w = self.world
+        w = self.view
         if t >= int(w.n_frames.max()):
             return
         hx, hy = w.human_x[:, t:t + 1], w.human_y[:, t:t + 1]
@@ -166,32 +190,33 @@ class RolloutRecorder:
                                width=w.width, present=plan["present"])
         with np.errstate(invalid="ignore"):
             on = veh.present & (np.abs(veh.x - hx) < GHOST_TOLERANCE_FT) & (np.abs(veh.y - hy) < GHOST_TOLERANCE_FT)
-        self.ghost_frames += on.any(axis=1)
+        self.ghost_frames[self.rows] += on.any(axis=1)
 
     def outcomes(self, t: int, ex, ey, hit, behind, active, *, human: bool) -> np.ndarray:
         """Record state t of the active episodes, end those resolved at t; returns the new active mask.
 
         ``hit`` (n, K): the ego met world vehicle j during the last frame; ``behind`` (n, K): vehicle
         j's front is behind the ego's."""
-        self.ego_x[active, t], self.ego_y[active, t] = ex[active], ey[active]
+        g, w = self.rows, self.view
+        self.ego_x[g[active], t], self.ego_y[g[active], t] = ex[active], ey[active]
         collided = active & hit.any(axis=1)
         if collided.any():
             j = np.argmax(hit, axis=1)
-            rows = np.flatnonzero(collided & (self.collided_track < 0))
-            self.collided_track[rows] = self.world.track[rows, j[rows]]
-            self.collided_step[rows] = t
+            rows = np.flatnonzero(collided & (self.collided_track[g] < 0))
+            self.collided_track[g[rows]] = w.track[rows, j[rows]]
+            self.collided_step[g[rows]] = t
         if human:
-            self.human_collided |= collided
-            ends = [(active & (t >= self.world.n_frames - 1), "merged", "merged")]
+            self.human_collided[g] |= collided
+            ends = [(active & (t >= w.n_frames - 1), "merged", "merged")]
         else:
             rows = np.arange(hit.shape[0])
-            self.collided_from_behind |= collided & behind[rows, np.argmax(hit, axis=1)]
-            last_reason = "time_limit" if self.world.config.closed else "recording_end"
+            self.collided_from_behind[g] |= collided & behind[rows, np.argmax(hit, axis=1)]
+            last_reason = "time_limit" if w.config.closed else "recording_end"
             ends = [(collided, "collided", "collision"), (ex < MERGE_X_FT, "merged", "merged"),
-                    (ey >= GORE_Y_FT, "failed", "gore"), (t >= self.world.last, "unresolved", last_reason)]
+                    (ey >= GORE_Y_FT, "failed", "gore"), (t >= w.last, "unresolved", last_reason)]
         for mask, out, why in ends:
             end = active & mask
-            self.outcome[end], self.reason[end], self.steps[end] = out, why, t
+            self.outcome[g[end]], self.reason[g[end]], self.steps[g[end]] = out, why, t
             active = active & ~end
         return active
 
@@ -199,24 +224,24 @@ class RolloutRecorder:
                     correction, saturated) -> None:
         """The scene at state t (every episode running at t) and the action taken from it (the
         episodes still ``active`` after the outcome checks)."""
-        act = active
+        act, g = active, self.rows[active]
         for key, val in (("action_bc", a_bc), ("action_filter", a_filter), ("action", a)):
-            self.actions[key][act, t] = val[act]
-        self.status[act, t], self.modified[act, t] = status[act], modified[act]
-        self.correction[act, t], self.saturated[act, t] = correction[act], saturated[act]
+            self.actions[key][g, t] = val[act]
+        self.status[g, t], self.modified[g, t] = status[act], modified[act]
+        self.correction[g, t], self.saturated[g, t] = correction[act], saturated[act]
         self.record_scene(t, scene, roles)
 
     def record_scene(self, t: int, scene: Scene, roles) -> None:
         """The filter's scene and the ego's roles at state t (every episode running at t)."""
-        nb = scene.nearby
-        self.near["track"][t] = scene.track
+        nb, g = scene.nearby, self.rows
+        self.near["track"][t, g] = scene.track
         for f in ("x", "y", "vx", "vy", "length", "width", "present"):
-            self.near[f][t] = getattr(nb, f)
+            self.near[f][t, g] = getattr(nb, f)
         rows = np.arange(scene.n)
         shown = scene.ego.present
         for r in ROLES:
             j = roles[r]
-            self.role_track[r][:, t] = np.where((j >= 0) & shown, self.world.track[rows, np.maximum(j, 0)], -1)
+            self.role_track[r][g, t] = np.where((j >= 0) & shown, self.view.track[rows, np.maximum(j, 0)], -1)
 
     def rollout(self, *, policy: str, filter: str, wall_seconds: float, traffic: str | None = None) -> Rollout:
         """The finished :class:`Rollout` (arrays cut at the last state any episode reached)."""
@@ -234,7 +259,7 @@ class RolloutRecorder:
             **{k: v[:, : max(H1 - 1, 1)] for k, v in self.actions.items()},
             status=self.status[:, : max(H1 - 1, 1)], modified=self.modified[:, : max(H1 - 1, 1)],
             saturated=self.saturated[:, : max(H1 - 1, 1)], correction=self.correction[:, : max(H1 - 1, 1)],
-            near={f: np.ascontiguousarray(a[:H1].transpose(1, 2, 0)) for f, a in self.near.items()},
+            near={f: _cut(a[:H1], after) for f, a in self.near.items()},
             role_track={r: a[:, :H1] for r, a in self.role_track.items()},
             collided_track=self.collided_track, collided_step=self.collided_step,
             collided_from_behind=self.collided_from_behind,

@@ -12,7 +12,7 @@ QP filters (:mod:`safeopt.merge.filters.qp`); nothing here reads files or knows 
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from functools import cached_property
 from typing import Protocol, runtime_checkable
@@ -26,6 +26,7 @@ __all__ = [
     "Scene",
     "FilterOutput",
     "SafetyFilter",
+    "selector",
     "STATUS_PASSED",
     "STATUS_CORRECTED",
     "STATUS_FALLBACK",
@@ -338,6 +339,17 @@ class SafetyFilter(Protocol):
     def __call__(self, scene: Scene, a_bc: np.ndarray) -> FilterOutput: ...
 
     def reset(self, n: int) -> None: ...
+
+
+def selector(flt) -> Callable[[np.ndarray], None] | None:
+    """``flt.select``, where the filter can follow the simulator dropping ended episodes from its batch:
+    ``flt.select(keep)`` keeps the per-episode memory of the episodes ``keep`` ((m,) indices into the
+    current batch) and the next call's scene holds those m episodes. None for a filter without it (or
+    whose ``selectable`` is False): the simulator then keeps every episode in the batch to the end."""
+    select = getattr(flt, "select", None)
+    if not callable(select) or not getattr(flt, "selectable", True):
+        return None
+    return select
 
 
 def passthrough_output(a_bc: np.ndarray) -> FilterOutput:

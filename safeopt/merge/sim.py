@@ -1,6 +1,7 @@
 """The closed loop over the world: policy -> optional safety filter -> vehicle limits -> everyone moves.
 
-All episodes of a batch are stepped at once (numpy over the n merges; finished episodes are masked).
+All episodes of a batch are stepped at once (numpy over the n merges; finished episodes are masked, and
+dropped from the batch once a third of it has ended, where the filter can follow: :class:`ClosedLoop`).
 The world (:mod:`safeopt.merge.world`) holds every vehicle near each merge as a track with an
 identity; the ego replaces its own recorded car. At every state t, in this order:
 
@@ -34,7 +35,7 @@ from safeopt.merge.checks import check_filter_output, check_policy_actions, vali
 from safeopt.merge.features import ACC_LIMIT, ACC_WINDOW, bc_inputs
 from safeopt.merge.geometry import FRAME_S, boxes_overlap, swept_overlap
 from safeopt.merge.rollout import Rollout, RolloutRecorder
-from safeopt.merge.scene import STATUS_PASSED, SafetyFilter, Scene, VehicleBatch
+from safeopt.merge.scene import STATUS_PASSED, SafetyFilter, Scene, VehicleBatch, selector
 from safeopt.merge.world.idm import IDMParams
 from safeopt.merge.world.limits import VehicleLimits, admissible_step
 from safeopt.merge.world.motion import advance, initial_state
@@ -148,11 +149,21 @@ class ClosedLoop:
     the (n, 10) BC features and the (n,) mask of episodes still running; :meth:`apply` takes the
     decision for state t (the filter's action, the policy's, status, modified, correction; each over
     the n episodes, ft/frame), holds it to the vehicle limits, records it and moves everyone to t + 1.
-    ``done`` is set once no episode runs (or the horizon is reached); ``rec`` is the recorder."""
+    ``done`` is set once no episode runs (or the horizon is reached); ``rec`` is the recorder.
 
-    def __init__(self, world: EpisodeWorld, *, config: SimConfig, idm: IDMParams, human: bool) -> None:
+    ``compact``: once at least a third of the batch's episodes have ended, :meth:`observe` drops them from
+    the batch (the world, the vehicles' states, the recorder's rows; ``on_select(keep)`` is called with the
+    (m,) indices kept, e.g. a filter's ``select``), so that later steps cost what the running episodes
+    cost. ``rows`` ((m,) indices into ``world``'s n) are the episodes in the batch; every array that
+    :meth:`observe` returns and :meth:`apply` takes is over them. An episode's result does not depend on
+    its batch, so compacting changes none (tests compare)."""
+
+    def __init__(self, world: EpisodeWorld, *, config: SimConfig, idm: IDMParams, human: bool,
+                 compact: bool = False, on_select: Callable[[np.ndarray], None] | None = None) -> None:
         n, H = world.n, world.horizon
         self.world, self.config, self.idm, self.human = world, config, idm, human
+        self.compact, self.on_select = compact, on_select
+        self.rows = np.arange(n)
         self.rec = RolloutRecorder(world, config.scene_size)
         self.plan = world.planned(0)  # the vehicles' planned states at t (advance and the ghost check share it)
         self.state = initial_state(world, self.plan)
@@ -171,6 +182,8 @@ class ClosedLoop:
 
     def observe(self) -> tuple[Scene, np.ndarray, np.ndarray]:
         """Outcome checks at state t, then ``(scene, features, active)`` (``done`` when none runs)."""
+        if self.compact and 3 * int((~self.active).sum()) >= self.active.size and self.active.any():
+            self._select(np.flatnonzero(self.active))
         t, world, rec = self.t, self.world, self.rec
         ex, ey, active = self.ex, self.ey, self.active
         ego = VehicleBatch(x=ex, y=ey, vx=self.prev[:, 0], vy=self.prev[:, 1], length=world.ego_length,
@@ -201,6 +214,20 @@ class ClosedLoop:
             rec.record_scene(t, shown, roles)
         return scene, feats, active
 
+    def _select(self, keep: np.ndarray) -> None:
+        """Keep only the episodes ``keep`` (indices into the batch) in the batch."""
+        self.rec.record_world(self.state["driven"], self.state["saturated"])  # the dropped ones' final counts
+        self.world = self.world.take(keep)
+        self.rows = self.rows[keep]
+        self.rec.select(keep, self.world)
+        self.plan = {k: v[keep] for k, v in self.plan.items()}
+        self.state = {k: (None if v is None else v[keep]) for k, v in self.state.items()}
+        for name in ("ex", "ey", "prev", "speed", "active", "ignore", "prev_vy"):
+            setattr(self, name, getattr(self, name)[keep])
+        self.last_ego, self.last_veh = self.last_ego.take(keep), self.last_veh.take(keep)
+        if self.on_select is not None:
+            self.on_select(keep)
+
     def apply(self, a_f, a_bc, status, modified, correction) -> None:
         """Hold the decision for state t to the limits, record it, and move everyone to state t + 1."""
         t, active = self.t, self.active
@@ -228,16 +255,16 @@ class ClosedLoop:
 
     def finish(self) -> RolloutRecorder:
         """The recorder, with the world's IDM bookkeeping copied in (call once the loop is done)."""
-        self.rec.driven[:] = self.state["driven"]
-        self.rec.world_saturated[:] = self.state["saturated"]
+        self.rec.record_world(self.state["driven"], self.state["saturated"])
         return self.rec
 
 
 def _run(world: EpisodeWorld, act: Callable, *, config: SimConfig, idm: IDMParams, human: bool,
-         progress: bool, label: str) -> RolloutRecorder:
+         progress: bool, label: str, on_select: Callable | None = None, compact: bool = False) -> RolloutRecorder:
     """The loop of the module docstring; ``act(t, scene, features, active) -> (a, a_bc, status,
-    modified, correction)`` decides the ego's displacement (before the limits)."""
-    loop = ClosedLoop(world, config=config, idm=idm, human=human)
+    modified, correction)`` decides the ego's displacement (before the limits), over the episodes in the
+    batch (``compact``: the loop drops ended ones, calling ``on_select``; see :class:`ClosedLoop`)."""
+    loop = ClosedLoop(world, config=config, idm=idm, human=human, compact=compact, on_select=on_select)
     states = range(world.horizon + 1)
     if progress:
         from safeopt.progress import progress as report
@@ -260,13 +287,13 @@ def simulate(world: EpisodeWorld, policy: Callable[[np.ndarray], np.ndarray], *,
     """Run ``policy`` (optionally through ``safety_filter``) on every episode of ``world`` at once; see
     the module docstring. ``policy``: ``features (n, 10) -> (n, 2)`` ft/frame."""
     t_start = time.perf_counter()
-    n = world.n
     validate_policy(policy)
     if safety_filter is not None:
         validate_filter(safety_filter)
-        safety_filter.reset(n)
+        safety_filter.reset(world.n)
 
     def act(t, scene, feats, active):
+        n = scene.n
         a_bc = check_policy_actions(policy(feats), n)
         if safety_filter is None:
             return a_bc, a_bc, np.full(n, STATUS_PASSED, np.int8), np.zeros(n, bool), np.zeros(n)
@@ -274,9 +301,13 @@ def simulate(world: EpisodeWorld, policy: Callable[[np.ndarray], np.ndarray], *,
         return fo.action, a_bc, fo.status, fo.modified, fo.correction
 
     label = name or getattr(policy, "name", "policy")
+    # the ended episodes leave the batch where the filter can follow (one without memory, or with select)
+    select = None if safety_filter is None else selector(safety_filter)
+    compact = safety_filter is None or select is not None
     # every product in the loop is small (n x 64 at most): BLAS threads only contend with each other
     with threadpool_limits(limits=1, user_api="blas"):
-        rec = _run(world, act, config=config, idm=world.config.idm, human=False, progress=progress, label=label)
+        rec = _run(world, act, config=config, idm=world.config.idm, human=False, progress=progress, label=label,
+                   on_select=select, compact=compact)
     return rec.rollout(policy=label, filter="" if safety_filter is None else safety_filter.name,
                        wall_seconds=time.perf_counter() - t_start)
 

@@ -24,7 +24,7 @@ from typing import Protocol, runtime_checkable
 import numpy as np
 
 from safeopt.errors import ModelError
-from safeopt.merge.scene import STATUS_CORRECTED, STATUS_FALLBACK, STATUS_PASSED, FilterOutput, Scene
+from safeopt.merge.scene import STATUS_CORRECTED, STATUS_FALLBACK, STATUS_PASSED, FilterOutput, Scene, selector
 
 __all__ = [
     "FilterStatistics",
@@ -153,6 +153,22 @@ class FilterBase:
     def reset_memory(self, n: int) -> None:
         """Forget the per-episode memory for a batch of n episodes (none by default)."""
 
+    def select_memory(self, keep: np.ndarray) -> None:
+        """Keep the per-episode memory of the episodes ``keep`` ((m,) indices into the batch) only (none by
+        default). A subclass with memory overrides it with :meth:`reset_memory`; one that overrides only
+        :meth:`reset_memory` is not :attr:`selectable`, and the simulator keeps its batch whole."""
+
+    @property
+    def selectable(self) -> bool:
+        """Whether :meth:`select` keeps the memory right: no per-episode memory, or its own
+        :meth:`select_memory`."""
+        cls = type(self)
+        return cls.reset_memory is FilterBase.reset_memory or cls.select_memory is not FilterBase.select_memory
+
+    def select(self, keep) -> None:
+        """The simulator drops ended episodes: the batch keeps only ``keep`` ((m,) indices into it)."""
+        self.select_memory(np.asarray(keep, int))
+
     # -- the bookkeeping, once --------------------------------------------------------------------
     def reset(self, n: int) -> None:
         """Start a batch of n episodes: forget the per-episode memory and restart the statistics."""
@@ -215,6 +231,15 @@ class TimedFilter:
     def reset(self, n: int) -> None:
         self.inner.reset(n)
         self._stats = FilterStatistics(counts=_status_counts())
+
+    @property
+    def selectable(self) -> bool:
+        """Whether the wrapped filter follows the simulator's dropping of ended episodes."""
+        return selector(self.inner) is not None
+
+    def select(self, keep) -> None:
+        """The wrapped filter's ``select`` (see :func:`~safeopt.merge.scene.selector`)."""
+        self.inner.select(keep)
 
     def __call__(self, scene: Scene, a_bc: np.ndarray) -> FilterOutput:
         t0 = time.perf_counter()

@@ -264,6 +264,12 @@ class PredictiveSafetyFilter(FilterBase):
         self._plans = np.full((n, self.config.horizon, 2), np.nan)
         self._qp.reset(n)
 
+    def select_memory(self, keep: np.ndarray) -> None:
+        """Keep the stored plans, and the fallback QP filter's memory, of the merges ``keep``."""
+        if self._plans is not None:
+            self._plans = self._plans[keep]
+        self._qp.select(keep)
+
     def _verified(self, p0, V, boxes, dreq) -> tuple[np.ndarray, np.ndarray]:
         """(k,) plan within the bounds and every planned distance >= its requirement (to verify_tol);
         (k,) the plan's smallest distance."""

@@ -31,7 +31,7 @@ episode), H + 1 states. Vehicles leave the world when their rear passes :data:`E
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 
 import numpy as np
 
@@ -79,6 +79,8 @@ REPLAY_HOLD_FRAMES = 20
 START_CLEARANCE_FT = 3.3
 #: Slowest speed used to estimate when a vehicle leaves past its records, ft/frame.
 _MIN_ENTRY_STEP = 0.1
+#: The fields of :class:`EpisodeWorld` that are not per episode: the flat arrays its tracks index into.
+_SHARED_FIELDS = frozenset({"config", "dx", "dy", "dvx", "dvy", "drecorded", "lx", "ly", "lvx", "lvy"})
 
 
 def lane_left_line(x: np.ndarray) -> np.ndarray:
@@ -215,6 +217,15 @@ class EpisodeWorld:
     def horizon(self) -> int:
         """H, the largest state index."""
         return int(self.last.max())
+
+    def take(self, rows) -> EpisodeWorld:
+        """The worlds of the episodes ``rows`` ((m,) indices into this world's n, in that order): every
+        per-episode array restricted to them, the flat arrays of the tracks shared (not copied). Each
+        episode's world is its own, so an episode's planned states are the same in either."""
+        rows = np.asarray(rows, int)
+        own = {f.name: getattr(self, f.name) for f in fields(self)}
+        return EpisodeWorld(**{k: v if k in _SHARED_FIELDS else tuple(v[i] for i in rows) if k == "merge_ids"
+                               else v[rows] for k, v in own.items()})
 
     def planned(self, s: int) -> dict[str, np.ndarray]:
         """The vehicles' planned states at state ``s``, each (n, K): ``x``, ``y``, ``vx``, ``vy``,

@@ -135,6 +135,13 @@ class QPSafetyFilter(FilterBase):
         self._prev2 = np.full((n, 2), np.nan)
         self._last_stall = np.full(n, -np.inf)
 
+    def select_memory(self, keep: np.ndarray) -> None:
+        """Keep the previous actions and last stalls of the merges ``keep``."""
+        for name in ("_prev", "_prev2", "_last_stall"):
+            value = getattr(self, name)
+            if value is not None:
+                setattr(self, name, value[keep])
+
     def remember(self, action: np.ndarray) -> None:
         """Take ``action`` (n, 2) as the action applied at this step, where another filter decided it (keeps
         the rate-limit memory in step)."""
