@@ -222,33 +222,34 @@ def _audit(k, act, phase, x, y, v, L, W, syn, M, overlaps, over_syn, counts, v_s
     v_sum[k] = float(v[act][m].sum())
 
 
-def _leaders(x, y, length, width) -> tuple[np.ndarray, np.ndarray]:
-    """(P,) each vehicle's leader (the nearest vehicle ahead whose box overlaps its own laterally; index
-    into the P given, -1 where none) and the gap to it (its rear - own front, ft; inf where none)."""
-    ahead = (np.abs(x[:, None] - x[None, :]) < 0.5 * (width[:, None] + width[None, :])) & (y[None, :] > y[:, None])
+def _leaders(xs, ys, ws, x, y, length, width) -> tuple[np.ndarray, np.ndarray]:
+    """(S,) the leader of each of S vehicles at ``xs``, ``ys`` (widths ``ws``) among the P vehicles ``x``,
+    ``y``, ``length``, ``width`` (the nearest one ahead whose box overlaps its own laterally; index into
+    the P, -1 where none) and the gap to it (its rear - own front, ft; inf where none)."""
+    ahead = (np.abs(xs[:, None] - x[None, :]) < 0.5 * (ws[:, None] + width[None, :])) & (y[None, :] > ys[:, None])
     key = np.where(ahead, y[None, :], np.inf)
     j = np.argmin(key, axis=1)
-    has = np.isfinite(key[np.arange(y.size), j])
-    return np.where(has, j, -1), np.where(has, y[j] - length[j] - y, np.inf)
+    has = np.isfinite(key[np.arange(ys.size), j])
+    return np.where(has, j, -1), np.where(has, y[j] - length[j] - ys, np.inf)
 
 
 def _step(act, f, x, y, v, v0, L, W, syn, M, pf, pe, poff, px, py, pv, idm) -> None:
     """Move the vehicles ``act`` from frame f to f + 1 in place (see the module docstring): the
     recorded ones along their plans (those whose plan ends at f stay and leave), the synthetic ones
-    by IDM behind the nearest vehicle ahead in their lane."""
+    by IDM behind the nearest vehicle ahead in their lane (only theirs are looked for)."""
     if act.size == 0:
         return
-    lead, gap = _leaders(x[act], y[act], L[act], W[act])
-    has = lead >= 0
-    lj = act[np.maximum(lead, 0)]
-    v_lead = np.where(has, v[lj], v[act])
     s_act = syn[act]
-    acc = idm_acceleration(idm, v[act], v0[act], np.where(has, gap, np.inf), v_lead)
-    v_new = np.maximum(v[act] + acc * _DT, 0.0)
     ia = act[s_act]
-    y[ia] = y[ia] + 0.5 * (v[ia] + v_new[s_act]) * _DT
-    x[ia] = x[ia] + lane_keeping(x[ia], np.zeros(ia.size))
-    v[ia] = v_new[s_act]
+    if ia.size:
+        lead, gap = _leaders(x[ia], y[ia], W[ia], x[act], y[act], L[act], W[act])
+        has = lead >= 0
+        v_lead = np.where(has, v[act[np.maximum(lead, 0)]], v[ia])
+        acc = idm_acceleration(idm, v[ia], v0[ia], np.where(has, gap, np.inf), v_lead)
+        v_new = np.maximum(v[ia] + acc * _DT, 0.0)
+        y[ia] = y[ia] + 0.5 * (v[ia] + v_new) * _DT
+        x[ia] = x[ia] + lane_keeping(x[ia], np.zeros(ia.size))
+        v[ia] = v_new
     ip = act[~s_act]
     ip = ip[f + 1 <= pe[ip]]
     if ip.size:
