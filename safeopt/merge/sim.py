@@ -241,12 +241,13 @@ class ClosedLoop:
             return
         self.last_ego, self.last_veh = ego, veh
         self.prev_vy = self.state["vy"]
-        counted = self.state["saturated"]
+        counted, driven = self.state["saturated"], self.state["driven"]
         self.plan = self.world.planned(t + 1)
         self.state = advance(self.world, t, self.state, ego, self.idm, self.plan)
-        # the world's saturated steps count while the episode runs (an episode that ended at t is moved on
-        # with the batch but would not be alone)
+        # the world's saturated steps and driven vehicles count while the episode runs (an episode that
+        # ended at t is moved on with the batch but would not be alone)
         self.state["saturated"] = np.where(active[:, None], self.state["saturated"], counted)
+        self.state["driven"] = np.where(active[:, None], self.state["driven"], driven)
         self.ex = np.where(active, self.ex + a[:, 0], self.ex)
         self.ey = np.where(active, self.ey + a[:, 1], self.ey)
         self.prev = np.where(active[:, None], a, self.prev)

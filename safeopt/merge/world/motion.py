@@ -7,7 +7,11 @@
   :mod:`safeopt.merge.world.past`), or when it **reacts**: its leader (the nearest vehicle ahead in
   its lane by lane occupancy: its box overlaps the car's laterally or reaches into the car's lane
   strip, :func:`~safeopt.merge.world.nearby.leaders`) is the ego or a driven vehicle, closer than
-  IDM's desired gap. Lane keeping (:func:`~safeopt.merge.world.traffic.lane_keeping`): a driven
+  IDM's desired gap, **and closer than its records put it**: a driven leader that is itself still on
+  its records (it reacted) and whose rear is no nearer than its recorded rear leaves the car as the
+  recording had it (congested drivers keep gaps far below IDM's desired one; reacting to that alone
+  turned the lane behind one reacting car into a model-driven queue). Lane keeping
+  (:func:`~safeopt.merge.world.traffic.lane_keeping`): a driven
   vehicle moves towards the centre of the lane it is in by at most
   :data:`~safeopt.merge.world.traffic.LANE_KEEP_STEP_FT` per frame, or towards the centre of the lane
   it is changing into where it moves away from its own lane's centre, so a merging car whose records
@@ -17,7 +21,8 @@
   :mod:`~safeopt.merge.world.idm`) with the free-road desired speed ``IDMParams.v0`` and their leader's
   acceleration over the last frame (the ego's included; 0 at state 0).
 
-States are dicts of (n, K) arrays ``x``, ``y``, ``vx``, ``vy`` (ft, ft/frame) and ``present``.
+States are dicts of (n, K) arrays ``x``, ``y``, ``vx``, ``vy`` (ft, ft/frame) and ``present``, with
+the plan of the same state: ``plan_y`` (ft) and ``in_plan``.
 """
 
 from __future__ import annotations
@@ -32,6 +37,8 @@ from safeopt.merge.world.traffic import EXIT_Y_FT, EpisodeWorld, lane_keeping
 __all__ = ["initial_state", "advance"]
 
 _DT = 0.1
+#: A reacting leader within this distance of its recorded rear counts as on its records, ft.
+_ON_RECORD_FT = 1e-6
 
 
 def initial_state(world: EpisodeWorld, plan: dict | None = None) -> dict[str, np.ndarray]:
@@ -42,7 +49,8 @@ def initial_state(world: EpisodeWorld, plan: dict | None = None) -> dict[str, np
     accelerations come; ``plan``: ``world.planned(0)`` if the caller has it already (it is not
     modified)."""
     p = world.planned(0) if plan is None else plan
-    state = {k: p[k] for k in ("x", "y", "vx", "vy", "present")}
+    state = {k: p[k] for k in ("x", "y", "vx", "vy", "present", "in_plan")}
+    state["plan_y"] = p["y"]
     state["driven"] = world.start_past.copy()
     state["saturated"] = np.zeros(p["x"].shape, int)
     state["vy_prev"] = p["vy"]
@@ -63,16 +71,31 @@ def advance(world: EpisodeWorld, t: int, state: dict, ego: VehicleBatch, idm: ID
     nxt["driven"] = state["driven"].copy()
     nxt["saturated"] = state["saturated"].copy()
     nxt["vy_prev"] = state["vy"]
+    nxt["plan_y"], nxt["in_plan"] = plan["y"], plan["in_plan"]
     nxt["ego_vy"] = np.asarray(ego.vy, float).copy()
     if not closed:
         return nxt
     ego_vy_prev = ego.vy if state["ego_vy"] is None else state["ego_vy"]
     ego_acc = (np.asarray(ego.vy, float) - ego_vy_prev)[live] / _DT**2
-    now = {k: state[k][live] for k in ("x", "y", "vx", "vy", "present", "driven", "saturated", "vy_prev")}
+    now = {k: state[k][live] for k in ("x", "y", "vx", "vy", "present", "driven", "saturated", "vy_prev", "plan_y",
+                                        "in_plan")}
     sub = _closed_step(world, t, now, {k: v[live] for k, v in plan.items()}, ego.take(live), ego_acc, idm, live)
     for k, v in sub.items():
         nxt[k][live] = v
     return nxt
+
+
+def _as_recorded(state: dict, lead: np.ndarray, gap: np.ndarray, length: np.ndarray) -> np.ndarray:
+    """(n, K) the car's leader (``lead``, a column of the world's K or K for the ego) is a world vehicle on
+    its records at this state, and no closer than they put it: ``gap`` (ft) at least the gap from the car to
+    the leader's recorded (planned) rear. Such a car keeps its records (see the module docstring)."""
+    n, K = state["y"].shape
+    rows = np.arange(n)[:, None]
+    j = np.clip(lead, 0, K - 1)
+    planned_gap = state["plan_y"][rows, j] - length[rows, j] - state["y"]
+    # to within _ON_RECORD_FT: a leader on its records to the rounding of a batch keeps the same answer
+    return (lead >= 0) & (lead < K) & state["in_plan"][rows, j] & (planned_gap > 0.0) & \
+        (gap >= planned_gap - _ON_RECORD_FT)
 
 
 def _closed_step(world: EpisodeWorld, t: int, state: dict, plan: dict, ego: VehicleBatch, ego_acc: np.ndarray,
@@ -99,7 +122,8 @@ def _closed_step(world: EpisodeWorld, t: int, state: dict, plan: dict, ego: Vehi
     driven_all = np.concatenate([state["driven"], np.ones((n, 1), bool)], axis=1)
     lead_moves_freely = has & driven_all[rows, lj]
     cur = state["present"]
-    react = cur & lead_moves_freely & (gap < idm.desired_gap(np.maximum(v, 0.0), v - v_lead))
+    react = cur & lead_moves_freely & (gap < idm.desired_gap(np.maximum(v, 0.0), v - v_lead)) & \
+        ~_as_recorded(state, lead, gap, length)
     newly = cur & ~state["driven"] & (react | ~plan["in_plan"])
     driven = state["driven"] | newly
     # IDM with lane keeping, held to the vehicle limits (idm_step), for the driven vehicles present

@@ -84,3 +84,23 @@ def test_closed_world_lane5_car_yields_to_a_straddling_ego():
     assert state["driven"][0, col].any()  # it reacted to the ego and drives by IDM
     ro = simulate(world, constant(0.0, 4.0))
     assert ro.outcome[0] != "collided" and ro.collided_track[0] == -1
+
+
+def test_a_recorded_car_keeps_its_records_while_a_reacting_leader_is_no_closer_than_recorded():
+    # lane 5: a front car A (rear at 620 ft) and a yielding car B (front at 590 ft) of a ramp car in the
+    # auxiliary lane, both at 4 ft/frame: B's recorded gap is 30 ft, below IDM's desired gap (about 70 ft)
+    m = recorded_car("syn:1", 1, T=80, x0=64.7, y0=600.0, step_y=4.0, back=(52.7, 590.0, 4.0),
+                     front=(52.7, 620.0, 4.0))
+    world = episode_world(build_tracks([m]), [m], WorldConfig(traffic="closed"))
+    state = initial_state(world)
+    lane5 = np.flatnonzero(state["present"][0] & (np.abs(state["x"][0] - 52.7) < 1.0))
+    a, b = lane5[np.argmax(state["y"][0, lane5])], lane5[np.argmin(state["y"][0, lane5])]
+    assert state["y"][0, a] - world.length[0, a] - state["y"][0, b] == pytest.approx(30.0)
+    ego = VehicleBatch(x=np.full(1, 64.7), y=np.full(1, 600.0), vx=np.zeros(1), vy=np.full(1, 4.0),
+                       length=world.ego_length, width=world.ego_width, present=np.ones(1, bool))
+    for shift, reacts in ((10.0, False), (0.0, False), (-5.0, True)):
+        s = {k: (v.copy() if isinstance(v, np.ndarray) else v) for k, v in state.items()}
+        s["driven"][0, a] = True  # A reacted (to something ahead) and drives by IDM, still on its records
+        s["y"][0, a] += shift     # ahead of its records, on them, or behind them
+        nxt = advance(world, 0, s, ego, world.config.idm)
+        assert bool(nxt["driven"][0, b]) is reacts, shift
