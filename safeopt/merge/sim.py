@@ -302,7 +302,7 @@ def simulate(world: EpisodeWorld, policy: Callable[[np.ndarray], np.ndarray], *,
         return fo.action, a_bc, fo.status, fo.modified, fo.correction
 
     label = name or getattr(policy, "name", "policy")
-    # the ended episodes leave the batch where the filter can follow (one without memory, or with select)
+    # the ended episodes leave the batch where the filter can follow them (its select; see selector)
     select = None if safety_filter is None else selector(safety_filter)
     compact = safety_filter is None or select is not None
     # every product in the loop is small (n x 64 at most): BLAS threads only contend with each other
