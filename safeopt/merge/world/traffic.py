@@ -82,8 +82,12 @@ _MIN_ENTRY_STEP = 0.1
 
 
 def lane_left_line(x: np.ndarray) -> np.ndarray:
-    """The left lane line of the 12 ft lane that lateral position ``x`` (ft) is in (lane 5: 46.7 ft)."""
-    return np.floor((np.asarray(x) - LANE_GRID_ORIGIN_FT) / LANE_WIDTH_FT) * LANE_WIDTH_FT + LANE_GRID_ORIGIN_FT
+    """The left lane line of the 12 ft lane that lateral position ``x`` (ft) is in (lane 5: 46.7 ft). The
+    auxiliary lane (58.7-70.7 ft) is the rightmost: a position right of it is in it (the on-ramp's rows lie
+    at 59-72 ft, on the auxiliary lane's strip, and no row of the files is right of 70.7 ft past
+    Local_Y 700 ft: the grid has no lane there)."""
+    line = np.floor((np.asarray(x) - LANE_GRID_ORIGIN_FT) / LANE_WIDTH_FT) * LANE_WIDTH_FT + LANE_GRID_ORIGIN_FT
+    return np.minimum(line, LANE5_RIGHT_LINE_FT)
 
 
 def lane_keeping(x: np.ndarray, vx: np.ndarray) -> np.ndarray:
@@ -96,6 +100,7 @@ def lane_keeping(x: np.ndarray, vx: np.ndarray) -> np.ndarray:
     centre = lane_centre(x)
     outward = (np.abs(vx) > LANE_CHANGE_MIN_STEP_FT) & (np.sign(vx) == np.sign(x - centre))
     target = np.where(outward, centre + np.sign(vx) * LANE_WIDTH_FT, centre)
+    target = np.minimum(target, LANE5_RIGHT_LINE_FT + 0.5 * LANE_WIDTH_FT)  # no lane right of the auxiliary lane
     return np.clip(target - x, -LANE_KEEP_STEP_FT, LANE_KEEP_STEP_FT)
 
 
