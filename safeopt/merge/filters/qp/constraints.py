@@ -49,7 +49,8 @@ class QPConstraints:
     Euclidean tangent at a corner, -1 vehicle absent; ``distance_now`` (n, q) the current
     closest-point distance, ft; ``required`` (n, q) = ``d_safe + max(0, (1 - gamma)(distance_now -
     d_safe))`` (constraints 1 and 2 in one row); ``present`` (n, q); ``gap_active`` (n,) bool;
-    ``lo``, ``hi`` (n, 2) the bounds on a.
+    ``lo``, ``hi`` (n, 2) the bounds on a; ``lateral`` (n, q) bool: the rows whose longitudinal face
+    squeezed the ego and were given the lateral face instead (docs/qp_filter.md, section 2).
     """
 
     G: np.ndarray
@@ -63,6 +64,7 @@ class QPConstraints:
     gap_active: np.ndarray
     lo: np.ndarray
     hi: np.ndarray
+    lateral: np.ndarray
 
     def margins(self, a: np.ndarray) -> np.ndarray:
         """(n, q) the distance rows' separations at the next frame for actions a (n, 2), ft (inf if absent)."""
@@ -94,7 +96,7 @@ def _point_box_distance(px, py, B) -> np.ndarray:
                     np.maximum(0.0, np.maximum(B[..., 2] - py, py - B[..., 3])))
 
 
-def _distance_rows(scene: Scene, a_bc: np.ndarray, config: QPFilterConfig):
+def _distance_rows(scene: Scene, a_bc: np.ndarray, config: QPFilterConfig, lo: np.ndarray, hi: np.ndarray):
     """The q distance rows ``(G (n, q, 2), h (n, q))`` and what they mean (``normal``, ``offset``, ``side``,
     ``distance_now``, ``required``, ``present``; see :class:`QPConstraints`). Every vehicle of
     ``scene.nearby`` at once: the ego's arrays as (n, 1) columns against the (n, q) nearby ones."""
@@ -112,6 +114,9 @@ def _distance_rows(scene: Scene, a_bc: np.ndarray, config: QPFilterConfig):
     face_nxt = np.stack([B[..., 0] - px, px - B[..., 1], B[..., 2] - py, py - B[..., 3]], axis=-1)
     face_req = d + np.maximum(0.0, (1.0 - g) * (face_now - d))
     s = np.argmax(face_nxt + (a_bc @ _SIGMA.T)[:, None, :] - face_req, axis=-1)  # the face a_bc meets best
+    lateral = np.zeros(p.shape, bool)
+    if config.halfplane == "face":
+        s, lateral = _lateral_where_squeezed(s, face_now, face_nxt, face_req, p, lo, hi, config)
     nx, ny = _SIGMA[s, 0], _SIGMA[s, 1]
     off = np.take_along_axis(face_nxt, s[..., None], axis=-1)[..., 0]
     required = np.take_along_axis(face_req, s[..., None], axis=-1)[..., 0]
@@ -143,7 +148,54 @@ def _distance_rows(scene: Scene, a_bc: np.ndarray, config: QPFilterConfig):
     # normal . a >= required - off   <=>   -normal . a <= off - required
     G = -normal
     h = np.where(p, off - required, 1.0)
-    return G, h, normal, offset, side, dist_now, req, p.copy()
+    return G, h, normal, offset, side, dist_now, req, p.copy(), lateral
+
+
+def _lateral_where_squeezed(s, face_now, face_nxt, face_req, present, lo, hi, config: QPFilterConfig):
+    """The faces ``s`` (n, q) with the longitudinal faces that squeeze the ego replaced by lateral ones.
+
+    The "behind" face of a vehicle bounds a_y above, the "ahead" face of another below. Where the largest
+    lower bound exceeds the smallest upper bound, no a_y keeps the ego both behind the one and ahead of
+    the other (a gap shorter than the ego and two distances, or closing on it): the QP is infeasible
+    whatever the limits, and a_bc, which is then unsafe, is changed anyway. The conflict ends when either
+    side gives way: (A) every "ahead" row whose lower bound exceeds the smallest upper bound, or (B) every
+    "behind" row whose upper bound is below the largest lower bound, takes the lateral face on the ego's
+    side instead, the separation that the two cars' speeds cannot take away. A side can give way only if
+    the ego is laterally clear of each of its vehicles (the boxes do not overlap laterally now) and the
+    vehicle closes that lateral gap more slowly than the ego can open it (its lateral speed towards the
+    ego below the lateral acceleration limit's step, 0.160 ft/frame: not a car moving into the ego's lane).
+    Of two sides that can, the one whose lateral faces the ego's best admissible lateral step (within
+    ``lo``, ``hi`` (n, 2)) leaves less short of their requirement (A on a tie: the vehicle behind).
+    ``face_now``, ``face_nxt``, ``face_req`` (n, q, 4): the separations now and next and the barrier's
+    requirement per face (:data:`SIDES` order), ft. Returns ``(s (n, q), lateral (n, q) bool: the rows
+    replaced)``."""
+    d, (rho_lat, rho_lon) = config.d_safe, config.robust_rates
+    m_lat, m_behind = _robust_margin(np.ones(1), -np.ones(1), config)
+    _, m_ahead = _robust_margin(np.zeros(1), np.ones(1), config)
+    upper = face_nxt[..., 2] - m_behind - np.maximum(d, face_req[..., 2] - (1.0 - rho_lon) * m_behind)
+    lower = np.maximum(d, face_req[..., 3] - (1.0 - rho_lon) * m_ahead) - (face_nxt[..., 3] - m_ahead)
+    behind, ahead = present & (s == 2), present & (s == 3)
+    u = np.where(behind, upper, np.inf).min(axis=1, initial=np.inf)[:, None]
+    lb = np.where(ahead, lower, -np.inf).max(axis=1, initial=-np.inf)[:, None]
+    give_a, give_b = (lb > u) & ahead & (lower > u), (lb > u) & behind & (upper < lb)
+    side = np.where(face_now[..., 0] > 0.0, 0, 1)  # the lateral face on the ego's side
+    sep_now = np.take_along_axis(face_now, side[..., None], axis=-1)[..., 0]
+    sep_nxt = np.take_along_axis(face_nxt, side[..., None], axis=-1)[..., 0]
+    best = np.where(side == 0, -lo[:, :1], hi[:, :1])  # the ego's best admissible lateral step away
+    lim = config.limits
+    gain = lim.lateral_accel * lim.frame_s**2 if lim is not None else np.where(side == 0, -config.ax_bounds[0],
+                                                                              config.ax_bounds[1])
+    can = (sep_now > 0.0) & (sep_now - sep_nxt < gain)  # clear of it, and it closes slower than the ego can open
+    req_lat = np.maximum(d, np.take_along_axis(face_req, side[..., None], axis=-1)[..., 0] - (1.0 - rho_lat) * m_lat)
+    short = np.maximum(0.0, req_lat - (sep_nxt - m_lat + best))
+
+    def option(give):  # (n,) whether that side can give way, and how far its lateral faces fall short
+        return np.all(~give | can, axis=1) & give.any(axis=1), np.where(give, short, 0.0).sum(axis=1)
+
+    (ok_a, cost_a), (ok_b, cost_b) = option(give_a), option(give_b)
+    use_a = ok_a & (~ok_b | (cost_a <= cost_b))
+    lateral = np.where(use_a[:, None], give_a, np.where(ok_b[:, None], give_b, False))
+    return np.where(lateral, side, s), lateral
 
 
 def _robust_margin(nx: np.ndarray, ny: np.ndarray, config: QPFilterConfig):
@@ -222,11 +274,11 @@ def build_constraints(scene: Scene, a_bc: np.ndarray, config: QPFilterConfig,
     (n, 2) or None feeds the optional rate limits.
     """
     a_bc = check_step_inputs(scene, a_bc)
-    G_d, h_d, normal, offset, side, dist_now, req, present = _distance_rows(scene, a_bc, config)
     gap_active = _gap_active(scene, config)
     prev_step = np.stack([scene.ego.vx, scene.ego.vy], axis=1)
     G_b, h_b, lo, hi = _bound_rows(scene.n, config, gap_active, prev_action, prev_step)
+    G_d, h_d, normal, offset, side, dist_now, req, present, lateral = _distance_rows(scene, a_bc, config, lo, hi)
     G_g, h_g = _gap_row(gap_active, hi[:, 0])
     G = np.concatenate([G_d, G_g, G_b], axis=1)
     h = np.concatenate([h_d, h_g, h_b], axis=1)
-    return QPConstraints(G, h, normal, offset, side, dist_now, req, present, gap_active, lo, hi)
+    return QPConstraints(G, h, normal, offset, side, dist_now, req, present, gap_active, lo, hi, lateral)

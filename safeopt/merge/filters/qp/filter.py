@@ -109,17 +109,19 @@ class QPSafetyFilter(FilterBase):
     :func:`~safeopt.merge.filters.qp.seek.gap_seek_reference` where the merge stalled, or the lateral hold
     ``(-seek_lateral, a_bc_y)`` within ``seek_hold`` frames after a stall; the certificate is that QP's),
     ``seek_target`` (n,) (:data:`SEEK_TARGETS` index, 0 none, "lateral_hold" for the hold) and
-    ``seek_shift`` (n,) ft, and
+    ``seek_shift`` (n,) ft, ``lateral`` (n, q) the distance rows given their lateral face because two
+    longitudinal faces squeezed the ego (:func:`~safeopt.merge.filters.qp.constraints.build_constraints`), and
     ``solve_time`` (n,) the wall time of the call divided over its n merges, s.
     ``statistics().counts`` (and :attr:`counts`) count the steps of every mode, the modified references
     (``seek``, hold steps included) and the hold steps (``hold``). The filter remembers, per merge, the
-    frame of its last stall (for the hold; forgotten at :meth:`reset` and at frame 0).
+    frame of its last stall (for the hold; forgotten at :meth:`reset` and at frame 0); ``lateral`` counts the
+    merge-steps with such a row.
     """
 
     name = "BC + QP filter"
     MODES = ("passed", "corrected", "soft", "emergency")
     MODE_STATUS = (STATUS_PASSED, STATUS_CORRECTED, STATUS_FALLBACK, STATUS_FALLBACK)
-    EXTRA_COUNTS = ("seek", "hold", "plan")
+    EXTRA_COUNTS = ("seek", "hold", "plan", "lateral")
 
     def __init__(self, config: QPFilterConfig | None = None) -> None:
         super().__init__()
@@ -263,9 +265,10 @@ class QPSafetyFilter(FilterBase):
             "seek_target": seek_target,
             "seek_shift": seek_shift,
             "planned": planned,
+            "lateral": cons.lateral,
         }
         counts = {"seek": int(np.sum(seek_target > 0)), "hold": int(np.sum(seek_target == _HOLD)),
-                  "plan": int(planned.sum())}
+                  "plan": int(planned.sum()), "lateral": int(cons.lateral.any(axis=1).sum())}
         return Decision(action=r.action, mode=r.mode, info=info, counts=counts)
 
 
