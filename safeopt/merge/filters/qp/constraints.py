@@ -156,16 +156,20 @@ def _lateral_where_squeezed(s, face_now, face_nxt, face_req, present, lo, hi, co
 
     The "behind" face of a vehicle bounds a_y above, the "ahead" face of another below. Where the largest
     lower bound exceeds the smallest upper bound, no a_y keeps the ego both behind the one and ahead of
-    the other (a gap shorter than the ego and two distances, or closing on it): the QP is infeasible
-    whatever the limits, and a_bc, which is then unsafe, is changed anyway. The conflict ends when either
-    side gives way: (A) every "ahead" row whose lower bound exceeds the smallest upper bound, or (B) every
-    "behind" row whose upper bound is below the largest lower bound, takes the lateral face on the ego's
-    side instead, the separation that the two cars' speeds cannot take away. A side can give way only if
-    the ego is laterally clear of each of its vehicles (the boxes do not overlap laterally now) and the
-    vehicle closes that lateral gap more slowly than the ego can open it (its lateral speed towards the
-    ego below the lateral acceleration limit's step, 0.160 ft/frame: not a car moving into the ego's lane).
-    Of two sides that can, the one whose lateral faces the ego's best admissible lateral step (within
-    ``lo``, ``hi`` (n, 2)) leaves less short of their requirement (A on a tie: the vehicle behind).
+    the other at the barrier's rate: the QP is infeasible whatever the limits, and a_bc, which is then
+    unsafe, is changed anyway. The conflict ends when either side gives way: (A) every "ahead" row whose
+    lower bound exceeds the smallest upper bound, or (B) every "behind" row whose upper bound is below the
+    largest lower bound, takes the lateral face on the ego's side instead, the separation that the two
+    cars' speeds cannot take away. A side can give way only if the ego is laterally clear of each of its
+    vehicles (the boxes do not overlap laterally now), each closes that lateral gap more slowly than the
+    ego can open it (its lateral speed towards the ego below the lateral acceleration limit's step, 0.160
+    ft/frame: not a car moving into the ego's lane), and either its lateral faces are met at the ego's
+    best admissible lateral step (within ``lo``, ``hi`` (n, 2)) or the two vehicles leave no room for
+    ``d_safe`` on both sides of the ego even without the rate (a gap shorter than the ego and two distances
+    at the next frame): where there is room, the conflict is one of rates, which the soft QP resolves by
+    small slacks, and a lateral face the ego is short of would abort a merge into a gap that is closing
+    but open. Of two sides that can, the one whose lateral faces that step leaves less short of their
+    requirement (A on a tie: the vehicle behind).
     ``face_now``, ``face_nxt``, ``face_req`` (n, q, 4): the separations now and next and the barrier's
     requirement per face (:data:`SIDES` order), ft. Returns ``(s (n, q), lateral (n, q) bool: the rows
     replaced)``."""
@@ -175,9 +179,16 @@ def _lateral_where_squeezed(s, face_now, face_nxt, face_req, present, lo, hi, co
     upper = face_nxt[..., 2] - m_behind - np.maximum(d, face_req[..., 2] - (1.0 - rho_lon) * m_behind)
     lower = np.maximum(d, face_req[..., 3] - (1.0 - rho_lon) * m_ahead) - (face_nxt[..., 3] - m_ahead)
     behind, ahead = present & (s == 2), present & (s == 3)
-    u = np.where(behind, upper, np.inf).min(axis=1, initial=np.inf)[:, None]
-    lb = np.where(ahead, lower, -np.inf).max(axis=1, initial=-np.inf)[:, None]
+
+    def tightest(up, low):  # (n, 1) the smallest upper and the largest lower bound on a_y
+        return (np.where(behind, up, np.inf).min(axis=1, initial=np.inf)[:, None],
+                np.where(ahead, low, -np.inf).max(axis=1, initial=-np.inf)[:, None])
+
+    u, lb = tightest(upper, lower)
     give_a, give_b = (lb > u) & ahead & (lower > u), (lb > u) & behind & (upper < lb)
+    # without the barrier's rate: the two leave no room for d_safe on both sides of the ego
+    u_d, lb_d = tightest(face_nxt[..., 2] - m_behind - d, d - (face_nxt[..., 3] - m_ahead))
+    no_room = (lb_d > u_d)[:, 0]
     side = np.where(face_now[..., 0] > 0.0, 0, 1)  # the lateral face on the ego's side
     sep_now = np.take_along_axis(face_now, side[..., None], axis=-1)[..., 0]
     sep_nxt = np.take_along_axis(face_nxt, side[..., None], axis=-1)[..., 0]
@@ -190,7 +201,8 @@ def _lateral_where_squeezed(s, face_now, face_nxt, face_req, present, lo, hi, co
     short = np.maximum(0.0, req_lat - (sep_nxt - m_lat + best))
 
     def option(give):  # (n,) whether that side can give way, and how far its lateral faces fall short
-        return np.all(~give | can, axis=1) & give.any(axis=1), np.where(give, short, 0.0).sum(axis=1)
+        cost = np.where(give, short, 0.0).sum(axis=1)
+        return np.all(~give | can, axis=1) & give.any(axis=1) & (no_room | (cost == 0.0)), cost
 
     (ok_a, cost_a), (ok_b, cost_b) = option(give_a), option(give_b)
     use_a = ok_a & (~ok_b | (cost_a <= cost_b))

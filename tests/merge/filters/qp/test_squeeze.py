@@ -1,8 +1,7 @@
 """The QP filter where two vehicles' longitudinal faces squeeze the ego: the rows of the vehicles the ego
 is laterally clear of take their lateral face (docs/qp_filter.md, "The last collision and close merges
 of the plain QP, traced"). Scenes built after the closed-traffic merges df3:537 (the ego waiting beside
-a lane-5 gap that closes on it) and df3:1211 (a car passing on the right while the ego follows its
-leader)."""
+a lane-5 gap that closes on it), df2:1087 and df3:1211."""
 
 from __future__ import annotations
 
@@ -10,7 +9,7 @@ import numpy as np
 import pytest
 
 import safeopt.merge.filters.qp.constraints as constraints
-from safeopt.merge.filters.qp import MODE_PASSED, QPSafetyFilter, build_constraints
+from safeopt.merge.filters.qp import MODE_CORRECTED, MODE_PASSED, MODE_SOFT, QPSafetyFilter, build_constraints
 from safeopt.merge.filters.qp.config import QPFilterConfig
 from safeopt.merge.geometry import box_distance
 from safeopt.merge.scene import Scene, VehicleBatch
@@ -63,8 +62,9 @@ def squeeze_loop(frames=30):
 
 def test_a_gap_closing_on_the_waiting_ego_is_met_by_the_lateral_faces():
     ego = car(EGO_X, 1000.0, 0.0, 1.0, **EGO)
-    front = car(FRONT["x"], FRONT["y"] + 2.0, 0.0, FRONT["vy"], length=FRONT["length"])  # 2 ft short of room
-    back = car(BACK["x"], BACK["y"], 0.0, BACK["vy"])
+    # 3 ft from each (2 ft short of room for 4 ft on both sides); a_bc's best faces are the longitudinal ones
+    front = car(FRONT["x"], FRONT["y"] - 1.0, 0.0, FRONT["vy"], length=FRONT["length"])
+    back = car(BACK["x"], BACK["y"] + 1.0, 0.0, BACK["vy"])
     cons = build_constraints(scene_at(ego, front, back), A_BC, QPFilterConfig())
     # row 0 the front car, row 1 the back car: the ego stays behind the one and keeps right of the other (not
     # ahead of it: both lateral gaps are 2.2 ft, and on a tie the car behind gives way)
@@ -78,12 +78,12 @@ def test_a_car_moving_into_the_ego_lane_keeps_its_longitudinal_face():
     # as above, but the front car changes lanes towards the ego at 0.2 ft/frame (faster than the ego can open
     # the lateral gap, 0.16 ft/frame^2): only the back car may give way
     ego = car(EGO_X, 1000.0, 0.0, 1.0, **EGO)
-    front = car(FRONT["x"], FRONT["y"] + 2.0, 0.2, FRONT["vy"], length=FRONT["length"])
-    back = car(BACK["x"], BACK["y"], 0.0, BACK["vy"])
+    front = car(FRONT["x"], FRONT["y"] - 1.0, 0.2, FRONT["vy"], length=FRONT["length"])
+    back = car(BACK["x"], BACK["y"] + 1.0, 0.0, BACK["vy"])
     cons = build_constraints(scene_at(ego, front, back), A_BC, QPFilterConfig())
     np.testing.assert_array_equal(cons.side[0, :2], [BEHIND, RIGHT])
     # and where the back car changes lanes towards the ego too, neither gives way: the QP stays as it was
-    back = car(BACK["x"], BACK["y"], 0.2, BACK["vy"])
+    back = car(BACK["x"], BACK["y"] + 1.0, 0.2, BACK["vy"])
     cons = build_constraints(scene_at(ego, front, back), A_BC, QPFilterConfig())
     np.testing.assert_array_equal(cons.side[0, :2], [BEHIND, AHEAD])
     assert not cons.lateral.any()
@@ -98,25 +98,38 @@ def test_the_squeezed_ego_keeps_its_distance_where_the_longitudinal_faces_did_no
     assert closest_old < 3.3  # the two longitudinal rows eroded together in the soft QP
 
 
-def test_a_car_passing_in_the_next_lane_does_not_push_the_ego_into_its_leader(monkeypatch):
-    # df3:1211 at state 43: the leader 17 ft ahead at 1.36 ft/frame, a car 28 ft behind in the lane to the
-    # right, 1.7 ft of lateral gap, closing at 2.6 ft/frame; BC keeps 1.9 ft/frame
+def test_a_lateral_face_already_met_resolves_a_conflict_of_rates(monkeypatch):
+    # after df2:1087 at state 40: the leader 24 ft ahead at 3.7 ft/frame, a lane-5 car 8.8 ft behind and 8.25 ft
+    # to the left at 4.6 ft/frame; a_bc (4.6) meets that car's "ahead" face best, whose rate asks a_y >= 4.475,
+    # the leader's asks a_y <= 4.451: room enough for 4 ft from both, but not at both rates
+    ego = car(65.8, 756.4, 0.0, 4.43, length=12.5, width=5.5)
+    leader = car(65.8, 756.4 + 24.0 + 14.0, 0.0, 3.7, length=14.0)
+    beside = car(51.6, 735.1, 0.0, 4.6, length=12.5)
+    far = VehicleBatch.absent(1)
+    a_bc = np.array([[0.0, 4.6]])
+    scene = scene_at(ego, far, far, leader=leader, others=[beside])
+    cons = build_constraints(scene, a_bc, QPFilterConfig())
+    assert cons.side[0, 2] == BEHIND and cons.side[0, 3] == RIGHT and cons.lateral[0, 3]
+    out = QPSafetyFilter()(scene, a_bc)
+    assert out.info["mode"][0] == MODE_CORRECTED and out.info["slack"][0].max() == 0.0  # the exact QP, certified
+    old_faces(monkeypatch)
+    old = QPSafetyFilter()(scene, a_bc)
+    assert old.info["mode"][0] == MODE_SOFT and old.info["slack"][0, 2] > 0.01  # it closed on the leader
+    assert old.action[0, 1] > out.action[0, 1]
+
+
+def test_a_conflict_of_rates_with_room_keeps_a_lateral_face_the_ego_is_short_of():
+    # df3:1211 at state 43 before the world's fix: a car passing 1.7 ft to the right at 4.42 ft/frame, the leader
+    # ahead at 1.36; 48 ft of room between them: the rows stay and the soft QP decides (a lateral face 2.3 ft
+    # short would abort merges into gaps that close but are open, df2:1031)
     ego = car(67.6, 678.1, 0.0, 1.80, length=16.5, width=7.4)
     leader = car(64.7, 710.4, 0.0, 1.36, length=14.5, width=5.9)
     passing = car(76.7, 630.6, 0.0, 4.42, length=21.5, width=7.4)
     far = VehicleBatch.absent(1)
-    a_bc = np.array([[0.0, 1.91]])
-
-    def step(flt):
-        return flt(scene_at(ego, far, far, leader=leader, others=[passing]), a_bc)
-
-    out = step(QPSafetyFilter())
-    cons = build_constraints(scene_at(ego, far, far, leader=leader, others=[passing]), a_bc, QPFilterConfig())
-    assert cons.side[0, 2] == BEHIND and cons.side[0, 3] == LEFT and cons.lateral[0, 3]
-    assert out.action[0, 1] < a_bc[0, 1] and out.info["slack"][0, 2] < 1e-6  # it brakes for the leader (rho = 1e6)
-    old_faces(monkeypatch)
-    old = step(QPSafetyFilter())
-    assert old.action[0, 1] > a_bc[0, 1] and old.info["slack"][0, 2] > 0.1  # it sped up into the leader
+    cons = build_constraints(scene_at(ego, far, far, leader=leader, others=[passing]), np.array([[0.0, 1.91]]),
+                             QPFilterConfig())
+    np.testing.assert_array_equal(cons.side[0, 2:4], [BEHIND, AHEAD])
+    assert not cons.lateral.any()
 
 
 def test_a_safe_action_and_a_car_in_the_ego_lane_keep_their_faces():
