@@ -50,7 +50,8 @@ class QPConstraints:
     closest-point distance, ft; ``required`` (n, q) = ``d_safe + max(0, (1 - gamma)(distance_now -
     d_safe))`` (constraints 1 and 2 in one row); ``present`` (n, q); ``gap_active`` (n,) bool;
     ``lo``, ``hi`` (n, 2) the bounds on a; ``lateral`` (n, q) bool: the rows whose longitudinal face
-    squeezed the ego and were given the lateral face instead (docs/qp_filter.md, section 2).
+    squeezed the ego and were given the lateral face instead (docs/qp_filter.md, section 8, "The last
+    collision and close merges of the plain QP, traced").
     """
 
     G: np.ndarray
