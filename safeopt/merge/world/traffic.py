@@ -84,10 +84,8 @@ _SHARED_FIELDS = frozenset({"config", "dx", "dy", "dvx", "dvy", "drecorded", "lx
 
 
 def lane_left_line(x: np.ndarray) -> np.ndarray:
-    """The left lane line of the 12 ft lane that lateral position ``x`` (ft) is in (lane 5: 46.7 ft). The
-    auxiliary lane (58.7-70.7 ft) is the rightmost: a position right of it is in it (the on-ramp's rows lie
-    at 59-72 ft, on the auxiliary lane's strip, and no row of the files is right of 70.7 ft past
-    Local_Y 700 ft: the grid has no lane there)."""
+    """The left lane line of the 12 ft lane that lateral position ``x`` (ft) is in (lane 5: 46.7 ft); the
+    auxiliary lane (58.7-70.7 ft) is the rightmost (the ramp's rows lie on its strip, at 59-72 ft)."""
     line = np.floor((np.asarray(x) - LANE_GRID_ORIGIN_FT) / LANE_WIDTH_FT) * LANE_WIDTH_FT + LANE_GRID_ORIGIN_FT
     return np.minimum(line, LANE5_RIGHT_LINE_FT)
 

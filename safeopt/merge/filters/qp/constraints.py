@@ -99,7 +99,8 @@ def _point_box_distance(px, py, B) -> np.ndarray:
 
 def _distance_rows(scene: Scene, a_bc: np.ndarray, config: QPFilterConfig, lo: np.ndarray, hi: np.ndarray):
     """The q distance rows ``(G (n, q, 2), h (n, q))`` and what they mean (``normal``, ``offset``, ``side``,
-    ``distance_now``, ``required``, ``present``; see :class:`QPConstraints`). Every vehicle of
+    ``distance_now``, ``required``, ``present``, ``lateral``; see :class:`QPConstraints`); ``lo``, ``hi`` (n, 2)
+    the bounds on a (for :func:`_lateral_where_squeezed`). Every vehicle of
     ``scene.nearby`` at once: the ego's arrays as (n, 1) columns against the (n, q) nearby ones."""
     o = scene.nearby
     ego = scene.ego.as_column()
