@@ -158,6 +158,9 @@ class ClosedLoop:
     :meth:`observe` returns and :meth:`apply` takes is over them. An episode's result does not depend on
     its batch, so compacting changes none (tests compare)."""
 
+    #: The share of the batch's episodes that must have ended before they leave it (``compact``).
+    ENDED_SHARE = 1.0 / 3.0
+
     def __init__(self, world: EpisodeWorld, *, config: SimConfig, idm: IDMParams, human: bool,
                  compact: bool = False, on_select: Callable[[np.ndarray], None] | None = None) -> None:
         n, H = world.n, world.horizon
@@ -182,7 +185,7 @@ class ClosedLoop:
 
     def observe(self) -> tuple[Scene, np.ndarray, np.ndarray]:
         """Outcome checks at state t, then ``(scene, features, active)`` (``done`` when none runs)."""
-        if self.compact and 3 * int((~self.active).sum()) >= self.active.size and self.active.any():
+        if self.compact and int((~self.active).sum()) >= self.ENDED_SHARE * self.active.size and self.active.any():
             self._select(np.flatnonzero(self.active))
         t, world, rec = self.t, self.world, self.rec
         ex, ey, active = self.ex, self.ey, self.active
