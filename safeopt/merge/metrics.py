@@ -96,20 +96,18 @@ def pairwise(r: Rollout) -> dict[str, np.ndarray]:
     n, k, H1 = r.near["x"].shape
     valid = (np.arange(H1)[None, None, :] <= r.steps[:, None, None]) & r.near["present"]
     mo = _ego_motion(r)
-
-    def flat(a) -> np.ndarray:
-        return np.broadcast_to(a, (n, k, H1)).reshape(n, k * H1)
-
-    e = VehicleBatch(x=flat(np.nan_to_num(r.ego_x)[:, None, :]), y=flat(np.nan_to_num(r.ego_y)[:, None, :]),
-                     vx=flat(mo["vx"][:, None, :]), vy=flat(mo["vy"][:, None, :]),
-                     length=flat(r.ego_length[:, None, None]), width=flat(r.ego_width[:, None, None]),
-                     present=np.ones((n, k * H1), bool))
-    o = VehicleBatch(**{f: flat(r.near[f]) for f in ("x", "y", "vx", "vy", "length", "width")}, present=flat(valid))
+    # the valid pairs only (an absent vehicle's distance and TTC are inf, its DRAC 0, as the functions give)
+    i, j, t = np.nonzero(valid)
+    e = VehicleBatch(x=np.nan_to_num(r.ego_x)[i, t], y=np.nan_to_num(r.ego_y)[i, t], vx=mo["vx"][i, t],
+                     vy=mo["vy"][i, t], length=r.ego_length[i], width=r.ego_width[i], present=np.ones(i.size, bool))
+    o = VehicleBatch(**{f: r.near[f][i, j, t] for f in ("x", "y", "vx", "vy", "length", "width")},
+                     present=np.ones(i.size, bool))
+    distance, ttc, dr = np.full((n, k, H1), np.inf), np.full((n, k, H1), np.inf), np.zeros((n, k, H1))
     with np.errstate(over="ignore", invalid="ignore"):
-        ttc = time_to_collision(e, o)
-        dr = np.maximum(drac(e, o), drac(o, e))
-    return {"distance": box_distance(e, o).reshape(n, k, H1), "ttc": ttc.reshape(n, k, H1),
-            "drac": dr.reshape(n, k, H1), "valid": valid, "motion": mo}
+        ttc[i, j, t] = time_to_collision(e, o)
+        dr[i, j, t] = np.maximum(drac(e, o), drac(o, e))
+    distance[i, j, t] = box_distance(e, o)
+    return {"distance": distance, "ttc": ttc, "drac": dr, "valid": valid, "motion": mo}
 
 
 def _world_lookup(r: Rollout, values: np.ndarray) -> np.ndarray:
