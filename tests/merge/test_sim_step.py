@@ -22,6 +22,20 @@ def policy(f):
     return np.stack([np.where(f[:, 1] > 700, -1.6, -0.2), 0.1 * f[:, 2] + 1.0], axis=1)
 
 
+def _by_hand(world, name):
+    """The rollout of ``policy`` on ``world``, stepping :class:`ClosedLoop` by hand (the batch kept whole)."""
+    loop = ClosedLoop(world, config=SimConfig(), idm=world.config.idm, human=False)
+    while True:
+        scene, feats, active = loop.observe()
+        if loop.done:
+            break
+        a = policy(feats)
+        loop.apply(a, a, np.zeros(world.n, np.int8), np.zeros(world.n, bool), np.zeros(world.n))
+        if loop.done:
+            break
+    return loop.finish().rollout(policy=name, filter="", wall_seconds=0.0)
+
+
 @pytest.mark.parametrize("traffic", ["replay", "closed"])
 def test_an_episode_alone_gives_what_it_gives_in_a_batch(real, traffic):
     merges, tracks = real
@@ -39,16 +53,7 @@ def test_an_episode_alone_gives_what_it_gives_in_a_batch(real, traffic):
 def test_stepping_the_loop_by_hand_is_simulate(real):
     merges, tracks = real
     world = episode_world(tracks, merges, WorldConfig(traffic="closed"), merge_index=INDEX)
-    loop = ClosedLoop(world, config=SimConfig(), idm=world.config.idm, human=False)
-    while True:
-        scene, feats, active = loop.observe()
-        if loop.done:
-            break
-        a = policy(feats)
-        loop.apply(a, a, np.zeros(world.n, np.int8), np.zeros(world.n, bool), np.zeros(world.n))
-        if loop.done:
-            break
-    by_hand = loop.finish().rollout(policy="p", filter="", wall_seconds=0.0)
+    by_hand = _by_hand(world, "p")
     ro = simulate(world, policy)
     for f in ("steps", "outcome", "ego_x", "ego_y", "action"):
         np.testing.assert_array_equal(getattr(by_hand, f), getattr(ro, f))
@@ -96,16 +101,7 @@ def test_dropping_the_ended_episodes_from_the_batch_changes_nothing(real, traffi
     assert s_qp.calls == s_whole.calls and s_whole.steps == world.n * s_whole.calls
     assert s_qp.steps < 0.8 * s_whole.steps
     # and without a filter (the policy alone) as well: stepping the loop by hand keeps the batch whole
-    loop = ClosedLoop(world, config=SimConfig(), idm=world.config.idm, human=False)
-    while True:
-        scene, feats, active = loop.observe()
-        if loop.done:
-            break
-        a = policy(feats)
-        loop.apply(a, a, np.zeros(world.n, np.int8), np.zeros(world.n, bool), np.zeros(world.n))
-        if loop.done:
-            break
-    _assert_same_rollout(simulate(world, policy), loop.finish().rollout(policy="policy", filter="", wall_seconds=0.0))
+    _assert_same_rollout(simulate(world, policy), _by_hand(world, "policy"))
 
 
 @pytest.mark.parametrize("traffic", ["replay", "closed"])
