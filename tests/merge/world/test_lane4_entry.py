@@ -21,16 +21,22 @@ def _lead_in(li, t):
     return li.x[o:o + n], li.y[o:o + n], li.vx[o:o + n], li.vy[o:o + n]
 
 
+def _behind_car_s(*, y0, step_y):
+    """The lead-ins and the lane-5 car L's track: L first recorded at frame 200 at 4 ft/frame (the yielding
+    car of the ramp car M, front at 970 ft), behind car S, which drives lane 5 from ``y0`` at ``step_y``
+    ft/frame over frames 100-200."""
+    s = recorded_car("syn:2", 2, T=101, x0=C5, y0=y0, step_y=step_y, frame0=100)
+    m = recorded_car("syn:1", 1, T=60, x0=70.0, y0=990.0, frame0=200, back=(C5, 970.0, 4.0))
+    tracks = build_tracks([m, s])
+    return lead_ins(tracks), _lane5_track(tracks)
+
+
 def test_a_car_first_recorded_just_behind_a_faster_one_came_from_lane_4():
     # car S drives lane 5 at 8 ft/frame up to frame 200 (front at 1000 ft); the lane-5 car L is first
     # recorded at frame 200, 15 ft behind S's rear, at 4 ft/frame (the yielding car of the ramp car M).
     # Backwards in lane 5 L would have to have followed S at 8 ft/frame and then braked to 4 in one
     # frame: it came into lane 5 from lane 4
-    s = recorded_car("syn:2", 2, T=101, x0=C5, y0=200.0, step_y=8.0, frame0=100)
-    m = recorded_car("syn:1", 1, T=60, x0=70.0, y0=990.0, frame0=200, back=(C5, 970.0, 4.0))
-    tracks = build_tracks([m, s])
-    li = lead_ins(tracks)
-    t = _lane5_track(tracks)
+    li, t = _behind_car_s(y0=200.0, step_y=8.0)
     assert li.from_left[t]
     x, y, vx, vy = _lead_in(li, t)
     assert x[0] == pytest.approx(C5 - LANE_WIDTH_FT) and y[0] < 10.0  # from the edge, in lane 4
@@ -44,11 +50,7 @@ def test_a_car_first_recorded_just_behind_a_faster_one_came_from_lane_4():
 
 def test_a_car_with_room_behind_a_slower_one_stays_in_lane_5():
     # the same with S slower than L: backwards L falls back from S, the lane-5 lead-in is feasible
-    s = recorded_car("syn:2", 2, T=101, x0=C5, y0=900.0, step_y=1.0, frame0=100)
-    m = recorded_car("syn:1", 1, T=60, x0=70.0, y0=990.0, frame0=200, back=(C5, 970.0, 4.0))
-    tracks = build_tracks([m, s])
-    li = lead_ins(tracks)
-    t = _lane5_track(tracks)
+    li, t = _behind_car_s(y0=900.0, step_y=1.0)
     assert not li.from_left[t]
     x, y, _, vy = _lead_in(li, t)
     np.testing.assert_allclose(x, C5)

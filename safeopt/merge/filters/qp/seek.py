@@ -127,19 +127,18 @@ def gap_seek_reference(scene: Scene, a_bc: np.ndarray, cons: QPConstraints, a_qp
     v_car = np.where(np.isin(pick, (0, 3)), B.vy, F.vy)
     target = np.where(has, pick + 1, 0)
     if config.plan is not None:  # the lane-change plan aims at the nearest admissible gap of the whole scene
-        found, g_shift, g_v = nearest_gap(scene, d, config.gap_min, config.lane_line_x)
-        found &= stalled
+        gap_found, g_shift, g_v = nearest_gap(scene, d, config.gap_min, config.lane_line_x)
+        found = gap_found & stalled
         has |= found
         shift, v_car = np.where(found, g_shift, shift), np.where(found, g_v, v_car)
         target = np.where(found, SEEK_TARGETS.index("planned_gap"), target)
-    match = _mismatched(scene, a_bc, config, stalled)
-    if match.any():  # towards the nearest admissible gap's speed where there is one, else the beside car's
-        found, g_shift, g_v = nearest_gap(scene, d, config.gap_min, config.lane_line_x)
-        beside_v = np.where(F.present, F.vy, B.vy)
-        shift = np.where(match, np.where(found, g_shift, 0.0), shift)
-        v_car = np.where(match, np.where(found, g_v, beside_v), v_car)
-        target = np.where(match, SEEK_TARGETS.index("match_speed"), target)
-        has |= match
+        match = _mismatched(scene, a_bc, config, stalled)
+        if match.any():  # towards the nearest admissible gap's speed where there is one, else the beside car's
+            beside_v = np.where(F.present, F.vy, B.vy)
+            shift = np.where(match, np.where(gap_found, g_shift, 0.0), shift)
+            v_car = np.where(match, np.where(gap_found, g_v, beside_v), v_car)
+            target = np.where(match, SEEK_TARGETS.index("match_speed"), target)
+            has |= match
     v_target = v_car + shift / config.seek_horizon
     base = ego.vy
     lo = np.full(n, -config.seek_decel)
