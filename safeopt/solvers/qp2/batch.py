@@ -163,6 +163,8 @@ def _dual_active_set(U, beta, tol_f, *, max_iter: int):
         ftol = tol_f[live]
 
         def row_ok(zx, zy, idx, sin=1.0, Ul=Ul, bl=bl, k=k, ftol=ftol):
+            if not np.any(idx >= 0):  # no such active row in the batch (the first two iterations)
+                return True
             safe = np.maximum(idx, 0)
             v = Ul[k, safe, 0] * zx + Ul[k, safe, 1] * zy - bl[k, safe]
             return (idx < 0) | (v <= _feas_tol(ftol, zx, zy, sin))
@@ -174,6 +176,8 @@ def _dual_active_set(U, beta, tol_f, *, max_iter: int):
         o0 = np.where(v0, z0x**2 + z0y**2, np.inf)
         cands = [(o0, z0x, z0y, l0, np.zeros_like(l0), np.full_like(j, -1), np.ones_like(l0))]
         for ia, ib in ((a1, a2), (a2, a1)):
+            if not np.any(ia >= 0):  # no candidate {j, ia} in the batch
+                continue
             s = np.maximum(ia, 0)
             ok, zx, zy, lj_, li_, sin = _solve_pair(ujx, ujy, bj, Ul[k, s, 0], Ul[k, s, 1], bl[k, s])
             dt = -dtol * np.maximum(1.0, np.abs(zx) + np.abs(zy))

@@ -22,6 +22,8 @@ __all__ = ["SoftQPResult", "soft_qp", "N_HARD"]
 
 #: Hard rows of the filter's QP: the gap row and the four bounds (the rows after the distance rows).
 N_HARD = 5
+#: A distance row that the whole box of the bounds satisfies by more than this (relative) is never violated.
+_BOX_MARGIN = 1e-9
 
 
 @lru_cache(maxsize=16)
@@ -71,33 +73,49 @@ def _checked(a_bc, G, h, W, rho, n_soft):
     return a_bc, G, h, W, int(q)
 
 
+def _violable(G, h, q):
+    """(k, q) bool: the distance rows that some point of the box of the axis-aligned hard rows (the
+    bounds) can violate; a pattern that reverses any other row has an empty region (its QP is
+    infeasible), and so has one that reverses an absent vehicle's zero row. A row is kept unless the
+    whole box satisfies it by more than rounding (``_BOX_MARGIN``, relative), so no region with a
+    point is ever dropped."""
+    gs, hs, hard, hh = G[:, :q], h[:, :q], G[:, q:], h[:, q:]
+    lo, hi = np.full((G.shape[0], 2), -np.inf), np.full((G.shape[0], 2), np.inf)
+    for c in range(2):
+        on_axis = hard[..., 1 - c] == 0.0
+        with np.errstate(divide="ignore", invalid="ignore"):
+            bound = hh / hard[..., c]
+        hi[:, c] = np.where(on_axis & (hard[..., c] > 0.0), bound, np.inf).min(axis=1, initial=np.inf)
+        lo[:, c] = np.where(on_axis & (hard[..., c] < 0.0), bound, -np.inf).max(axis=1, initial=-np.inf)
+    with np.errstate(invalid="ignore"):
+        corner = np.where(gs == 0.0, 0.0, np.maximum(gs * hi[:, None], gs * lo[:, None]))
+    most = corner.sum(axis=2)  # max of g_i a over the box (inf where unbounded)
+    scale = 1.0 + np.abs(hs) + np.abs(corner).sum(axis=2)
+    absent = np.abs(gs).sum(axis=2) == 0.0
+    return ~absent & ~(most - hs < -_BOX_MARGIN * scale)
+
+
 def _pattern_optima(a_bc, G, h, W, rho, q):
-    """For each of the 2^q patterns S of violated distance rows, the optimum of the quadratic
-    ``(a - c_S)^T W_S (a - c_S)`` over its region (rows in S reversed). Returns ``a (k, P, 2)``,
-    multipliers ``(k, P, m)``, ``optimal (k, P)`` and the pattern rows ``Gp (k, P, m, 2)``."""
+    """For each pattern S of violated distance rows whose region can hold a point (:func:`_violable`),
+    the optimum of the quadratic ``(a - c_S)^T W_S (a - c_S)`` over its region (rows in S reversed).
+    Returns, over the L such (merge, pattern) pairs in merge then pattern order: the merge ``kk (L,)``,
+    the pattern ``S (L, q)``, ``a (L, 2)``, multipliers ``(L, m)``, ``optimal (L,)`` and the pattern rows
+    ``Gp (L, m, 2)``. Every merge has the empty pattern (pattern 0)."""
     k, m = h.shape
     pats = _patterns(q)
-    P = pats.shape[0]
-    gs, hs = G[:, :q], h[:, :q]
-    S = np.broadcast_to(pats, (k, P, q))
-    WS = W[None, None] + rho * np.einsum("kps,ksi,ksj->kpij", S.astype(float), gs, gs)
-    rhs = (W @ a_bc.T).T[:, None, :] + rho * np.einsum("kps,ksi,ks->kpi", S.astype(float), gs, hs)
+    live = ~np.any(pats[None] & ~_violable(G, h, q)[:, None, :], axis=2)  # (k, P)
+    kk, pp = np.nonzero(live)
+    S = pats[pp]
+    Sf = S.astype(float)
+    gs, hs = G[kk, :q], h[kk, :q]
+    WS = W[None] + rho * np.einsum("ls,lsi,lsj->lij", Sf, gs, gs)
+    rhs = (W @ a_bc[kk].T).T + rho * np.einsum("ls,lsi,ls->li", Sf, gs, hs)
     c = np.linalg.solve(WS, rhs[..., None])[..., 0]
     sign = np.where(S, -1.0, 1.0)
-    Gp = np.concatenate([gs[:, None] * sign[..., None], np.broadcast_to(G[:, None, q:], (k, P, m - q, 2))], axis=2)
-    hp = np.concatenate([hs[:, None] * sign, np.broadcast_to(h[:, None, q:], (k, P, m - q))], axis=2)
-    # a pattern that puts a slack on an absent vehicle's zero row is void (its region is empty)
-    void = np.any(S & (np.abs(gs).sum(axis=2) == 0.0)[:, None, :], axis=2)
-    live = np.flatnonzero(~void.ravel())
-    part = solve_qp2_batch(c.reshape(-1, 2)[live], Gp.reshape(-1, m, 2)[live], hp.reshape(-1, m)[live],
-                           W=WS.reshape(-1, 2, 2)[live], farkas=False)
-    a_flat = np.zeros((k * P, 2))
-    a_flat[live] = part.a
-    lam_flat = np.zeros((k * P, m))
-    lam_flat[live] = part.multipliers
-    status_flat = np.full(k * P, Status.NUMERICAL.code, np.int8)
-    status_flat[live] = part.status
-    return a_flat.reshape(k, P, 2), lam_flat.reshape(k, P, m), (status_flat == Status.OPTIMAL.code).reshape(k, P), Gp
+    Gp = np.concatenate([gs * sign[..., None], G[kk, q:]], axis=1)
+    hp = np.concatenate([hs * sign, h[kk, q:]], axis=1)
+    part = solve_qp2_batch(c, Gp, hp, W=WS, farkas=False)
+    return kk, S, part.a, part.multipliers, part.status == Status.OPTIMAL.code, Gp
 
 
 def soft_qp(a_bc: np.ndarray, G: np.ndarray, h: np.ndarray, W: np.ndarray, rho: float, *,
@@ -109,7 +127,8 @@ def soft_qp(a_bc: np.ndarray, G: np.ndarray, h: np.ndarray, W: np.ndarray, rho: 
     Eliminating s (s_i = max(0, G_i a - h_i)) leaves a convex piecewise quadratic in a. On the region
     where a pattern S of rows is violated it is the quadratic ``(a - c_S)^T W_S (a - c_S) + const``,
     ``W_S = W + rho sum_S g_i g_i^T``: for each of the 2^q patterns the exact solver minimises it over
-    that region (rows in S reversed, rows outside S and the hard rows kept), and the best pattern is
+    that region (rows in S reversed, rows outside S and the hard rows kept; a pattern whose region is
+    empty by :func:`_violable` is skipped, as it can hold no optimum), and the best pattern is
     the global optimum: the one whose optimum carries no multiplier on a distance row (a KKT point of
     the soft QP). Its KKT conditions in (a, s) are then checked from scratch by the solver's residual
     function. ``a_bc`` (k, 2), ``G`` (k, m, 2), ``h`` (k, m), ``W`` (2, 2), ``rho`` > 0. Raises
@@ -118,27 +137,29 @@ def soft_qp(a_bc: np.ndarray, G: np.ndarray, h: np.ndarray, W: np.ndarray, rho: 
     """
     a_bc, G, h, W, q = _checked(a_bc, G, h, W, rho, n_soft)
     k, m = h.shape
-    a_all, lam_p, optimal, Gp = _pattern_optima(a_bc, G, h, W, rho, q)
-    gs, hs = G[:, :q], h[:, :q]
-    s_all = np.maximum(0.0, np.einsum("kpsd,kpd->kps", np.broadcast_to(gs[:, None], (k, a_all.shape[1], q, 2)),
-                                      a_all) - hs[:, None])
-    d = a_all - a_bc[:, None]
-    obj = np.einsum("kpi,ij,kpj->kp", d, W, d) + rho * (s_all**2).sum(axis=2)
+    kk, S, a_all, lam_p, optimal, Gp = _pattern_optima(a_bc, G, h, W, rho, q)
+    gs, hs = G[kk, :q], h[kk, :q]
+    s_all = np.maximum(0.0, np.einsum("lsd,ld->ls", gs, a_all) - hs)
+    d = a_all - a_bc[kk]
+    obj = np.einsum("li,ij,lj->l", d, W, d) + rho * (s_all**2).sum(axis=1)
     # the right pattern is the one whose optimum is a KKT point of the soft QP: no distance row may
     # carry a multiplier in the pattern QP (a row outside S that binds means its slack should be > 0;
     # a reversed row in S that binds means its slack should be 0); rounding alone cannot tell patterns
     # apart by objective when a slack is ~1e-9
-    gn_p = np.linalg.norm(Gp, axis=3)
-    scale_p = np.maximum(1.0, (lam_p * gn_p).sum(axis=2))
-    kkt_p = (lam_p[..., :q] * gn_p[..., :q]).max(axis=2, initial=0.0) <= 1e-10 * scale_p
+    gn_p = np.linalg.norm(Gp, axis=2)
+    scale_p = np.maximum(1.0, (lam_p * gn_p).sum(axis=1))
+    kkt_p = (lam_p[:, :q] * gn_p[:, :q]).max(axis=1, initial=0.0) <= 1e-10 * scale_p
     obj = np.where(optimal, obj, np.inf)
-    best = np.argmin(np.where(kkt_p, obj, np.inf), axis=1)
-    none_kkt = ~np.any(kkt_p & optimal, axis=1)
-    best = np.where(none_kkt, np.argmin(obj, axis=1), best)  # then the certificate below says so
-    rows = np.arange(k)
-    a, s = a_all[rows, best], s_all[rows, best]
-    lam = np.concatenate([2.0 * rho * s, lam_p[rows, best, q:]], axis=1)
-    found = np.isfinite(obj[rows, best])
+    # per merge, the cheapest KKT pattern (the first in pattern order among equals); where none is a
+    # KKT point, the cheapest optimum (then the certificate below says so); where none is optimal,
+    # the empty pattern
+    none_kkt = ~np.bincount(kk, weights=kkt_p & optimal, minlength=k).astype(bool)
+    key = np.where(kkt_p | none_kkt[kk], obj, np.inf)
+    order = np.lexsort((np.arange(kk.size), key, kk))
+    best = order[np.searchsorted(kk[order], np.arange(k))]
+    a, s = a_all[best], s_all[best]
+    lam = np.concatenate([2.0 * rho * s, lam_p[best, q:]], axis=1)
+    found = np.isfinite(obj[best])
     # KKT of the soft QP in (a, s): the certificate's one residual function, with the slacks of the soft rows
     viol, stat, comp = kkt_residuals(a_bc, G, h, W, a, lam, slack=s, rho=rho)
     accepted = found & (viol <= ACCEPT_TOL) & (stat <= ACCEPT_TOL) & (comp <= ACCEPT_TOL)

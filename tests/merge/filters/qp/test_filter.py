@@ -27,7 +27,7 @@ from safeopt.merge.filters.qp import (
 )
 from safeopt.merge.geometry import box_distance
 from safeopt.merge.scene import STATUS_CORRECTED, STATUS_FALLBACK, STATUS_PASSED, SafetyFilter, Scene, VehicleBatch
-from safeopt.solvers.qp2 import ACCEPT_TOL, qp2_residuals
+from safeopt.solvers.qp2 import ACCEPT_TOL, qp2_residuals, solve_qp2_batch
 
 CFG = QPFilterConfig()
 #: The rows' geometry without the vehicle limits: these scenes give the ego no previous motion, so the
@@ -430,11 +430,29 @@ def test_factory_implements_the_protocol():
     assert isinstance(filt, SafetyFilter) and filt.config.d_safe == 5.0 and filt.name == "BC + QP filter"
 
 
-def test_soft_qp_agrees_with_clarabel_on_the_slack_formulation():
-    """The exact soft QP (pattern enumeration) against the (a, s) formulation solved by Clarabel."""
+def _clarabel_soft(a_bc, G, h, W, rho, q):
+    """The soft QP of one merge in its (a, s) formulation, solved by Clarabel: ``(a (2,), implied slack (q,))``."""
     import qpsolvers
     import scipy.sparse as sp
 
+    keep = np.concatenate([np.ones(q, bool), np.abs(G[q:]).sum(axis=1) > 0.0])  # no void hard row 0 <= h
+    G, h = G[keep], h[keep]
+    m = G.shape[0]
+    P = np.zeros((2 + q, 2 + q))
+    P[:2, :2], P[2:, 2:] = 2 * W, 2 * rho * np.eye(q)
+    c = np.concatenate([-2 * W @ a_bc, np.zeros(q)])
+    A = np.zeros((m + q, 2 + q))
+    A[:q, :2], A[:q, 2:], A[q:2 * q, 2:], A[2 * q:, :2] = G[:q], -np.eye(q), -np.eye(q), G[q:]
+    b = np.concatenate([h[:q], np.zeros(q), h[q:]])
+    prob = qpsolvers.Problem(sp.csc_matrix(P), c, sp.csc_matrix(A), b)
+    r = qpsolvers.solve_problem(prob, solver="clarabel", tol_gap_abs=1e-10, tol_gap_rel=1e-10, tol_feas=1e-10,
+                                tol_ktratio=1e-8, max_iter=300)
+    assert r.found
+    return r.x[:2], np.maximum(0.0, G[:q] @ r.x[:2] - h[:q])  # Clarabel's s stays interior where 0
+
+
+def test_soft_qp_agrees_with_clarabel_on_the_slack_formulation():
+    """The exact soft QP (pattern enumeration) against the (a, s) formulation solved by Clarabel."""
     rng = np.random.default_rng(11)
     k = 200
     ang = rng.uniform(0, 2 * np.pi, (k, 3))
@@ -450,16 +468,47 @@ def test_soft_qp_agrees_with_clarabel_on_the_slack_formulation():
     res = soft_qp(a_bc, G, h, W, rho)
     assert np.all(res.accepted)
     for i in range(k):
-        P = np.zeros((5, 5))
-        P[:2, :2], P[2:, 2:] = 2 * W, 2 * rho * np.eye(3)
-        q = np.concatenate([-2 * W @ a_bc[i], np.zeros(3)])
-        A = np.zeros((11, 5))
-        A[:3, :2], A[:3, 2:], A[3:6, 2:], A[6:, :2] = G[i, :3], -np.eye(3), -np.eye(3), G[i, 3:]
-        b = np.concatenate([h[i, :3], np.zeros(3), h[i, 3:]])
-        prob = qpsolvers.Problem(sp.csc_matrix(P), q, sp.csc_matrix(A), b)
-        r = qpsolvers.solve_problem(prob, solver="clarabel", tol_gap_abs=1e-12, tol_gap_rel=1e-12, tol_feas=1e-12,
-                                    tol_ktratio=1e-9, max_iter=300)
-        assert r.found
-        assert np.abs(r.x[:2] - res.a[i]).max() <= 1e-7
-        implied = np.maximum(0.0, G[i, :3] @ r.x[:2] - h[i, :3])  # Clarabel's s stays interior where 0
-        assert np.abs(implied - res.slack[i]).max() <= 1e-7
+        a, slack = _clarabel_soft(a_bc[i], G[i], h[i], W, rho, 3)
+        assert np.abs(a - res.a[i]).max() <= 1e-7
+        assert np.abs(slack - res.slack[i]).max() <= 1e-7
+
+
+def test_soft_qp_drops_only_patterns_whose_region_is_empty():
+    """The patterns that reverse a distance row which the box of the bounds satisfies everywhere are
+    never solved: each such pattern's QP is certified infeasible (Farkas), and the answer still agrees
+    with Clarabel; where a coordinate has no bound (the box is unbounded) no row that moves with it is
+    dropped."""
+    from safeopt.merge.filters.qp.soft import _patterns, _violable
+    from safeopt.solvers.status import Status
+
+    rng = np.random.default_rng(3)
+    k, q = 120, 4
+    ang = rng.uniform(0, 2 * np.pi, (k, q))
+    Gd = -np.stack([np.cos(ang), np.sin(ang)], axis=-1)
+    hd = rng.normal(4.0, 4.0, (k, q))  # many rows hold on the whole box [-1, 0.5] x [0, 10]
+    bounds = np.array([[1.0, 0.0], [-1.0, 0.0], [0.0, 1.0], [0.0, -1.0]])
+    hard_G = np.broadcast_to(bounds, (k, 4, 2)).copy()
+    hard_h = np.broadcast_to(np.array([0.5, 1.0, 10.0, 0.0]), (k, 4)).copy()
+    free_y = np.arange(k) % 4 == 0  # no bound on a_y: the box is unbounded in y
+    hard_G[free_y, 2:], hard_h[free_y, 2:] = 0.0, 1.0
+    G, h = np.concatenate([Gd, hard_G], axis=1), np.concatenate([hd, hard_h], axis=1)
+    a_bc = np.stack([rng.uniform(-1.0, 0.5, k), rng.uniform(0.0, 10.0, k)], axis=1)
+    W, rho = np.diag([1.0, 2.0]), 1e3
+
+    violable = _violable(G, h, q)
+    assert 0.2 < violable.mean() < 0.8
+    assert np.all(violable[free_y] | (np.abs(Gd[free_y, :, 1]) == 0.0))
+    pats = _patterns(q)
+    dropped = np.any(pats[None] & ~violable[:, None, :], axis=2)  # (k, P)
+    kk, pp = np.nonzero(dropped)
+    sign = np.where(pats[pp], -1.0, 1.0)
+    sol = solve_qp2_batch(a_bc[kk], np.concatenate([Gd[kk] * sign[..., None], hard_G[kk]], axis=1),
+                          np.concatenate([hd[kk] * sign, hard_h[kk]], axis=1))
+    assert kk.size > 500 and np.all(sol.status == Status.INFEASIBLE.code)
+
+    res = soft_qp(a_bc, G, h, W, rho, n_soft=q)
+    assert np.all(res.accepted)
+    for i in range(0, k, 3):
+        a, slack = _clarabel_soft(a_bc[i], G[i], h[i], W, rho, q)
+        assert np.abs(a - res.a[i]).max() <= 1e-7
+        assert np.abs(slack - res.slack[i]).max() <= 1e-7
