@@ -78,9 +78,11 @@ def test_a_rear_end_from_behind_is_a_collision_and_a_reactive_follower_brakes():
     replay = simulate(episode_world(build_tracks(merges), merges, merge_index=[0]), constant(0.0, 4.0))
     assert replay.outcome[0] == "collided" and replay.collided_from_behind[0]
     assert replay.steps[0] == 26  # the boxes touch at state 25 and share interior points during the next frame
+    # closed: the ego drives 3.5 ft/frame, closer to the follower than its human (4 ft/frame) was, so the
+    # follower cannot keep its records: it sees the ego and follows it
     closed = simulate(episode_world(build_tracks(merges), merges, WorldConfig(traffic="closed"), merge_index=[0]),
-                      constant(0.0, 4.0))
-    assert closed.outcome[0] == "failed" and closed.driven[0].any()  # it saw the ego and followed it
+                      constant(0.0, 3.5))
+    assert closed.outcome[0] == "failed" and closed.driven[0].any() and not closed.collided_from_behind[0]
 
 
 def test_a_between_frame_overlap_is_a_collision():

@@ -2,14 +2,18 @@
 
 - ``replay``: every vehicle takes its planned state (:meth:`~safeopt.merge.world.traffic.EpisodeWorld.planned`).
 - ``closed``: a vehicle takes its planned state until it is **driven**, and from then on it drives by
-  IDM (:mod:`safeopt.merge.world.idm`) with lane keeping. A vehicle becomes driven when its records
-  are over (one past its records at state 0 is driven from state 0, on its lead-out,
-  :mod:`safeopt.merge.world.past`), or when it **reacts**: its leader (the nearest vehicle ahead in
-  its lane by lane occupancy: its box overlaps the car's laterally or reaches into the car's lane
-  strip, :func:`~safeopt.merge.world.nearby.leaders`) is the ego or a driven vehicle, closer than
-  IDM's desired gap, **and closer than its records put it**: a driven leader that is itself still on
-  its records (it reacted) and whose rear is no nearer than its recorded rear leaves the car as the
-  recording had it (congested drivers keep gaps far below IDM's desired one; reacting to that alone
+  IDM (:mod:`safeopt.merge.world.idm`) with lane keeping. Its plan runs past its records on its
+  **lead-out** (:mod:`safeopt.merge.world.past`), planned within the vehicle limits, and a car whose
+  lead-out ends leaves there (past the study area, or its lead-out was dropped: the recording shows no
+  room for it); one past its records at state 0 starts on its lead-out. A vehicle becomes driven when
+  its plan ends otherwise (a synthetic car at the end of its run), when its next planned step would be
+  beyond the vehicle limits (a guard: none is on the 280 merges), or when it **reacts**: its leader (the
+  nearest vehicle ahead in its lane by lane occupancy: its box overlaps the car's laterally or reaches
+  into the car's lane strip, :func:`~safeopt.merge.world.nearby.leaders`) is the ego or a driven
+  vehicle, closer than IDM's desired gap, **and closer than the recording puts it**: a driven leader
+  that is itself still on its records (it reacted) and whose rear is no nearer than its recorded rear,
+  or the ego no nearer than its human's recorded rear while the human's recording runs, leaves the car
+  as the recording had it (congested drivers keep gaps far below IDM's desired one; reacting to that alone
   turned the lane behind one reacting car into a model-driven queue). Lane keeping
   (:func:`~safeopt.merge.world.traffic.lane_keeping`): a driven
   vehicle moves towards the centre of the lane it is in by at most
@@ -31,6 +35,7 @@ import numpy as np
 
 from safeopt.merge.scene import VehicleBatch
 from safeopt.merge.world.idm import IDMParams, idm_step
+from safeopt.merge.world.limits import limit_violations
 from safeopt.merge.world.nearby import leaders
 from safeopt.merge.world.traffic import EXIT_Y_FT, EpisodeWorld, lane_keeping
 
@@ -39,6 +44,8 @@ __all__ = ["initial_state", "advance"]
 _DT = 0.1
 #: A reacting leader within this distance of its recorded rear counts as on its records, ft.
 _ON_RECORD_FT = 1e-6
+#: A planned step beyond the vehicle limits by less than this (ft/frame, rounding) is within them.
+_LIMITS_TOL = 1e-9
 
 
 def initial_state(world: EpisodeWorld, plan: dict | None = None) -> dict[str, np.ndarray]:
@@ -51,7 +58,7 @@ def initial_state(world: EpisodeWorld, plan: dict | None = None) -> dict[str, np
     p = world.planned(0) if plan is None else plan
     state = {k: p[k] for k in ("x", "y", "vx", "vy", "present", "in_plan")}
     state["plan_y"] = p["y"]
-    state["driven"] = world.start_past.copy()
+    state["driven"] = np.zeros(p["x"].shape, bool)
     state["saturated"] = np.zeros(p["x"].shape, int)
     state["vy_prev"] = p["vy"]
     state["ego_vy"] = None
@@ -85,17 +92,36 @@ def advance(world: EpisodeWorld, t: int, state: dict, ego: VehicleBatch, idm: ID
     return nxt
 
 
-def _as_recorded(state: dict, lead: np.ndarray, gap: np.ndarray, length: np.ndarray) -> np.ndarray:
-    """(n, K) the car's leader (``lead``, a column of the world's K or K for the ego) is a world vehicle on
-    its records at this state, and no closer than they put it: ``gap`` (ft) at least the gap from the car to
-    the leader's recorded (planned) rear. Such a car keeps its records (see the module docstring)."""
+def _as_recorded(state: dict, lead: np.ndarray, gap: np.ndarray, length: np.ndarray, ego_y: np.ndarray,
+                 ego_length: np.ndarray) -> np.ndarray:
+    """(n, K) the car's leader (``lead``, a column of the world's K, or K for the ego) is no closer than the
+    recording puts it: ``gap`` (ft) at least the gap from the car to the leader's recorded rear, where
+    the leader is a world vehicle on its plan or the ego while the human's recording runs (``ego_y`` (n,),
+    the human's recorded front at this state, NaN past it; ``ego_length`` (n,)). Such a car keeps its
+    records (see the module docstring)."""
     n, K = state["y"].shape
     rows = np.arange(n)[:, None]
     j = np.clip(lead, 0, K - 1)
-    planned_gap = state["plan_y"][rows, j] - length[rows, j] - state["y"]
-    # to within _ON_RECORD_FT: a leader on its records to the rounding of a batch keeps the same answer
-    return (lead >= 0) & (lead < K) & state["in_plan"][rows, j] & (planned_gap > 0.0) & \
-        (gap >= planned_gap - _ON_RECORD_FT)
+    planned_rear = np.where(lead == K, (ego_y - ego_length)[:, None], state["plan_y"][rows, j] - length[rows, j])
+    planned = np.where(lead == K, np.isfinite(ego_y)[:, None], state["in_plan"][rows, j]) & (lead >= 0)
+    with np.errstate(invalid="ignore"):
+        planned_gap = planned_rear - state["y"]
+        # to within _ON_RECORD_FT: a leader on its records to the rounding of a batch keeps the same answer
+        return planned & (planned_gap > 0.0) & (gap >= planned_gap - _ON_RECORD_FT)
+
+
+def _beyond_limits(state: dict, plan: dict, idm: IDMParams) -> np.ndarray:
+    """(n, K) the next planned step of a car on its lead-out (``plan["lead_out"]`` at t + 1) is beyond
+    the vehicle limits from its last displacement (``state`` at t)."""
+    on = plan["lead_out"] & state["present"]
+    if idm.limits is None or not on.any():
+        return np.zeros(on.shape, bool)
+    i, j = np.nonzero(on)
+    step = np.stack([plan["x"][i, j] - state["x"][i, j], plan["y"][i, j] - state["y"][i, j]], axis=1)
+    prev = np.stack([state["vx"][i, j], state["vy"][i, j]], axis=1)
+    out = np.zeros(on.shape, bool)
+    out[i, j] = np.any(list(limit_violations(prev, step, idm.limits, tol=_LIMITS_TOL).values()), axis=0)
+    return out
 
 
 def _closed_step(world: EpisodeWorld, t: int, state: dict, plan: dict, ego: VehicleBatch, ego_acc: np.ndarray,
@@ -123,8 +149,12 @@ def _closed_step(world: EpisodeWorld, t: int, state: dict, plan: dict, ego: Vehi
     lead_moves_freely = has & driven_all[rows, lj]
     cur = state["present"]
     react = cur & lead_moves_freely & (gap < idm.desired_gap(np.maximum(v, 0.0), v - v_lead)) & \
-        ~_as_recorded(state, lead, gap, length)
-    newly = cur & ~state["driven"] & (react | ~plan["in_plan"])
+        ~_as_recorded(state, lead, gap, length, world.human_y[rows_in_world, t], ego.length)
+    # a car whose plan ends becomes driven, unless it leaves where its lead-out ends (past the study area,
+    # or the lead-out was dropped: past.py); lead-outs are planned within the vehicle limits, and a car
+    # follows its plan only while its steps are (a guard: none was beyond them on the 280 merges)
+    ended = ~plan["in_plan"] & ~world.out_leaves[rows_in_world]
+    newly = cur & ~state["driven"] & (react | ended | _beyond_limits(state, plan, idm))
     driven = state["driven"] | newly
     # IDM with lane keeping, held to the vehicle limits (idm_step), for the driven vehicles present
     d = np.flatnonzero((driven & cur).ravel())

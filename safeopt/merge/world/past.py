@@ -20,19 +20,24 @@ file together, frame by frame:
   min(s0 + T v, gap(f - 1) + closing)), and a gap **never closes below s0** (at least
   min(s0, gap(f - 1)): never closer than it was, up to s0). Keeping s0 alone would stop the cars
   behind a slow one at jam spacing (s0, 21.6 ft front to front), a queue no recording shows;
-- it never moves backwards nor faster than the vehicle limits' top speed; a recorded vehicle behind
-  it in its lane (on its plan) pushes it on: its rear stays ahead of that car's front;
+- every step is **within the vehicle limits** (:mod:`~safeopt.merge.world.limits`) from the step
+  before it, the first from its last record's displacement: it brakes, speeds up and steers by lane
+  keeping no harder than they allow, never backwards and never faster than their top speed (where
+  braking at the limit leaves it closer than the spacing above, it is closer); a recorded vehicle
+  behind it in its lane (on its plan) pushes it on: its rear stays ahead of that car's front;
 - it **ends** when its rear passes :data:`~safeopt.merge.world.traffic.EXIT_Y_FT` (``left``), where
   the bounds leave it no admissible place (``dropped``: a recorded car came across into its lane
-  beside it, say), where a recorded car behind it pushes it closer to the vehicle ahead than the soft
-  spacing above (``dropped``, **squeezed**: the recording shows no room in the lane for it, so it left
-  lane 5 by a lane change the processed files do not record, or it is one of the later tracks), or
-  :data:`LEAD_OUT_FRAMES` after the file's last record (``open``).
+  beside it, the limits do not let it brake to min(s0, gap(f - 1)) behind the vehicle ahead, or
+  speed up ahead of a recorded car that pushes it), where a recorded car behind it pushes it closer
+  to the vehicle ahead than the soft spacing above (``dropped``, **squeezed**: the recording shows no
+  room in the lane for it, so it left lane 5 by a lane change the processed files do not record, or
+  it is one of the later tracks), or :data:`LEAD_OUT_FRAMES` after the file's last record (``open``).
 
 The lead-outs are the ground of everything the closed world plans past the records: the planned
 file run and the lane-5 fill placed on it (:mod:`~safeopt.merge.world.lane5`), and an episode's
 state 0: a vehicle whose records ended before the episode's first frame starts there on its
-lead-out, driven by IDM from state 0 (:mod:`~safeopt.merge.world.traffic`). Only recorded tracks get
+lead-out (:mod:`~safeopt.merge.world.traffic`); in an episode a car follows its lead-out until it
+reacts, and leaves where the lead-out ends (:mod:`~safeopt.merge.world.motion`). Only recorded tracks get
 one (synthetic ones, :data:`~safeopt.merge.world.entry.KIND_SYNTHETIC`, end at the edge of the run
 that made them); like the lead-ins, they are the same with the fill on and off, and the last result
 is kept. Vectorised over the vehicles of a frame; one loop over frames.
@@ -47,11 +52,12 @@ import numpy as np
 from safeopt.merge.world.dense import track_plans
 from safeopt.merge.world.entry import KIND_SYNTHETIC, LEAD_IN_CLOSING_FT, LeadIns, _recorded_key, lead_ins
 from safeopt.merge.world.idm import IDMParams
+from safeopt.merge.world.limits import step_bounds
 from safeopt.merge.world.tracks import Tracks
-from safeopt.merge.world.traffic import ENTRY_Y_FT, EXIT_Y_FT, lane_keeping
+from safeopt.merge.world.traffic import ENTRY_Y_FT, EXIT_Y_FT, START_CLEARANCE_FT, lane_keeping
 
 __all__ = ["LEAD_OUT_FRAMES", "MIN_LEAD_OUT_STEP_FT", "ENDED_OPEN", "ENDED_LEFT", "ENDED_DROPPED", "LeadOuts",
-           "lead_outs"]
+           "lead_outs", "episode_lead_outs", "past_starts"]
 
 #: Lead-outs are planned up to this many frames past the file's last record (2 min).
 LEAD_OUT_FRAMES = 1200
@@ -142,14 +148,17 @@ def _place(want, lo, soft, hard, ahead, gp, hard_m, yp, Li, s0, h, drop):
     return y, drop, upper
 
 
-def _resolve(want, push, soft, hard, xn, yp, Li, Wi, s0, h):
+def _resolve(want, push, soft, hard, xn, yp, Li, Wi, s0, h, floor=None):
     """The lead-outs of one frame front to back: (y (P,) ft, dropped (P,) bool). Each keeps its
     bounds from the recorded plans (``push``: the lower bound of a recorded car behind, ``soft``,
     ``hard``: the upper ones of those ahead) and the same blend behind the lead-outs ahead of it
     (ordered at f - 1, ``yp``), as they are placed; never backwards. A lead-out that the push of a
     recorded car behind **squeezes** closer to the vehicle ahead than the soft spacing is dropped (the
-    rearmost of a chain first, then the chain is placed again without it)."""
+    rearmost of a chain first, then the chain is placed again without it). ``floor`` (P,): the
+    fronts that the vehicle limits' full braking reaches (default ``yp``: never backwards); a lead-out
+    that the hard spacing would need further back has no admissible place and is dropped."""
     P = yp.size
+    floor = yp if floor is None else floor
     idx = np.arange(P)
     lat = np.abs(xn[:, None] - xn[None, :]) < 0.5 * (Wi[:, None] + Wi[None, :])
     ahead = lat & ((yp[None, :] > yp[:, None]) | ((yp[None, :] == yp[:, None]) & (idx[None, :] < idx[:, None])))
@@ -159,8 +168,8 @@ def _resolve(want, push, soft, hard, xn, yp, Li, Wi, s0, h):
     for _ in range(P + 1):
         keep = ~drop
         pushed = _pushed(np.where(keep, push, -np.inf), ahead & keep[None, :] & keep[:, None], Li, hard_m)
-        y, placed_drop, upper = _place(want, np.maximum(pushed, yp), soft, hard, ahead, gp, hard_m, yp, Li, s0, h,
-                                       drop)
+        y, placed_drop, upper = _place(want, np.maximum(pushed, floor), soft, hard, ahead, gp, hard_m, yp, Li, s0,
+                                       h, drop)
         squeezed = ~placed_drop & (pushed > upper + 1e-9)
         if not squeezed.any():
             return y, placed_drop
@@ -180,8 +189,11 @@ def _file_lead_outs(tracks: Tracks, ids: np.ndarray, lead: LeadIns, idm: IDMPara
     k0 = np.maximum(last - 10, poff)  # its lateral speed over its last second of plan: a lane change?
     vx_prev = (px[last] - px[k0]) / np.maximum(last - k0, 1)
     speed = np.maximum(pv[last], MIN_LEAD_OUT_STEP_FT)
+    # the displacement into its last record (the episode's vx, vy there: a dense track's one-sided
+    # difference at its end; a single record has vx 0 and its recorded speed)
+    single = pl == tracks.frame[tracks.offsets[ids]]
+    step = np.stack([np.where(single, 0.0, px[last] - px[np.maximum(last - 1, 0)]), pv[last]], axis=1)
     s0, h = idm.min_gap_ft, idm.time_headway_s / _DT
-    v_max = np.inf if idm.limits is None else idm.limits.max_speed * idm.limits.frame_s
     alive, end = np.zeros(ids.size, bool), np.full(ids.size, ENDED_OPEN)
     out = []
     plan = (pf, poff, px, py)
@@ -191,21 +203,33 @@ def _file_lead_outs(tracks: Tracks, ids: np.ndarray, lead: LeadIns, idm: IDMPara
         if act.size == 0:
             continue
         xp, yp, Li, Wi = x[act], y[act], L[act], W[act]
-        xn = xp + lane_keeping(xp, vx_prev[act])
+        lo_step, hi_step = _step_box(step[act], idm)
+        xn = xp + np.clip(lane_keeping(xp, vx_prev[act]), lo_step[:, 0], hi_step[:, 0])
         fixed = np.flatnonzero((pf <= f) & (pl >= f))
         soft, hard, lo = _fixed_bounds(f, xn, yp, Li, Wi, plan, fixed, L, W, s0, h) if fixed.size else \
             (np.full(act.size, np.inf), np.full(act.size, np.inf), np.full(act.size, -np.inf))
-        yn, drop = _resolve(yp + speed[act], lo, soft, np.minimum(hard, yp + v_max), xn, yp, Li, Wi, s0, h)
+        want = yp + np.clip(speed[act], lo_step[:, 1], hi_step[:, 1])
+        yn, drop = _resolve(want, lo, soft, np.minimum(hard, yp + hi_step[:, 1]), xn, yp, Li, Wi, s0, h,
+                            floor=yp + lo_step[:, 1])
         left = ~drop & (yn - Li >= EXIT_Y_FT)
         keep = ~drop & ~left
         k = act[keep]
         out.append((k, np.full(k.size, f), xn[keep], yn[keep], (xn - xp)[keep], (yn - yp)[keep]))
         x[act], y[act], vx_prev[act] = xn, yn, xn - xp
+        step[act] = np.stack([xn - xp, yn - yp], axis=1)
         end[act[drop]], end[act[left]] = ENDED_DROPPED, ENDED_LEFT
         alive[act[~keep]] = False
     cols = [np.concatenate([o[c] for o in out]) if out else np.zeros(0) for c in range(6)]
     order = np.lexsort((cols[1], cols[0]))
     return end, speed, [c[order] for c in cols]
+
+
+def _step_box(step, idm: IDMParams):
+    """(lo, hi) (P, 2) the next displacements the vehicle limits admit after ``step`` (P, 2), ft/frame
+    (unbounded without limits, but never backwards)."""
+    if idm.limits is None:
+        return np.stack([np.full(len(step), -np.inf), np.zeros(len(step))], axis=1), np.full((len(step), 2), np.inf)
+    return step_bounds(step, idm.limits)
 
 
 _CACHE: dict = {}
@@ -239,3 +263,48 @@ def lead_outs(tracks: Tracks, idm: IDMParams | None = None, lead: LeadIns | None
     flat = [np.concatenate([p[c] for p in parts] + [np.zeros(1)]) for c in range(2, 6)]
     return LeadOuts(offset=offset, length=length, end=np.array([p[0] for p in parts], int),
                     speed=np.array([p[1] for p in parts]), x=flat[0], y=flat[1], vx=flat[2], vy=flat[3])
+
+
+def episode_lead_outs(out: LeadOuts | None, t0: np.ndarray, shown: np.ndarray) -> dict[str, np.ndarray]:
+    """The lead-out fields of :class:`~safeopt.merge.world.traffic.EpisodeWorld` for the vehicles of
+    tracks ``t0`` (n, K) (``out`` None: replay, none): ``out_offset``, ``out_len`` (0 where not
+    ``shown``, (n, K) bool), ``out_leaves`` (its lead-out ends by leaving the study area or by a drop:
+    the car leaves there; a car without a lead-out, a synthetic one, drives on by IDM when its plan
+    ends) and the flat ``ox``, ``oy``, ``ovx``, ``ovy`` it indexes."""
+    if out is None:
+        z = np.zeros(t0.shape, int)
+        return {"out_offset": z, "out_len": z, "out_leaves": np.zeros(t0.shape, bool), "ox": np.zeros(1),
+                "oy": np.zeros(1), "ovx": np.zeros(1), "ovy": np.zeros(1)}
+    end, length = out.end[t0], out.length[t0]
+    leaves = shown & ((end == ENDED_DROPPED) | ((end == ENDED_LEFT) & (length > 0)))
+    return {"out_offset": out.offset[t0], "out_len": np.where(shown, length, 0), "out_leaves": leaves,
+            "ox": out.x, "oy": out.y, "ovx": out.vx, "ovy": out.vy}
+
+
+def past_starts(tracks: Tracks, out: LeadOuts | None, track: np.ndarray, frame0: np.ndarray,
+                last_record: np.ndarray, ego: tuple) -> dict[str, np.ndarray]:
+    """The closed world's vehicles past their records at state 0 (``last_record`` (n, K), the NGSIM
+    frame of each one's last record): ``start_past`` (n, K), each starts on its lead-out (``out``,
+    :func:`lead_outs`; None in replay: none does) where it is at the episode's first frame, unless that
+    lead-out ended before it without leaving (dropped, counted in ``past_dropped`` (n,)) or it would start
+    within :data:`~safeopt.merge.world.traffic.START_CLEARANCE_FT` of the ego (``past_dropped_ego`` (n,);
+    ``ego``: (n,) x, y, length, width at state 0, ft)."""
+    n, K = track.shape
+    if out is None:
+        return {"start_past": np.zeros((n, K), bool), "past_dropped": np.zeros(n, int),
+                "past_dropped_ego": np.zeros(n, int)}
+    real = track >= 0
+    t0 = np.maximum(track, 0)
+    m = frame0[:, None] - last_record - 1  # the state of its lead-out at the episode's first frame
+    past = real & (m >= 0)
+    on = past & (m < out.length[t0])
+    at = out.offset[t0] + np.clip(m, 0, np.maximum(out.length[t0] - 1, 0))
+    x, y = np.where(on, out.x[at], 0.0), np.where(on, out.y[at], 0.0)
+    ex, ey, el, ew = (a[:, None] for a in ego)
+    w, length = tracks.width[t0], tracks.length[t0]
+    lat = np.maximum(0.0, np.abs(x - ex) - 0.5 * (w + ew))
+    lon = np.maximum(0.0, np.maximum((ey - el) - y, (y - length) - ey))
+    near_ego = on & (np.hypot(lat, lon) < START_CLEARANCE_FT)
+    dropped = past & ~on & (out.end[t0] == ENDED_DROPPED)
+    sp = on & ~near_ego
+    return {"start_past": sp, "past_dropped": dropped.sum(axis=1), "past_dropped_ego": near_ego.sum(axis=1)}

@@ -80,7 +80,8 @@ START_CLEARANCE_FT = 3.3
 #: Slowest speed used to estimate when a vehicle leaves past its records, ft/frame.
 _MIN_ENTRY_STEP = 0.1
 #: The fields of :class:`EpisodeWorld` that are not per episode: the flat arrays its tracks index into.
-_SHARED_FIELDS = frozenset({"config", "dx", "dy", "dvx", "dvy", "drecorded", "lx", "ly", "lvx", "lvy"})
+_SHARED_FIELDS = frozenset({"config", "dx", "dy", "dvx", "dvy", "drecorded", "lx", "ly", "lvx", "lvy", "ox", "oy",
+                            "ovx", "ovy"})
 
 
 def lane_left_line(x: np.ndarray) -> np.ndarray:
@@ -157,9 +158,11 @@ class EpisodeWorld:
     ``drecorded``; closed-world lead-ins (:mod:`~safeopt.merge.world.entry`): ``lead_offset``,
     ``lead_len`` (n, K) into the flat ``lx``, ``ly``, ``lvx``, ``lvy`` (ft, ft/frame), the states before
     the first record (a target-lane car that came into lane 5 from lane 4 drives its lane change there).
-    Closed: vehicles past their records at state 0 (:mod:`~safeopt.merge.world.past`), (n, K):
-    ``start_past`` (it starts on its lead-out, driven by IDM), ``start_x``, ``start_y``, ``start_vx``,
-    ``start_vy`` (its lead-out's state at state 0, ft, ft/frame); (n,) ``past_dropped`` (its
+    Closed: the lead-outs past the records (:mod:`~safeopt.merge.world.past`, the plan after the last
+    record): ``out_offset``, ``out_len`` (n, K) into the flat ``ox``, ``oy``, ``ovx``, ``ovy``, and
+    ``out_leaves`` (n, K): the car leaves where its lead-out ends (it left the study area, or the lead-out
+    was dropped), instead of driving on by IDM. Vehicles past their records at state 0, (n, K):
+    ``start_past`` (it starts on its lead-out); (n,) ``past_dropped`` (its
     lead-out ended without leaving: no admissible place) and ``past_dropped_ego`` (it would start
     within :data:`START_CLEARANCE_FT` of the ego); both never present.
     """
@@ -189,6 +192,13 @@ class EpisodeWorld:
     dense_len: np.ndarray
     lead_offset: np.ndarray
     lead_len: np.ndarray
+    out_offset: np.ndarray
+    out_len: np.ndarray
+    out_leaves: np.ndarray
+    ox: np.ndarray
+    oy: np.ndarray
+    ovx: np.ndarray
+    ovy: np.ndarray
     ly: np.ndarray
     lvy: np.ndarray
     lx: np.ndarray
@@ -199,10 +209,6 @@ class EpisodeWorld:
     dvy: np.ndarray
     drecorded: np.ndarray
     start_past: np.ndarray
-    start_x: np.ndarray
-    start_y: np.ndarray
-    start_vx: np.ndarray
-    start_vy: np.ndarray
     past_dropped: np.ndarray
     past_dropped_ego: np.ndarray
 
@@ -248,13 +254,14 @@ class EpisodeWorld:
             x, y = np.where(lead, self.lx[at_lead], x), np.where(lead, self.ly[at_lead], y)
             vx, vy = np.where(lead, self.lvx[at_lead], vx), np.where(lead, self.lvy[at_lead], vy)
             vx = np.where(before & ~lead, 0.0, vx)
-            present = inside | lead
+            m = k - self.dense_len  # past its records: its lead-out, while it lasts
+            out = after & (m < self.out_len)
+            at_out = self.out_offset + np.clip(m, 0, np.maximum(self.out_len - 1, 0))
+            x, y = np.where(out, self.ox[at_out], x), np.where(out, self.oy[at_out], y)
+            vx, vy = np.where(out, self.ovx[at_out], vx), np.where(out, self.ovy[at_out], vy)
+            present = inside | lead | out
             in_plan = present
-            if s == 0:  # past its records at state 0: on its lead-out, IDM's from the start (not in_plan)
-                sp = self.start_past
-                x, y = np.where(sp, self.start_x, x), np.where(sp, self.start_y, y)
-                vx, vy = np.where(sp, self.start_vx, vx), np.where(sp, self.start_vy, vy)
-                present = present | sp
+            on_lead_out = out
         else:  # past the records: the last speed, lane keeping, for at most REPLAY_HOLD_FRAMES
             m = k - span + 1
             y = np.where(after, y + vy * m, y)
@@ -264,8 +271,10 @@ class EpisodeWorld:
                                           np.sign(to_centre) * LANE_KEEP_STEP_FT), vx)
             present = inside | (after & (m <= REPLAY_HOLD_FRAMES))
             in_plan = present
+            on_lead_out = np.zeros_like(present)
         present = present & (y - self.length < EXIT_Y_FT) & (s <= self.last[:, None])
         return {"x": x, "y": y, "vx": vx, "vy": vy, "present": present, "in_plan": in_plan & present,
+                "lead_out": on_lead_out & present,
                 "recorded": inside & self.drecorded[at]}
 
 
@@ -350,9 +359,13 @@ def episode_world(tracks: Tracks, merges: Sequence[Merge], config: WorldConfig =
         entry = np.maximum(dense_first - frame0[:, None], 0)
     ego0 = [np.array([getattr(merges[i], a)[0] for i in idx]) for a in ("x", "y")]
     ego_size = [np.array([getattr(merges[i], a) for i in idx]) for a in ("length", "width")]
-    start = _past_starts(tracks, config, out, track, frame0, dense_first + dense_len - 1,
-                         (*ego0, *ego_size)) if config.closed else _no_past_starts(n, K)
+    from safeopt.merge.world.past import episode_lead_outs, past_starts  # past.py builds on this module
+
+    start = past_starts(tracks, out if config.closed else None, track, frame0, dense_first + dense_len - 1,
+                        (*ego0, *ego_size))
     past0 = real & (frame0[:, None] > dense_first + dense_len - 1)  # past its records at state 0
+    # the lead-outs past the records (of a car past them at state 0 only where it starts on it)
+    lead_out = episode_lead_outs(out, t0, real & (~past0 | start["start_past"]))
     entry = np.where(past0 & config.closed, np.where(start["start_past"], 0, -1), entry)
     entry = np.where(real & (entry <= last[:, None]), entry, -1).astype(int)
     hx, hy = np.full((n, int(last.max()) + 1), np.nan), np.full((n, int(last.max()) + 1), np.nan)
@@ -369,41 +382,8 @@ def episode_world(tracks: Tracks, merges: Sequence[Merge], config: WorldConfig =
         plan_end=np.where(real, dense_first + dense_len - 1 - frame0[:, None], -1),
         dense_offset=np.where(real, offs[pos] if wanted.size else 0, 0), dense_first=dense_first,
         dense_len=dense_len, lead_offset=lead_off, lead_len=lead_len, ly=ly, lvy=lvy, lx=lx, lvx=lvx,
-        dx=dx, dy=dy, dvx=dvx, dvy=dvy, drecorded=drec.astype(bool), **start,
+        dx=dx, dy=dy, dvx=dvx, dvy=dvy, drecorded=drec.astype(bool), **start, **lead_out,
     )
-
-
-def _no_past_starts(n: int, K: int) -> dict[str, np.ndarray]:
-    z = np.zeros((n, K))
-    return {"start_past": np.zeros((n, K), bool), "start_x": z, "start_y": z, "start_vx": z, "start_vy": z,
-            "past_dropped": np.zeros(n, int), "past_dropped_ego": np.zeros(n, int)}
-
-
-def _past_starts(tracks: Tracks, config: WorldConfig, out, track: np.ndarray, frame0: np.ndarray,
-                 last_record: np.ndarray, ego: tuple) -> dict[str, np.ndarray]:
-    """The closed world's vehicles past their records at state 0 (``last_record`` (n, K), the NGSIM
-    frame of each one's last record): each starts on its lead-out (``out``,
-    :func:`~safeopt.merge.world.past.lead_outs`) where it is at the episode's first frame, unless
-    that lead-out ended before it without leaving (dropped) or it would start within
-    :data:`START_CLEARANCE_FT` of the ego (``ego``: (n,) x, y, length, width at state 0, ft)."""
-    from safeopt.merge.world.past import ENDED_DROPPED
-
-    real = track >= 0
-    t0 = np.maximum(track, 0)
-    m = frame0[:, None] - last_record - 1  # the state of its lead-out at the episode's first frame
-    past = real & (m >= 0)
-    on = past & (m < out.length[t0])
-    at = out.offset[t0] + np.clip(m, 0, np.maximum(out.length[t0] - 1, 0))
-    x, y, vx, vy = (np.where(on, a[at], 0.0) for a in (out.x, out.y, out.vx, out.vy))
-    ex, ey, el, ew = (a[:, None] for a in ego)
-    w, length = tracks.width[t0], tracks.length[t0]
-    lat = np.maximum(0.0, np.abs(x - ex) - 0.5 * (w + ew))
-    lon = np.maximum(0.0, np.maximum((ey - el) - y, (y - length) - ey))
-    near_ego = on & (np.hypot(lat, lon) < START_CLEARANCE_FT)
-    dropped = past & ~on & (out.end[t0] == ENDED_DROPPED)
-    sp = on & ~near_ego
-    return {"start_past": sp, "start_x": x, "start_y": y, "start_vx": vx, "start_vy": vy,
-            "past_dropped": dropped.sum(axis=1), "past_dropped_ego": near_ego.sum(axis=1)}
 
 
 def past_start_counts(world: EpisodeWorld) -> dict[str, int]:

@@ -119,8 +119,10 @@ def test_density_in_the_episodes_is_the_planned_one(real):
     planned file run at the same frames: at state 0 exactly (an episode starts every recorded car the
     closed world has on the road then, those past their records included; before, it started only the
     cars on a lead-in or on their records: 7.7 / 9.1 / 14.7 against 12.1 / 14.7 / 33.3), and over the
-    whole episodes within 20 % in each file, fill off and on (measured +4 / +8 / +17 %: the lane still
-    slows within an episode, most in df3, docs/merging.md "The closed lane that slowed down")."""
+    whole episodes within 1 % in each file, fill off and on (measured within 0.2 %; +4 / +8 / +17 % while
+    cars past their records drove by IDM, docs/merging.md "The closed lane that slowed down"), within
+    10 % of the density the merge spacing implies and at no less than 85 % of the recorded lane speed
+    (measured 40.2 / 34.1 / 22.7 ft/s against 42.0 / 35.0 / 25.5)."""
     merges, tracks, fill = real
     off = cached_fill(tracks, merges, "none")
     ep_off = episode_density(episode_world(tracks, merges, WorldConfig(traffic="closed")))
@@ -130,14 +132,15 @@ def test_density_in_the_episodes_is_the_planned_one(real):
     assert np.all(table.records_median < 0.5 * table.implied)  # the records alone hold a fraction of it
     for name in ("recorded", "filled"):
         ratio = table[f"episodes_{name}_mean"] / table[f"episodes_{name}_file_run_mean"] - 1.0
-        assert np.all(np.abs(ratio) <= 0.20), ratio
+        assert np.all(np.abs(ratio) <= 0.01), ratio
     first = ep_off.groupby("merge_id").frame.transform("min") == ep_off.frame
     start = ep_off[first]
     for source, run in off.runs.items():
         s = start[start.file == source]
         planned = run.count[np.clip(s.frame.to_numpy() - run.frames[0], 0, run.frames.size - 1)]
         assert s["count"].sum() == pytest.approx(planned.sum(), rel=0.01), source
-    assert np.all(table.episodes_recorded_vs_implied > 0.0)  # measured +9 % to +14 % (+33 % to +71 % before)
+    assert np.all(np.abs(table.episodes_recorded_vs_implied) <= 0.10)  # measured +2.8 / +8.9 / -8.3 %
+    assert np.all(table.episodes_recorded_speed_ft_s >= 0.85 * table.lane5_speed_ft_s)
     assert np.all(table.episodes_filled_median >= table.episodes_recorded_median)
     assert np.all(table.episodes_filled_mean > table.episodes_recorded_mean)
     assert (ep_on.synthetic > 0).any() and not (ep_off.synthetic > 0).any()

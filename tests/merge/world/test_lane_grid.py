@@ -40,10 +40,11 @@ def test_a_position_right_of_the_auxiliary_lane_is_in_it():
 
 
 def test_a_driven_ramp_car_behind_the_ego_follows_it_in_the_auxiliary_lane():
-    # the ego at 2.5 ft/frame in the auxiliary lane; a ramp car recorded 60 ft behind at 71.9 ft, 5 ft/frame:
-    # it sees the ego as its leader and is driven; before the fix lane keeping took it to 76.7 ft, out of
-    # the ego's lane, and it passed the ego
-    ego = recorded_car("syn:1", 1, T=60, x0=66.0, y0=700.0, step_y=2.5)
+    # the ego at 2.5 ft/frame in the auxiliary lane (its human drove 3 ft/frame, so the ego is closer than
+    # the recording put it); a ramp car recorded 60 ft behind at 71.9 ft, 5 ft/frame: it sees the ego as
+    # its leader and is driven; before the fix lane keeping took it to 76.7 ft, out of the ego's lane,
+    # and it passed the ego
+    ego = recorded_car("syn:1", 1, T=60, x0=66.0, y0=700.0, step_y=3.0)
     ramp = recorded_car("syn:2", 2, T=60, x0=71.9, y0=640.0, step_y=5.0)
     merges = [ego, ramp]
     tracks = build_tracks(merges)

@@ -104,3 +104,24 @@ def test_a_recorded_car_keeps_its_records_while_a_reacting_leader_is_no_closer_t
         s["y"][0, a] += shift     # ahead of its records, on them, or behind them
         nxt = advance(world, 0, s, ego, world.config.idm)
         assert bool(nxt["driven"][0, b]) is reacts, shift
+
+
+def test_a_recorded_car_behind_the_ego_keeps_its_records_while_the_ego_is_no_closer_than_its_human():
+    # the ego's human drives the auxiliary lane at 4 ft/frame; a ramp car recorded 30 ft behind it (below
+    # IDM's desired gap) at the same speed: while the ego is where its human was, or ahead, the car keeps
+    # its records; an ego 5 ft behind its human is closer than the recording put it, and the car reacts
+    ego_car = recorded_car("syn:1", 1, T=80, x0=64.7, y0=600.0, step_y=4.0)
+    behind = recorded_car("syn:2", 2, T=80, x0=64.7, y0=555.0, step_y=4.0)
+    merges = [ego_car, behind]
+    tracks = build_tracks(merges)
+    world = episode_world(tracks, merges, WorldConfig(traffic="closed"), merge_index=[0])
+    state = initial_state(world)
+    c = int(np.flatnonzero(world.track[0] == tracks.merge_track[1])[0])
+    gap = world.human_y[0, 0] - world.ego_length[0] - state["y"][0, c]
+    assert state["present"][0, c] and gap == pytest.approx(30.0)
+    for shift, reacts in ((10.0, False), (0.0, False), (-5.0, True)):
+        ego = VehicleBatch(x=np.full(1, 64.7), y=np.full(1, 600.0 + shift), vx=np.zeros(1), vy=np.full(1, 4.0),
+                           length=world.ego_length, width=world.ego_width, present=np.ones(1, bool))
+        s = {k: (v.copy() if isinstance(v, np.ndarray) else v) for k, v in state.items()}
+        nxt = advance(world, 0, s, ego, world.config.idm)
+        assert bool(nxt["driven"][0, c]) is reacts, shift

@@ -5,8 +5,10 @@ import pytest
 
 from safeopt.merge.data import load_merges
 from safeopt.merge.sim import simulate
+from safeopt.merge.world.dense import dense_track
 from safeopt.merge.world.entry import LEAD_IN_CLOSING_FT
 from safeopt.merge.world.idm import IDMParams
+from safeopt.merge.world.limits import limit_violations
 from safeopt.merge.world.past import ENDED_DROPPED, ENDED_LEFT, lead_outs
 from safeopt.merge.world.tracks import build_tracks
 from safeopt.merge.world.traffic import (
@@ -32,21 +34,23 @@ def _column(world, tracks, merge):
     return int(np.flatnonzero(world.track[0] == tracks.merge_track[merge])[0])
 
 
-def test_a_car_past_its_records_starts_where_its_last_speed_carries_it_and_is_driven():
+def test_a_car_past_its_records_starts_where_its_last_speed_carries_it_and_follows_its_lead_out():
     # car 2's rows end at frame 149 (y = 796 ft, 4 ft/frame, on the lane line at x = 56): the episode
-    # of car 1 starts at frame 200, when car 2 has driven on 51 frames and kept to lane 5's centre
+    # of car 1 starts at frame 200, when car 2 has driven on 51 frames and kept to lane 5's centre; with
+    # nothing near it, it keeps following its lead-out (its plan)
     ego = recorded_car("syn:1", 1, T=60, x0=80.0, y0=500.0, frame0=200)
     gone = recorded_car("syn:2", 2, T=50, x0=56.0, y0=600.0, frame0=100)
     tracks, world = _closed([ego, gone])
     c = _column(world, tracks, 1)
     assert world.start_past[0, c] and world.entry[0, c] == 0 and not world.boundary_entry[0, c]
     p = world.planned(0)
-    assert p["present"][0, c] and not p["in_plan"][0, c]
+    assert p["present"][0, c] and p["in_plan"][0, c]
     np.testing.assert_allclose(p["y"][0, c], 796.0 + 4.0 * 51)
     assert p["x"][0, c] == pytest.approx(LANE5_CENTRE_FT)  # 0.2 ft/frame towards the centre: 3.3 ft in 17 frames
     assert past_start_counts(world) == {"placed": 1, "dropped": 0, "dropped_ego": 0}
     ro = simulate(world, constant(0.0, 4.0))
-    assert ro.driven[0].any()  # IDM's from state 0
+    k = list(ro.world_track[0]).index(tracks.merge_track[1])
+    assert not ro.driven[0, k]  # its lead-out, not IDM
     j = np.flatnonzero(ro.near["track"][0, :, 0] == tracks.merge_track[1])
     assert j.size == 0 or ro.near["present"][0, j[0], 0]
 
@@ -73,16 +77,21 @@ def test_a_lead_out_keeps_at_least_s0_behind_a_slower_car_ahead():
     steps = np.diff(np.concatenate([[796.0], y2]))
     assert np.all(steps >= 0.0) and np.all(steps <= 4.0 + 1e-9)
     assert steps[399 - 150] == pytest.approx(1.0, abs=0.01)  # at car 3's speed behind it
-    assert steps[-1] == pytest.approx(4.0)  # and its own once car 3 has left
+    # within the vehicle limits from its last record's 4 ft/frame on, so back towards 4 ft/frame once car 3 has left
+    pf = IDMParams().limits.per_frame()
+    dv = np.diff(np.concatenate([[4.0], steps]))
+    assert dv.min() >= -pf["brake"] - 1e-9 and dv.max() <= pf["accel"] + 1e-9
+    assert steps[-1] > steps[399 - 150] + 1.0 and dv[-1] > 0.0
     assert out.end[t2] in (ENDED_LEFT, 0) and out.end[t3] in (ENDED_LEFT, 0)
 
 
-def _squeeze(with_car_ahead: bool):
+def _squeeze(with_car_ahead: bool, behind_step: float = 4.5):
     # car 2's rows end at frame 149 (front 796 ft, 4 ft/frame); car 4 is recorded behind it at
-    # 4.5 ft/frame (front 770 ft at frame 149) and pushes its lead-out on; car 3 ahead drives 2 ft/frame
+    # ``behind_step`` ft/frame (front 770 ft at frame 149) and pushes its lead-out on; car 3 ahead drives
+    # 2 ft/frame
     ego = recorded_car("syn:1", 1, T=60, x0=80.0, y0=300.0, frame0=600)
     gone = recorded_car("syn:2", 2, T=50, x0=52.7, y0=600.0, frame0=100)
-    behind = recorded_car("syn:4", 4, T=200, x0=52.7, y0=770.0 - 4.5 * 49, step_y=4.5, frame0=100)
+    behind = recorded_car("syn:4", 4, T=200, x0=52.7, y0=770.0 - behind_step * 49, step_y=behind_step, frame0=100)
     merges = [ego, gone, behind]
     if with_car_ahead:
         merges.append(recorded_car("syn:3", 3, T=300, x0=52.7, y0=900.0, step_y=2.0, frame0=100))
@@ -103,11 +112,19 @@ def test_a_lead_out_squeezed_between_recorded_cars_is_dropped():
     assert np.all(gap >= S0 + IDMParams().time_headway_s * 10.0 * speed - LEAD_IN_CLOSING_FT - 1e-6)
 
 
-def test_a_lead_out_pushed_with_room_ahead_drives_on():
-    out, t, y = _squeeze(False)
+def test_a_lead_out_pushed_with_room_ahead_drives_on_within_the_limits():
+    # pushed at 4.1 ft/frame (an acceleration of 1 ft/s^2 from 4 ft/frame): it is pushed on and drives on
+    out, t, y = _squeeze(False, behind_step=4.1)
     assert out.end[t] == ENDED_LEFT
     steps = np.diff(np.concatenate([[796.0], y]))
-    assert steps.max() == pytest.approx(4.5, abs=1e-6)  # pushed on by the car behind
+    assert steps.max() == pytest.approx(4.1, abs=1e-6)  # pushed on by the car behind
+    # pushed at 4.5 ft/frame, which it reaches only by accelerating beyond the limits when the car behind
+    # reaches it: no admissible place, dropped (it left the lane), never overlapped
+    out, t, y = _squeeze(False)
+    assert out.end[t] == ENDED_DROPPED
+    f = 150 + np.arange(y.size)
+    assert np.all((y - 15.0) - (770.0 + 4.5 * (f - 149)) >= 0.0)
+    assert np.all(np.diff(np.concatenate([[796.0], y])) <= 4.0 + 1e-5)  # to the 1e-6 ft of clearance
 
 
 def test_a_car_past_its_records_is_never_started_on_the_ego():
@@ -163,7 +180,17 @@ def test_real_lead_outs_are_within_the_speed_limits_and_counted(real):
     out = lead_outs(tracks)
     vmax = IDMParams().limits.max_speed * 0.1
     assert out.vy[:-1].min() >= 0.0 and out.vy[:-1].max() <= vmax + 1e-9
-    assert np.all(np.abs(out.vx[:-1]) <= 0.2 + 1e-9)
+    # every step within the vehicle limits from the one before it (the first: from the last record's)
+    lim = IDMParams().limits
+    rec = np.flatnonzero(out.length > 1)
+    i = np.concatenate([out.offset[t] + np.arange(1, out.length[t]) for t in rec])
+    prev, step = np.stack([out.vx[i - 1], out.vy[i - 1]], axis=1), np.stack([out.vx[i], out.vy[i]], axis=1)
+    assert not np.any(list(limit_violations(prev, step, lim, tol=1e-9).values()))
+    first = out.offset[rec]
+    dense_last = [dense_track(tracks, t) for t in rec]
+    last = np.array([[d[2][-1] - d[2][-2], d[4][-1]] if d[1].size > 1 else [0.0, d[4][-1]] for d in dense_last])
+    step0 = np.stack([out.vx[first], out.vy[first]], axis=1)
+    assert not np.any(list(limit_violations(last, step0, lim, tol=1e-9).values()))
     ends = np.bincount(out.end, minlength=3)
     # 648 left, 311 dropped (139 before squeezed lead-outs were dropped too)
     assert ends[ENDED_LEFT] > 600 and ends[ENDED_DROPPED] < 0.35 * tracks.n
