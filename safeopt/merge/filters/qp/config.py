@@ -20,12 +20,15 @@ class QPFilterConfig:
     Attributes
     ----------
     d_safe:
-        Minimum closest-point distance kept to every present vehicle, ft.
+        Minimum closest-point distance kept to every present vehicle, ft (default 3.6, 0.3 ft over the
+        metrics' 3.3 ft). The defaults of ``d_safe``, ``gamma`` and ``seek_margin`` were chosen by
+        ``safeopt sweep examples/sweep_qp.toml`` on the 238 selection merges (training and validation
+        merges of the split by merge), never on the 42 test merges (docs/qp_filter.md, section 12).
     gamma:
         Barrier rate in (0, 1]: a margin h may shrink by at most the share gamma per frame. The
         one-step time to reach the row's boundary is at least (1 - gamma)/gamma frames: 15 frames =
-        1.5 s (the unsafe-TTC threshold) for 1/16; the default 0.05 gives 19 frames = 1.9 s, a 0.4 s
-        margin over the metrics' threshold (docs/qp_filter.md, sections 3 and 9).
+        1.5 s (the unsafe-TTC threshold) for 1/16; the default 0.03 gives 32 frames = 3.2 s
+        (docs/qp_filter.md, sections 3 and 9).
     gap_min:
         The target-lane gap (rear of the front car minus front of the back car) below which lateral
         progress is blocked, ft (the thesis's delta_gap = 37 ft).
@@ -88,7 +91,7 @@ class QPFilterConfig:
         Largest change of that acceleration per frame, ft/frame^3 (0.01355: nuPlan's 13.55 ft/s^3).
     seek_margin:
         Extra longitudinal clearance, ft, beyond ``d_safe`` of the position the reference aims at
-        (behind / ahead of the chosen car; default 3): with 0 the proportional reference approaches
+        (behind / ahead of the chosen car; default 4): with 0 the proportional reference approaches
         the boundary itself only asymptotically, so the lateral face keeps binding for many frames.
     seek_lateral:
         Lateral speed, ft/frame, of the lateral reference (default 0.3 = 3 ft/s, inside the recorded
@@ -128,8 +131,8 @@ class QPFilterConfig:
         rate when the ego approaches a corner diagonally). Both guarantee the distance.
     """
 
-    d_safe: float = 4.0
-    gamma: float = 0.05
+    d_safe: float = 3.6
+    gamma: float = 0.03
     gap_min: float = 37.0
     gap_zone: float = 3.0
     lane_line_x: float = 57.15
@@ -148,7 +151,7 @@ class QPFilterConfig:
     seek_accel: float = 0.0787
     seek_decel: float = 0.1329
     seek_jerk: float = 0.01355
-    seek_margin: float = 3.0
+    seek_margin: float = 4.0
     seek_lateral: float = 0.3
     seek_hold: int = 0
     seek_ttc: float = 1.5

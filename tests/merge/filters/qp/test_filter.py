@@ -259,7 +259,8 @@ def test_lateral_hold_is_dropped_where_it_would_shorten_the_time_to_collision():
     # the others at constant velocity: with robust rows, a car closing at 0.8 ft/frame plus its braking
     # limit (0.25 ft/frame) from 22 ft exceeds the barrier's 0.05 (22 - 4) ft and BC's step is corrected
     for ttc, expect in ((3.0, STATUS_PASSED), (0.0, STATUS_CORRECTED)):
-        filt = QPSafetyFilter(QPFilterConfig(seek_ttc=ttc, seek_hold=ASSIST_HOLD, robust_others=False))
+        filt = QPSafetyFilter(QPFilterConfig(seek_ttc=ttc, seek_hold=ASSIST_HOLD, robust_others=False, d_safe=4.0,
+                                             gamma=0.05, seek_margin=3.0))  # the parameters it was built with
         filt.reset(1)
         filt(_at_frame(stall, 0), np.array([[-0.3, 4.0]]))
         out = filt(_at_frame(ahead, 1), slow)
@@ -267,7 +268,7 @@ def test_lateral_hold_is_dropped_where_it_would_shorten_the_time_to_collision():
         assert (out.info["seek_target"][0] == HOLD) == (expect == STATUS_CORRECTED)
     # a target-lane car 3 ft/frame slower than the ego: no lateral reference (seek_dv = 2.5 ft/frame)
     crawl, _ = make_scene([dict(base, front=(-9.0, 95.0, -3.0, True))])
-    filt = QPSafetyFilter(QPFilterConfig(seek_ttc=0.0, seek_hold=ASSIST_HOLD))
+    filt = QPSafetyFilter(QPFilterConfig(seek_ttc=0.0, seek_hold=ASSIST_HOLD, d_safe=4.0, gamma=0.05, seek_margin=3.0))
     filt.reset(1)
     filt(_at_frame(stall, 0), np.array([[-0.3, 4.0]]))
     assert filt(_at_frame(crawl, 1), slow).status[0] == STATUS_PASSED

@@ -206,7 +206,8 @@ def test_the_default_robust_rate_keeps_the_whole_rate_behind_a_braking_car():
                              np.array([[0.0, 4.0]]), QPFilterConfig())
     # ego behind the car: the longitudinal face's row asks the worst case (the car braking at 0.249 ft/frame^2)
     # for the constant-velocity barrier's whole requirement
-    assert cons.required[0, 0] == pytest.approx(4.0 + 0.95 * (9.0 - 4.0))
+    d, gamma = QPFilterConfig().d_safe, QPFilterConfig().gamma
+    assert cons.required[0, 0] == pytest.approx(d + (1.0 - gamma) * (9.0 - d))
     assert cons.offset[0, 0] == pytest.approx(9.0 + 4.0 - LIMITS.brake * 0.01)  # for a = 0: the ego stays
 
 

@@ -17,6 +17,9 @@ from safeopt.merge.world.limits import VehicleLimits, admissible_step
 
 LEFT, RIGHT, BEHIND, AHEAD = range(4)
 
+#: The filter parameters these scenarios were traced with (the defaults before the sixth session's sweep).
+TRACED = QPFilterConfig(d_safe=4.0, gamma=0.05, seek_margin=3.0)
+
 
 def car(x, y, vx=0.0, vy=0.0, length=15.0, width=6.4):
     return VehicleBatch(*(np.array([float(v)]) for v in (x, y, vx, vy, length, width)), present=np.ones(1, bool))
@@ -44,7 +47,7 @@ A_BC = np.array([[-0.10, 1.0]])  # BC still edges left, towards the lane line
 def squeeze_loop(frames=30):
     """The filter in closed loop on the squeeze scene, the two lane-5 cars at constant velocity; returns
     the smallest box distance to either, ft, and the applied actions (frames, 2)."""
-    flt = QPSafetyFilter()
+    flt = QPSafetyFilter(TRACED)
     flt.reset(1)
     ex, ey, prev = EGO_X, 1000.0, np.array([0.0, 1.0])
     closest, actions = np.inf, []
@@ -65,12 +68,12 @@ def test_a_gap_closing_on_the_waiting_ego_is_met_by_the_lateral_faces():
     # 3 ft from each (2 ft short of room for 4 ft on both sides); a_bc's best faces are the longitudinal ones
     front = car(FRONT["x"], FRONT["y"] - 1.0, 0.0, FRONT["vy"], length=FRONT["length"])
     back = car(BACK["x"], BACK["y"] + 1.0, 0.0, BACK["vy"])
-    cons = build_constraints(scene_at(ego, front, back), A_BC, QPFilterConfig())
+    cons = build_constraints(scene_at(ego, front, back), A_BC, TRACED)
     # row 0 the front car, row 1 the back car: the ego stays behind the one and keeps right of the other (not
     # ahead of it: both lateral gaps are 2.2 ft, and on a tie the car behind gives way)
     np.testing.assert_array_equal(cons.side[0, :2], [BEHIND, RIGHT])
     np.testing.assert_array_equal(cons.lateral[0, :2], [False, True])
-    out = QPSafetyFilter()(scene_at(ego, front, back), A_BC)
+    out = QPSafetyFilter(TRACED)(scene_at(ego, front, back), A_BC)
     assert out.action[0, 0] == pytest.approx(VehicleLimits().lateral_accel * 0.01)  # away from lane 5 at the limit
 
 
@@ -80,11 +83,11 @@ def test_a_car_moving_into_the_ego_lane_keeps_its_longitudinal_face():
     ego = car(EGO_X, 1000.0, 0.0, 1.0, **EGO)
     front = car(FRONT["x"], FRONT["y"] - 1.0, 0.2, FRONT["vy"], length=FRONT["length"])
     back = car(BACK["x"], BACK["y"] + 1.0, 0.0, BACK["vy"])
-    cons = build_constraints(scene_at(ego, front, back), A_BC, QPFilterConfig())
+    cons = build_constraints(scene_at(ego, front, back), A_BC, TRACED)
     np.testing.assert_array_equal(cons.side[0, :2], [BEHIND, RIGHT])
     # and where the back car changes lanes towards the ego too, neither gives way: the QP stays as it was
     back = car(BACK["x"], BACK["y"] + 1.0, 0.2, BACK["vy"])
-    cons = build_constraints(scene_at(ego, front, back), A_BC, QPFilterConfig())
+    cons = build_constraints(scene_at(ego, front, back), A_BC, TRACED)
     np.testing.assert_array_equal(cons.side[0, :2], [BEHIND, AHEAD])
     assert not cons.lateral.any()
 
@@ -108,12 +111,12 @@ def test_a_lateral_face_already_met_resolves_a_conflict_of_rates(monkeypatch):
     far = VehicleBatch.absent(1)
     a_bc = np.array([[0.0, 4.6]])
     scene = scene_at(ego, far, far, leader=leader, others=[beside])
-    cons = build_constraints(scene, a_bc, QPFilterConfig())
+    cons = build_constraints(scene, a_bc, TRACED)
     assert cons.side[0, 2] == BEHIND and cons.side[0, 3] == RIGHT and cons.lateral[0, 3]
-    out = QPSafetyFilter()(scene, a_bc)
+    out = QPSafetyFilter(TRACED)(scene, a_bc)
     assert out.info["mode"][0] == MODE_CORRECTED and out.info["slack"][0].max() == 0.0  # the exact QP, certified
     old_faces(monkeypatch)
-    old = QPSafetyFilter()(scene, a_bc)
+    old = QPSafetyFilter(TRACED)(scene, a_bc)
     assert old.info["mode"][0] == MODE_SOFT and old.info["slack"][0, 2] > 0.01  # it closed on the leader
     assert old.action[0, 1] > out.action[0, 1]
 
@@ -127,7 +130,7 @@ def test_a_conflict_of_rates_with_room_keeps_a_lateral_face_the_ego_is_short_of(
     passing = car(76.7, 630.6, 0.0, 4.42, length=21.5, width=7.4)
     far = VehicleBatch.absent(1)
     cons = build_constraints(scene_at(ego, far, far, leader=leader, others=[passing]), np.array([[0.0, 1.91]]),
-                             QPFilterConfig())
+                             TRACED)
     np.testing.assert_array_equal(cons.side[0, 2:4], [BEHIND, AHEAD])
     assert not cons.lateral.any()
 
@@ -137,15 +140,15 @@ def test_a_safe_action_and_a_car_in_the_ego_lane_keep_their_faces():
     ego = car(EGO_X, 1000.0, 0.0, 1.0, **EGO)
     front = car(FRONT["x"], FRONT["y"] + 20.0, 0.0, 1.0, length=FRONT["length"])
     back = car(BACK["x"], BACK["y"] - 20.0, 0.0, 1.0)
-    out = QPSafetyFilter()(scene_at(ego, front, back), np.array([[0.0, 1.0]]))
+    out = QPSafetyFilter(TRACED)(scene_at(ego, front, back), np.array([[0.0, 1.0]]))
     assert out.info["mode"][0] == MODE_PASSED and not build_constraints(
-        scene_at(ego, front, back), np.array([[0.0, 1.0]]), QPFilterConfig()).lateral.any()
+        scene_at(ego, front, back), np.array([[0.0, 1.0]]), TRACED).lateral.any()
     # a leader and a follower in the ego's own lane squeeze it: no lateral face exists, the rows stay
     ego = car(64.7, 700.0, 0.0, 2.0, length=15.0, width=6.4)
     leader = car(64.7, 700.0 + 5.0 + 15.0, 0.0, 1.5)
     follower = car(64.7, 700.0 - 15.0 - 5.0, 0.0, 2.5)
     far = VehicleBatch.absent(1)
     cons = build_constraints(scene_at(ego, far, far, leader=leader, others=[follower]), np.array([[0.0, 2.0]]),
-                             QPFilterConfig())
+                             TRACED)
     np.testing.assert_array_equal(cons.side[0, 2:4], [BEHIND, AHEAD])
     assert not cons.lateral.any()
