@@ -32,9 +32,10 @@ LANE5_LEFT_LINE_FT = LANE5_CENTRE_FT - 0.5 * LANE_WIDTH_FT
 class MergePlan:
     """Parameters of the lane-change plan (feet, frames of 0.1 s). ``reserve``, ``gain`` and
     ``lateral_rate`` were selected by ``safeopt sweep examples/sweep_qp_merge.toml`` (config
-    50935439f9ff6900) on the 238 selection merges of the split by merge, seed 0 (training and
-    validation merges, both traffic modes; docs/qp_filter.md, section 12); the 42 test merges were not
-    used to choose them.
+    50935439f9ff6900, sixth session: on the world with lead-outs within the vehicle limits and on top of
+    the QP parameters that ``examples/sweep_qp.toml`` chose) on the 238 selection merges of the split by
+    merge, seed 0 (training and validation merges, both traffic modes; docs/qp_filter.md, section 12);
+    the 42 test merges were not used to choose them.
 
     Attributes
     ----------
@@ -60,10 +61,10 @@ class MergePlan:
 
     gore_y: float = GORE_Y_FT
     target_x: float = LANE5_CENTRE_FT
-    reserve: float = 40.0
-    gain: float = 3.0
+    reserve: float = 20.0
+    gain: float = 1.5
     min_speed: float = 1.0
-    lateral_rate: float = 0.75
+    lateral_rate: float = 1.0
 
     def __post_init__(self) -> None:
         for name in ("gore_y", "target_x", "reserve", "gain", "min_speed", "lateral_rate"):
