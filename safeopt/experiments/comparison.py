@@ -20,6 +20,7 @@ from safeopt.merge.prepared import PreparedWorlds, run_policies
 from safeopt.merge.rollout import Rollout
 from safeopt.merge.sim import SimConfig, human_rollout
 from safeopt.merge.world.fill import cached_fill
+from safeopt.merge.world.past import dropped_in_episode
 from safeopt.merge.world.tracks import Tracks, build_tracks
 from safeopt.merge.world.traffic import WorldConfig, episode_world, overlapping_pairs, past_start_counts
 from safeopt.progress import heartbeat
@@ -112,7 +113,7 @@ def run_comparison(
                 print(f"world: {traffic} traffic (every vehicle's lead-in from the upstream edge)", flush=True)
             with heartbeat(f"world: {traffic} traffic", enabled=progress):
                 w = episode_world(tracks, merges, replace(world, traffic=traffic), merge_index=index)
-        overlaps[traffic] = (*overlapping_pairs(w, 0), past_start_counts(w))
+        overlaps[traffic] = (*overlapping_pairs(w, 0), {**past_start_counts(w), "leave": dropped_in_episode(w)})
         one = PreparedWorlds(tracks=tracks, merge_ids=tuple(chosen), world=world, worlds={traffic: w})
         runs = run_policies(one, policy, filters=filters, sim=sim, policy_name=policy_name, unfiltered=True,
                             progress=progress)

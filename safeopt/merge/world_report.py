@@ -40,13 +40,17 @@ def _past_line(counts: dict) -> str:
     (:func:`~safeopt.merge.world.traffic.past_start_counts`)."""
     if not any(counts.values()):
         return ""
+    leave = (f" {counts['leave']} vehicle-episode pairs have a lead-out that is dropped within the episode: "
+             "such a car leaves there, unless it reacted before (the recording shows no room for it)."
+             if "leave" in counts else "")
     return (f" Vehicles whose records ended before the first state: {counts['placed']} placed on their lead-outs "
-            "(their last record moved on at its last speed with lane keeping, keeping where it can s0 + v T "
-            "behind the vehicle ahead, never closer than s0; driven by the car-following model from the first "
-            "state, safeopt.merge.world.past), "
+            "(their last record moved on at its last speed with lane keeping, within the vehicle limits, keeping "
+            "where it can s0 + v T behind the vehicle ahead, never closer than s0; a car follows its lead-out "
+            "until it reacts, safeopt.merge.world.past), "
             f"{counts['dropped']} left out where no admissible place was left or a recorded car behind "
             "squeezed it closer than that (their lead-out was dropped) and "
-            f"{counts['dropped_ego']} that would have started within 3.3 ft of the ego (vehicle-episode pairs).")
+            f"{counts['dropped_ego']} that would have started within 3.3 ft of the ego (vehicle-episode pairs)."
+            + leave)
 
 
 def world_audit_markdown(summary: pd.DataFrame, audit, overlaps: dict | None = None) -> str:

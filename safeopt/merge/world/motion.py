@@ -37,6 +37,7 @@ from safeopt.merge.scene import VehicleBatch
 from safeopt.merge.world.idm import IDMParams, idm_step
 from safeopt.merge.world.limits import limit_violations
 from safeopt.merge.world.nearby import leaders
+from safeopt.merge.world.past import leaves_at_end
 from safeopt.merge.world.traffic import EXIT_Y_FT, EpisodeWorld, lane_keeping
 
 __all__ = ["initial_state", "advance"]
@@ -153,7 +154,7 @@ def _closed_step(world: EpisodeWorld, t: int, state: dict, plan: dict, ego: Vehi
     # a car whose plan ends becomes driven, unless it leaves where its lead-out ends (past the study area,
     # or the lead-out was dropped: past.py); lead-outs are planned within the vehicle limits, and a car
     # follows its plan only while its steps are (a guard: none was beyond them on the 280 merges)
-    ended = ~plan["in_plan"] & ~world.out_leaves[rows_in_world]
+    ended = ~plan["in_plan"] & ~leaves_at_end(world.out_end[rows_in_world])
     newly = cur & ~state["driven"] & (react | ended | _beyond_limits(state, plan, idm))
     driven = state["driven"] | newly
     # IDM with lane keeping, held to the vehicle limits (idm_step), for the driven vehicles present

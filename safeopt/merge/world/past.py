@@ -57,7 +57,8 @@ from safeopt.merge.world.tracks import Tracks
 from safeopt.merge.world.traffic import ENTRY_Y_FT, EXIT_Y_FT, START_CLEARANCE_FT, lane_keeping
 
 __all__ = ["LEAD_OUT_FRAMES", "MIN_LEAD_OUT_STEP_FT", "ENDED_OPEN", "ENDED_LEFT", "ENDED_DROPPED", "LeadOuts",
-           "lead_outs", "episode_lead_outs", "past_starts"]
+           "lead_outs", "episode_lead_outs", "past_starts",
+           "leaves_at_end", "dropped_in_episode"]
 
 #: Lead-outs are planned up to this many frames past the file's last record (2 min).
 LEAD_OUT_FRAMES = 1200
@@ -268,17 +269,29 @@ def lead_outs(tracks: Tracks, idm: IDMParams | None = None, lead: LeadIns | None
 def episode_lead_outs(out: LeadOuts | None, t0: np.ndarray, shown: np.ndarray) -> dict[str, np.ndarray]:
     """The lead-out fields of :class:`~safeopt.merge.world.traffic.EpisodeWorld` for the vehicles of
     tracks ``t0`` (n, K) (``out`` None: replay, none): ``out_offset``, ``out_len`` (0 where not
-    ``shown``, (n, K) bool), ``out_leaves`` (its lead-out ends by leaving the study area or by a drop:
-    the car leaves there; a car without a lead-out, a synthetic one, drives on by IDM when its plan
-    ends) and the flat ``ox``, ``oy``, ``ovx``, ``ovy`` it indexes."""
+    ``shown``, (n, K) bool), ``out_end`` (its ``ENDED_*`` code, -1 for none: a synthetic car, or one not
+    shown) and the flat ``ox``, ``oy``, ``ovx``, ``ovy`` it indexes."""
     if out is None:
         z = np.zeros(t0.shape, int)
-        return {"out_offset": z, "out_len": z, "out_leaves": np.zeros(t0.shape, bool), "ox": np.zeros(1),
+        return {"out_offset": z, "out_len": z, "out_end": np.full(t0.shape, -1), "ox": np.zeros(1),
                 "oy": np.zeros(1), "ovx": np.zeros(1), "ovy": np.zeros(1)}
     end, length = out.end[t0], out.length[t0]
-    leaves = shown & ((end == ENDED_DROPPED) | ((end == ENDED_LEFT) & (length > 0)))
-    return {"out_offset": out.offset[t0], "out_len": np.where(shown, length, 0), "out_leaves": leaves,
+    has = shown & ((end == ENDED_DROPPED) | (length > 0))
+    return {"out_offset": out.offset[t0], "out_len": np.where(shown, length, 0), "out_end": np.where(has, end, -1),
             "ox": out.x, "oy": out.y, "ovx": out.vx, "ovy": out.vy}
+
+
+def leaves_at_end(out_end: np.ndarray) -> np.ndarray:
+    """(n, K) the car leaves where its lead-out ends (``out_end``: left the study area, or dropped), instead
+    of driving on by IDM when its plan ends (a car without a lead-out)."""
+    return (out_end == ENDED_LEFT) | (out_end == ENDED_DROPPED)
+
+
+def dropped_in_episode(world) -> int:
+    """Vehicle-episode pairs of a closed world whose lead-out is dropped within the episode's states (the
+    car leaves there unless it reacted before: the recording shows no room for it)."""
+    end_state = world.plan_end + world.out_len + 1
+    return int(((world.out_end == ENDED_DROPPED) & (world.entry >= 0) & (end_state <= world.last[:, None])).sum())
 
 
 def past_starts(tracks: Tracks, out: LeadOuts | None, track: np.ndarray, frame0: np.ndarray,

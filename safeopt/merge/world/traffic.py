@@ -160,8 +160,8 @@ class EpisodeWorld:
     the first record (a target-lane car that came into lane 5 from lane 4 drives its lane change there).
     Closed: the lead-outs past the records (:mod:`~safeopt.merge.world.past`, the plan after the last
     record): ``out_offset``, ``out_len`` (n, K) into the flat ``ox``, ``oy``, ``ovx``, ``ovy``, and
-    ``out_leaves`` (n, K): the car leaves where its lead-out ends (it left the study area, or the lead-out
-    was dropped), instead of driving on by IDM. Vehicles past their records at state 0, (n, K):
+    ``out_end`` (n, K): how it ends (``ENDED_*``, -1 none); the car leaves where it ends by leaving the
+    study area or by a drop, instead of driving on by IDM. Vehicles past their records at state 0, (n, K):
     ``start_past`` (it starts on its lead-out); (n,) ``past_dropped`` (its
     lead-out ended without leaving: no admissible place) and ``past_dropped_ego`` (it would start
     within :data:`START_CLEARANCE_FT` of the ego); both never present.
@@ -194,7 +194,7 @@ class EpisodeWorld:
     lead_len: np.ndarray
     out_offset: np.ndarray
     out_len: np.ndarray
-    out_leaves: np.ndarray
+    out_end: np.ndarray
     ox: np.ndarray
     oy: np.ndarray
     ovx: np.ndarray

@@ -9,7 +9,7 @@ from safeopt.merge.world.dense import dense_track
 from safeopt.merge.world.entry import LEAD_IN_CLOSING_FT
 from safeopt.merge.world.idm import IDMParams
 from safeopt.merge.world.limits import limit_violations
-from safeopt.merge.world.past import ENDED_DROPPED, ENDED_LEFT, lead_outs
+from safeopt.merge.world.past import ENDED_DROPPED, ENDED_LEFT, dropped_in_episode, lead_outs
 from safeopt.merge.world.tracks import build_tracks
 from safeopt.merge.world.traffic import (
     EXIT_Y_FT,
@@ -210,3 +210,25 @@ def test_a_lead_out_yields_to_the_recorded_car_it_would_run_into():
     assert lead_outs(tracks).end[tracks.merge_track[1]] == ENDED_DROPPED
     assert past_start_counts(world) == {"placed": 0, "dropped": 1, "dropped_ego": 0}
     assert not world.planned(0)["present"][0, _column(world, tracks, 1)]
+
+
+def test_a_car_whose_lead_out_is_dropped_leaves_the_episode_there():
+    # car 2's lead-out is squeezed between recorded car 4 behind and car 3 ahead (as above) and dropped; in an
+    # episode that starts at frame 140 the car follows its records and lead-out and then leaves, never driven
+    ego = recorded_car("syn:1", 1, T=60, x0=80.0, y0=740.0, frame0=140)  # beside it, far to the right
+    gone = recorded_car("syn:2", 2, T=50, x0=52.7, y0=600.0, frame0=100)
+    behind = recorded_car("syn:4", 4, T=200, x0=52.7, y0=770.0 - 4.5 * 49, step_y=4.5, frame0=100)
+    ahead = recorded_car("syn:3", 3, T=300, x0=52.7, y0=900.0, step_y=2.0, frame0=100)
+    merges = [ego, gone, behind, ahead]
+    tracks = build_tracks(merges)
+    world = episode_world(tracks, merges, WorldConfig(traffic="closed", fill="none"), merge_index=[0])
+    c = _column(world, tracks, 1)
+    assert world.out_end[0, c] == ENDED_DROPPED and dropped_in_episode(world) == 1
+    gone_at = int(world.plan_end[0, c] + world.out_len[0, c] + 1)  # the first state without its lead-out
+    assert 0 < gone_at <= world.last[0]
+    ro = simulate(world, constant(0.0, 4.0))
+    k = list(ro.world_track[0]).index(tracks.merge_track[1])
+    assert not ro.driven[0, k]
+    seen = (ro.near["track"][0] == tracks.merge_track[1]) & ro.near["present"][0]
+    states = np.flatnonzero(seen.any(axis=0))
+    assert states.size and states.max() < gone_at <= ro.steps[0]
