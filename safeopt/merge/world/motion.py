@@ -50,12 +50,11 @@ _LIMITS_TOL = 1e-9
 
 
 def initial_state(world: EpisodeWorld, plan: dict | None = None) -> dict[str, np.ndarray]:
-    """The vehicles at state 0, with ``driven`` (n, K): in closed traffic the vehicles past their
-    records at state 0 (``world.start_past``, on their lead-outs) are driven from state 0, every other
-    one follows its plan; ``vy_prev`` (n, K) and ``ego_vy`` (n,) the displacements into the previous
-    state (ft/frame; at state 0 the current ones: no acceleration), from which the leaders'
-    accelerations come; ``plan``: ``world.planned(0)`` if the caller has it already (it is not
-    modified)."""
+    """The vehicles at state 0, with ``driven`` (n, K) False: every vehicle follows its plan (in closed
+    traffic those past their records at state 0, ``world.start_past``, follow their lead-outs);
+    ``vy_prev`` (n, K) and ``ego_vy`` (n,) the displacements into the previous state (ft/frame; at
+    state 0 the current ones: no acceleration), from which the leaders' accelerations come; ``plan``:
+    ``world.planned(0)`` if the caller has it already (it is not modified)."""
     p = world.planned(0) if plan is None else plan
     state = {k: p[k] for k in ("x", "y", "vx", "vy", "present", "in_plan")}
     state["plan_y"] = p["y"]

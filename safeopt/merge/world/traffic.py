@@ -14,12 +14,12 @@ obstacle). What each vehicle does between its records depends on the traffic mod
   :data:`ENTRY_Y_FT`; before its first record it drives its lead-in
   (:mod:`safeopt.merge.world.entry`: back from its first record at its first recorded speed, but
   never closer than IDM's spacing to the car ahead in its lane nor onto a recorded car behind);
-  it follows its records and, past its last record and wherever it reacts, drives by
-  IDM with lane keeping (:mod:`safeopt.merge.sim`). A vehicle whose records ended before the
-  episode's first frame, and that has not left, starts at state 0 where its **lead-out** puts it
-  then (:mod:`safeopt.merge.world.past`: its last record moved on at its last speed with lane
-  keeping, never closer than s0 behind the vehicle ahead in its lane), driven by IDM from state 0
-  (desired speed: its last recorded speed); one whose lead-out was dropped (no admissible place),
+  it follows its records and then its **lead-out** (:mod:`safeopt.merge.world.past`: its last record
+  moved on at its last speed with lane keeping, within the vehicle limits, never closer than s0
+  behind the vehicle ahead in its lane), and wherever it reacts drives by IDM with lane keeping
+  (:mod:`safeopt.merge.world.motion`); where its lead-out ends it leaves. A vehicle whose records
+  ended before the episode's first frame, and that has not left, starts at state 0 where its
+  lead-out puts it then and follows it; one whose lead-out was dropped (no admissible place),
   or that would start within :data:`START_CLEARANCE_FT` of the ego, is left out and counted
   (``past_dropped``, ``past_dropped_ego``). The episode runs until the ego merges, collides
   or reaches the gore (at most ``closed_extra_frames`` past the human's recording).
