@@ -262,7 +262,7 @@ def test_the_example_config_is_valid():
     config = load_config(ROOT / "examples" / "sweep_qp_assist.toml")
     trials = expand(config)
     assert config.filter == "qp-assist" and config.folds == 3 and trials[0] == {}
-    assert len(trials) == 4 * 3 * 2 * 2  # the grid, the default combination (hold 40, margin 3, 0.3, 0.05) once
+    assert len(trials) == 4 * 3 * 2 * 3  # the grid, the default combination (hold 40, margin 4, 0.3, 0.03) once
     quick = load_config(ROOT / "examples" / "sweep_qp_assist_quick.toml")
     assert quick.filter == "qp-assist" and len(expand(quick)) == 10
 

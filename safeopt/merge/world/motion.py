@@ -111,9 +111,9 @@ def _as_recorded(state: dict, lead: np.ndarray, gap: np.ndarray, length: np.ndar
 
 
 def _beyond_limits(state: dict, plan: dict, idm: IDMParams) -> np.ndarray:
-    """(n, K) the next planned step of a car on its lead-out (``plan["lead_out"]`` at t + 1) is beyond
-    the vehicle limits from its last displacement (``state`` at t)."""
-    on = plan["lead_out"] & state["present"]
+    """(n, K) the next planned step of a car that follows its lead-out (``plan["lead_out"]`` at t + 1, not
+    driven) is beyond the vehicle limits from its last displacement (``state`` at t)."""
+    on = plan["lead_out"] & state["present"] & ~state["driven"]
     if idm.limits is None or not on.any():
         return np.zeros(on.shape, bool)
     i, j = np.nonzero(on)

@@ -361,7 +361,7 @@ def episode_world(tracks: Tracks, merges: Sequence[Merge], config: WorldConfig =
     ego_size = [np.array([getattr(merges[i], a) for i in idx]) for a in ("length", "width")]
     from safeopt.merge.world.past import episode_lead_outs, past_starts  # past.py builds on this module
 
-    start = past_starts(tracks, out if config.closed else None, track, frame0, dense_first + dense_len - 1,
+    start = past_starts(tracks, out, track, frame0, dense_first + dense_len - 1,
                         (*ego0, *ego_size))
     past0 = real & (frame0[:, None] > dense_first + dense_len - 1)  # past its records at state 0
     # the lead-outs past the records (of a car past them at state 0 only where it starts on it)
