@@ -6,8 +6,7 @@
   **lead-out** (:mod:`safeopt.merge.world.past`), planned within the vehicle limits, and a car whose
   lead-out ends leaves there (past the study area, or its lead-out was dropped: the recording shows no
   room for it); one past its records at state 0 starts on its lead-out. A vehicle becomes driven when
-  its plan ends otherwise (a synthetic car at the end of its run), when its next planned step would be
-  beyond the vehicle limits (a guard: none is on the 280 merges), or when it **reacts**: its leader (the
+  its plan ends otherwise (a synthetic car at the end of its run), or when it **reacts**: its leader (the
   nearest vehicle ahead in its lane by lane occupancy: its box overlaps the car's laterally or reaches
   into the car's lane strip, :func:`~safeopt.merge.world.nearby.leaders`) is the ego or a driven
   vehicle, closer than IDM's desired gap, **and closer than the recording puts it**: a driven leader
@@ -35,7 +34,6 @@ import numpy as np
 
 from safeopt.merge.scene import VehicleBatch
 from safeopt.merge.world.idm import IDMParams, idm_step
-from safeopt.merge.world.limits import limit_violations
 from safeopt.merge.world.nearby import leaders
 from safeopt.merge.world.past import leaves_at_end
 from safeopt.merge.world.traffic import EXIT_Y_FT, EpisodeWorld, lane_keeping
@@ -45,8 +43,6 @@ __all__ = ["initial_state", "advance"]
 _DT = 0.1
 #: A reacting leader within this distance of its recorded rear counts as on its records, ft.
 _ON_RECORD_FT = 1e-6
-#: A planned step beyond the vehicle limits by less than this (ft/frame, rounding) is within them.
-_LIMITS_TOL = 1e-9
 
 
 def initial_state(world: EpisodeWorld, plan: dict | None = None) -> dict[str, np.ndarray]:
@@ -110,20 +106,6 @@ def _as_recorded(state: dict, lead: np.ndarray, gap: np.ndarray, length: np.ndar
         return planned & (planned_gap > 0.0) & (gap >= planned_gap - _ON_RECORD_FT)
 
 
-def _beyond_limits(state: dict, plan: dict, idm: IDMParams) -> np.ndarray:
-    """(n, K) the next planned step of a car that follows its lead-out (``plan["lead_out"]`` at t + 1, not
-    driven) is beyond the vehicle limits from its last displacement (``state`` at t)."""
-    on = plan["lead_out"] & state["present"] & ~state["driven"]
-    if idm.limits is None or not on.any():
-        return np.zeros(on.shape, bool)
-    i, j = np.nonzero(on)
-    step = np.stack([plan["x"][i, j] - state["x"][i, j], plan["y"][i, j] - state["y"][i, j]], axis=1)
-    prev = np.stack([state["vx"][i, j], state["vy"][i, j]], axis=1)
-    out = np.zeros(on.shape, bool)
-    out[i, j] = np.any(list(limit_violations(prev, step, idm.limits, tol=_LIMITS_TOL).values()), axis=0)
-    return out
-
-
 def _closed_step(world: EpisodeWorld, t: int, state: dict, plan: dict, ego: VehicleBatch, ego_acc: np.ndarray,
                  idm: IDMParams, rows_in_world: np.ndarray) -> dict:
     """:func:`advance` in closed traffic for the live episodes (every array restricted to them; ``ego_acc``
@@ -151,10 +133,10 @@ def _closed_step(world: EpisodeWorld, t: int, state: dict, plan: dict, ego: Vehi
     react = cur & lead_moves_freely & (gap < idm.desired_gap(np.maximum(v, 0.0), v - v_lead)) & \
         ~_as_recorded(state, lead, gap, length, world.human_y[rows_in_world, t], ego.length)
     # a car whose plan ends becomes driven, unless it leaves where its lead-out ends (past the study area,
-    # or the lead-out was dropped: past.py); lead-outs are planned within the vehicle limits, and a car
-    # follows its plan only while its steps are (a guard: none was beyond them on the 280 merges)
+    # or the lead-out was dropped: past.py); a lead-out is planned within the vehicle limits from the
+    # displacement into the last record, which is the state's, so a car on its plan needs no check
     ended = ~plan["in_plan"] & ~leaves_at_end(world.out_end[rows_in_world])
-    newly = cur & ~state["driven"] & (react | ended | _beyond_limits(state, plan, idm))
+    newly = cur & ~state["driven"] & (react | ended)
     driven = state["driven"] | newly
     # IDM with lane keeping, held to the vehicle limits (idm_step), for the driven vehicles present
     d = np.flatnonzero((driven & cur).ravel())

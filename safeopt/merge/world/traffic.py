@@ -261,7 +261,6 @@ class EpisodeWorld:
             vx, vy = np.where(out, self.ovx[at_out], vx), np.where(out, self.ovy[at_out], vy)
             present = inside | lead | out
             in_plan = present
-            on_lead_out = out
         else:  # past the records: the last speed, lane keeping, for at most REPLAY_HOLD_FRAMES
             m = k - span + 1
             y = np.where(after, y + vy * m, y)
@@ -271,10 +270,8 @@ class EpisodeWorld:
                                           np.sign(to_centre) * LANE_KEEP_STEP_FT), vx)
             present = inside | (after & (m <= REPLAY_HOLD_FRAMES))
             in_plan = present
-            on_lead_out = np.zeros_like(present)
         present = present & (y - self.length < EXIT_Y_FT) & (s <= self.last[:, None])
         return {"x": x, "y": y, "vx": vx, "vy": vy, "present": present, "in_plan": in_plan & present,
-                "lead_out": on_lead_out & present,
                 "recorded": inside & self.drecorded[at]}
 
 
