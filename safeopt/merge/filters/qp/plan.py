@@ -32,7 +32,7 @@ LANE5_LEFT_LINE_FT = LANE5_CENTRE_FT - 0.5 * LANE_WIDTH_FT
 class MergePlan:
     """Parameters of the lane-change plan (feet, frames of 0.1 s). ``reserve``, ``gain`` and
     ``lateral_rate`` were selected by ``safeopt sweep examples/sweep_qp_merge.toml`` (config
-    50935439f9ff6900, sixth session: on the world with lead-outs within the vehicle limits and on top of
+    50935439f9ff6900; on the closed world whose cars follow lead-outs within the vehicle limits, on top of
     the QP parameters that ``examples/sweep_qp.toml`` chose) on the 238 selection merges of the split by
     merge, seed 0 (training and validation merges, both traffic modes; docs/qp_filter.md, section 12);
     the 42 test merges were not used to choose them.

@@ -103,7 +103,7 @@ def test_the_plan_never_steers_into_a_present_car():
     """A target-lane car beside the ego at the ego's speed all the way to the gore: the plan asks to move
     across, the QP rows bind, and the distance never drops below d_safe. (Whether the ego then gets past
     the car is not asserted: here it does not, docs/qp_filter.md section 9b, "What it gives up".)
-    A plan of gain 3 (the fifth session's defaults) asks for a lateral rate that the time-to-collision
+    A plan of gain 3 (the earlier defaults) asks for a lateral rate that the time-to-collision
     check refuses here; the gentler default plan (gain 1.5) is taken up and cut by the rows."""
     filt = qp_merge_filter_factory(QPFilterConfig(plan=MergePlan(gain=3.0, reserve=40.0, lateral_rate=0.75)))
     _, _, dists, outs = drive(filt, (-0.02, 4.0), ego_xy=(64.5, 900.0), lane5_car=(54.0, 0.0))
@@ -199,8 +199,8 @@ def test_an_ego_passing_a_crawling_lane_matches_its_speed_and_merges():
     time-to-collision check (the ego closes in on the cars it passes), so before the fix the reference
     stayed BC's and the ego drove past the lane into the gore; now it brakes to the lane's speed (within
     the seeking comfort limits), and merges into the gap, every step certified and d_safe kept. Run with
-    the parameters it was traced with (the fifth session's: gain 3, reserve 40 frames, lateral rate 0.75;
-    d_safe 4, gamma 0.05, seek margin 3): the sixth session's selected plan (gain 1.5, reserve 20) matches
+    the parameters it was traced with (the earlier defaults: gain 3, reserve 40 frames, lateral rate 0.75;
+    d_safe 4, gamma 0.05, seek margin 3): the plan selected since (gain 1.5, reserve 20) matches
     the lane's speed too, but reaches the gore here (docs/qp_filter.md, section 12)."""
     traced = QPFilterConfig(d_safe=4.0, gamma=0.05, seek_margin=3.0,
                             plan=MergePlan(gain=3.0, reserve=40.0, lateral_rate=0.75))

@@ -17,7 +17,7 @@ from safeopt.merge.world.limits import VehicleLimits, admissible_step
 
 LEFT, RIGHT, BEHIND, AHEAD = range(4)
 
-#: The filter parameters these scenarios were traced with (the defaults before the sixth session's sweep).
+#: The filter parameters these scenarios were traced with (the defaults before examples/sweep_qp.toml).
 TRACED = QPFilterConfig(d_safe=4.0, gamma=0.05, seek_margin=3.0)
 
 
